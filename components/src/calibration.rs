@@ -1,0 +1,252 @@
+//! Calibrations between the three spaces of DESIGN §1.
+//!
+//! * [`WideCalibration`]: wide pixels ↔ gaze, a scaled, shifted map with one
+//!   radial distortion term, the usual model of a wide-angle lens. In
+//!   simulation it is exact; on a rig it is measured.
+//! * [`SearchOptics`]: search pixels ↔ gaze, the paper's refinement
+//!   `ĝ = θ + α·(t − W/2)`.
+//!
+//! Pixel coordinates are continuous: pixel `(u, v)` covers `[u, u+1) × [v, v+1)`
+//! and its centre is `(u + 0.5, v + 0.5)`.
+
+use crate::geometry::{Gaze, GazeBox};
+use glam::DVec2;
+use serde::{Deserialize, Serialize};
+
+/// Degrees of gaze per search pixel on the paper's rig: its α = 0.002 V/px at
+/// 4 °/V (±5 V ↔ ±20°). Target sizes "at nominal range" are defined with it.
+pub const NOMINAL_ALPHA_DEG_PER_PX: f64 = 0.008;
+
+/// Wide pixels ↔ gaze with radial distortion `d = n·(1 + k1·|n|²)`, where
+/// `n = (g − axis_gaze) / norm_deg` is the normalised undistorted position.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WideCalibration {
+    pub width: u32,
+    pub height: u32,
+    /// Wide pixel (continuous) on which the optical axis lands.
+    pub principal_px: [f64; 2],
+    /// Gaze of the optical axis.
+    pub axis_gaze: [f64; 2],
+    /// Scale at the optical axis.
+    pub px_per_deg: f64,
+    /// Radial distortion; negative is barrel (the image edges see further out).
+    pub k1: f64,
+    /// The gaze radius that normalises `n`.
+    pub norm_deg: f64,
+}
+
+impl Default for WideCalibration {
+    fn default() -> Self {
+        WideCalibration {
+            width: 1440,
+            height: 1200,
+            principal_px: [720.0, 600.0],
+            axis_gaze: [0.0, 0.0],
+            px_per_deg: 30.0,
+            k1: -0.02,
+            norm_deg: 20.0,
+        }
+    }
+}
+
+impl WideCalibration {
+    fn scale(&self) -> f64 {
+        self.norm_deg * self.px_per_deg
+    }
+
+    /// Gaze → continuous wide pixel coordinates.
+    pub fn gaze_to_wide(&self, g: Gaze) -> DVec2 {
+        let n = (g - DVec2::from(self.axis_gaze)) / self.norm_deg;
+        let d = n * (1.0 + self.k1 * n.length_squared());
+        DVec2::from(self.principal_px) + d * self.scale()
+    }
+
+    /// Continuous wide pixel coordinates → gaze (Newton on the radius).
+    pub fn wide_to_gaze(&self, p: DVec2) -> Gaze {
+        let d = (p - DVec2::from(self.principal_px)) / self.scale();
+        let rd = d.length();
+        let n = if rd < 1e-12 {
+            d
+        } else {
+            d * (undistort_radius(rd, self.k1) / rd)
+        };
+        DVec2::from(self.axis_gaze) + n * self.norm_deg
+    }
+
+    /// The gaze box the whole image sees (sampled along the border).
+    pub fn visible_gaze_box(&self) -> GazeBox {
+        let (w, h) = (self.width as f64, self.height as f64);
+        let steps = 64;
+        let border = (0..=steps).flat_map(|i| {
+            let s = i as f64 / steps as f64;
+            [
+                DVec2::new(s * w, 0.0),
+                DVec2::new(s * w, h),
+                DVec2::new(0.0, s * h),
+                DVec2::new(w, s * h),
+            ]
+        });
+        GazeBox::enclosing(border.map(|p| self.wide_to_gaze(p))).expect("border has points")
+    }
+
+    /// Checks the calibration is usable: positive sizes and a distortion
+    /// that stays one-to-one over the whole image.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!(
+                "wide image size must be positive, found {}×{}",
+                self.width, self.height
+            ));
+        }
+        if !(self.px_per_deg.is_finite() && self.px_per_deg > 0.0) {
+            return Err(format!("px_per_deg must be > 0, found {}", self.px_per_deg));
+        }
+        if !(self.norm_deg.is_finite() && self.norm_deg > 0.0 && self.k1.is_finite()) {
+            return Err("norm_deg must be > 0 and k1 finite".into());
+        }
+        let corner = (DVec2::new(self.width as f64, self.height as f64)
+            - DVec2::from(self.principal_px))
+        .abs()
+        .max(DVec2::from(self.principal_px).abs())
+            / self.scale();
+        let rd = corner.length();
+        // One-to-one while the distorted radius still grows: 1 + 3·k1·r² > 0.
+        if self.k1 < 0.0 && rd >= 2.0 / (3.0 * (-3.0 * self.k1).sqrt()) {
+            return Err(format!(
+                "k1 = {} folds the image over at its corners; use a smaller |k1|",
+                self.k1
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Solves `ru·(1 + k1·ru²) = rd` for the undistorted radius.
+fn undistort_radius(rd: f64, k1: f64) -> f64 {
+    let mut ru = rd;
+    for _ in 0..12 {
+        let f = ru * (1.0 + k1 * ru * ru) - rd;
+        let df = 1.0 + 3.0 * k1 * ru * ru;
+        if df.abs() < 1e-9 {
+            break;
+        }
+        let step = f / df;
+        ru -= step;
+        if step.abs() < 1e-14 {
+            break;
+        }
+    }
+    ru
+}
+
+/// The search camera's geometry: frame size and α, degrees of gaze per pixel.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SearchOptics {
+    pub width: u32,
+    pub height: u32,
+    pub alpha_deg_per_px: f64,
+}
+
+impl Default for SearchOptics {
+    fn default() -> Self {
+        SearchOptics {
+            width: 224,
+            height: 224,
+            alpha_deg_per_px: NOMINAL_ALPHA_DEG_PER_PX,
+        }
+    }
+}
+
+impl SearchOptics {
+    /// The paper's coordinate refinement `ĝ = θ + α·(t − (W/2, H/2))`: where a
+    /// point `t` of a frame taken at mirror gaze `θ` lies in gaze space.
+    pub fn refine_to_gaze(&self, theta: Gaze, t: DVec2) -> Gaze {
+        theta + self.alpha_deg_per_px * (t - self.half_size())
+    }
+
+    /// The inverse of [`Self::refine_to_gaze`]: where gaze `g` lands in a
+    /// frame taken at `theta`.
+    pub fn gaze_to_pixel(&self, theta: Gaze, g: Gaze) -> DVec2 {
+        self.half_size() + (g - theta) / self.alpha_deg_per_px
+    }
+
+    /// The gaze box one frame taken at `theta` covers.
+    pub fn footprint(&self, theta: Gaze) -> GazeBox {
+        GazeBox::from_centre_size(theta, self.half_size() * 2.0 * self.alpha_deg_per_px)
+    }
+
+    pub fn half_size(&self) -> DVec2 {
+        DVec2::new(self.width as f64, self.height as f64) * 0.5
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wide_round_trip_within_half_a_pixel_everywhere() {
+        let cal = WideCalibration::default();
+        cal.validate().unwrap();
+        let mut worst: f64 = 0.0;
+        for v in (0..=cal.height).step_by(40) {
+            for u in (0..=cal.width).step_by(40) {
+                let p = DVec2::new(u as f64, v as f64);
+                let back = cal.gaze_to_wide(cal.wide_to_gaze(p));
+                worst = worst.max((back - p).length());
+            }
+        }
+        assert!(worst < 0.5, "worst round-trip error {worst} px");
+        assert!(
+            worst < 1e-6,
+            "Newton should converge tightly, got {worst} px"
+        );
+    }
+
+    #[test]
+    fn wide_centre_maps_to_axis_and_scale_holds_near_it() {
+        let cal = WideCalibration::default();
+        let c = cal.gaze_to_wide(DVec2::ZERO);
+        assert_eq!(c, DVec2::new(720.0, 600.0));
+        // 0.1° off axis: 3 px at 30 px/°, distortion negligible (k1·n² = 5e-7).
+        let p = cal.gaze_to_wide(DVec2::new(0.1, 0.0));
+        assert!((p.x - 723.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn barrel_distortion_widens_the_view() {
+        let cal = WideCalibration::default();
+        let seen = cal.visible_gaze_box();
+        // Without distortion the image would span ±24° × ±20°.
+        assert!(seen.max.x > 24.0 && seen.max.y > 20.0);
+        assert!(seen.max.x < 27.0 && seen.max.y < 23.0);
+    }
+
+    #[test]
+    fn folding_distortion_is_rejected() {
+        let cal = WideCalibration {
+            k1: -0.5,
+            ..Default::default()
+        };
+        assert!(cal.validate().unwrap_err().contains("k1"));
+    }
+
+    #[test]
+    fn refinement_matches_hand_computation() {
+        // θ = (1, 2), t = (150, 100), α = 0.008, W = H = 224:
+        // ĝ = (1 + 0.008·38, 2 + 0.008·(−12)) = (1.304, 1.904).
+        let optics = SearchOptics::default();
+        let g = optics.refine_to_gaze(DVec2::new(1.0, 2.0), DVec2::new(150.0, 100.0));
+        assert!((g - DVec2::new(1.304, 1.904)).length() < 1e-12);
+        let back = optics.gaze_to_pixel(DVec2::new(1.0, 2.0), g);
+        assert!((back - DVec2::new(150.0, 100.0)).length() < 1e-9);
+    }
+
+    #[test]
+    fn one_search_frame_spans_about_1_8_degrees() {
+        let fp = SearchOptics::default().footprint(DVec2::ZERO);
+        assert!((fp.size().x - 1.792).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,28 @@
+//! saccade's data: everything the search reasons about, and the contracts
+//! that plugins and device drivers implement.
+//!
+//! This crate holds no behaviour beyond small pure functions of its own data
+//! (geometry, unit conversions, the mirror's timing model), so the systems,
+//! the simulator and the real drivers all agree on one definition of each
+//! quantity. Units follow DESIGN §1: gaze in degrees of mirror angle, wide
+//! pixels in the panorama, search pixels in one search frame.
+
+pub mod calibration;
+pub mod devices;
+pub mod frame;
+pub mod geometry;
+pub mod scene;
+pub mod time;
+
+pub use calibration::{SearchOptics, WideCalibration};
+pub use devices::{
+    CameraTiming, DeviceError, DeviceHealth, Mirror, MirrorModel, MirrorMove, SearchCamera,
+    WideCamera, gaze_cost,
+};
+pub use frame::Frame;
+pub use geometry::{FieldOfRegard, Gaze, GazeBox, chebyshev};
+pub use scene::{
+    Distractor, DistractorKind, Label, Motion, Occluder, OccluderKind, Pose, Region, Rgb, Scene,
+    Shape, SizeClass, Target, TargetClass,
+};
+pub use time::{RigClock, RigDuration, RigTime};

@@ -1,0 +1,652 @@
+//! The scene model: what the simulated rig looks at (DESIGN §6).
+//!
+//! A scene lives in gaze space, the image plane of the mirror. Ground regions
+//! are labelled polygons painted in order; targets, occluders and distractors
+//! are shapes on top. Scenes are plain data: the generator writes them, users
+//! write them in TOML, the renderer and the ground truth read them.
+
+use crate::calibration::NOMINAL_ALPHA_DEG_PER_PX;
+use crate::geometry::{FieldOfRegard, Gaze, GazeBox};
+use glam::DVec2;
+use serde::{Deserialize, Serialize};
+
+/// Semantic labels of ground regions. Outdoor scenes use the first eight,
+/// indoor scenes `floor`, `wall` and `furniture`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Label {
+    Road,
+    Sidewalk,
+    Parking,
+    Grass,
+    Tree,
+    Building,
+    Water,
+    Sky,
+    Floor,
+    Wall,
+    Furniture,
+}
+
+impl Label {
+    pub const ALL: [Label; 11] = [
+        Label::Road,
+        Label::Sidewalk,
+        Label::Parking,
+        Label::Grass,
+        Label::Tree,
+        Label::Building,
+        Label::Water,
+        Label::Sky,
+        Label::Floor,
+        Label::Wall,
+        Label::Furniture,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Label::Road => "road",
+            Label::Sidewalk => "sidewalk",
+            Label::Parking => "parking",
+            Label::Grass => "grass",
+            Label::Tree => "tree",
+            Label::Building => "building",
+            Label::Water => "water",
+            Label::Sky => "sky",
+            Label::Floor => "floor",
+            Label::Wall => "wall",
+            Label::Furniture => "furniture",
+        }
+    }
+
+    pub fn index(self) -> usize {
+        Label::ALL.iter().position(|&l| l == self).unwrap_or(0)
+    }
+
+    /// Labels where cars are expected: the "high-probability regions" whose
+    /// share of the field the paper's Table I varies.
+    pub fn is_high_probability(self) -> bool {
+        matches!(self, Label::Road | Label::Parking | Label::Floor)
+    }
+}
+
+/// An sRGB colour `[r, g, b]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Rgb(pub [u8; 3]);
+
+impl Rgb {
+    pub fn distance(self, other: Rgb) -> f64 {
+        let d = |i: usize| self.0[i] as f64 - other.0[i] as f64;
+        (d(0).powi(2) + d(1).powi(2) + d(2).powi(2)).sqrt()
+    }
+}
+
+/// A labelled ground polygon, vertices in gaze degrees.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    pub label: Label,
+    pub polygon: Vec<[f64; 2]>,
+    /// Paint colour instead of the label's own (lane lines, coloured roofs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tint: Option<Rgb>,
+}
+
+/// A planar shape in gaze degrees.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "shape", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Shape {
+    /// A disc; `lumps` > 0 gives a canopy-like wavy rim.
+    Disc {
+        centre: [f64; 2],
+        radius: f64,
+        #[serde(default)]
+        lumps: f64,
+    },
+    /// An oriented rectangle; `heading_deg` turns its length axis from +θh
+    /// towards +θv.
+    Rect {
+        centre: [f64; 2],
+        length: f64,
+        width: f64,
+        heading_deg: f64,
+    },
+    /// A thick segment from `a` to `b`.
+    Segment {
+        a: [f64; 2],
+        b: [f64; 2],
+        width: f64,
+    },
+}
+
+impl Shape {
+    /// Signed distance in degrees from `p` to the shape's edge (negative inside).
+    pub fn signed_distance(&self, p: Gaze) -> f64 {
+        match *self {
+            Shape::Disc {
+                centre,
+                radius,
+                lumps,
+            } => {
+                let d = p - DVec2::from(centre);
+                let r = d.length();
+                r - radius * lump_factor(lumps, d.y.atan2(d.x))
+            }
+            Shape::Rect {
+                centre,
+                length,
+                width,
+                heading_deg,
+            } => {
+                let local = to_local(p, DVec2::from(centre), heading_deg);
+                let q = local.abs() - DVec2::new(length, width) * 0.5;
+                let outside = q.max(DVec2::ZERO).length();
+                outside + q.x.max(q.y).min(0.0)
+            }
+            Shape::Segment { a, b, width } => {
+                let (a, b) = (DVec2::from(a), DVec2::from(b));
+                let ab = b - a;
+                let s = ((p - a).dot(ab) / ab.length_squared().max(1e-18)).clamp(0.0, 1.0);
+                (p - (a + ab * s)).length() - width * 0.5
+            }
+        }
+    }
+
+    pub fn contains(&self, p: Gaze) -> bool {
+        self.signed_distance(p) <= 0.0
+    }
+
+    /// A box that holds the whole shape.
+    pub fn bounds(&self) -> GazeBox {
+        match *self {
+            Shape::Disc {
+                centre,
+                radius,
+                lumps,
+            } => GazeBox::from_centre_size(
+                DVec2::from(centre),
+                DVec2::splat(2.0 * radius * (1.0 + lumps.abs())),
+            ),
+            Shape::Rect {
+                centre,
+                length,
+                width,
+                heading_deg,
+            } => rect_bounds(DVec2::from(centre), length, width, heading_deg),
+            Shape::Segment { a, b, width } => {
+                GazeBox::new(DVec2::from(a), DVec2::from(b)).expanded(width * 0.5)
+            }
+        }
+    }
+
+    pub fn translated(&self, by: DVec2) -> Shape {
+        let mv = |c: [f64; 2]| (DVec2::from(c) + by).to_array();
+        match self.clone() {
+            Shape::Disc {
+                centre,
+                radius,
+                lumps,
+            } => Shape::Disc {
+                centre: mv(centre),
+                radius,
+                lumps,
+            },
+            Shape::Rect {
+                centre,
+                length,
+                width,
+                heading_deg,
+            } => Shape::Rect {
+                centre: mv(centre),
+                length,
+                width,
+                heading_deg,
+            },
+            Shape::Segment { a, b, width } => Shape::Segment {
+                a: mv(a),
+                b: mv(b),
+                width,
+            },
+        }
+    }
+}
+
+/// The radius multiplier of a lumpy disc at polar angle `phi`.
+pub fn lump_factor(lumps: f64, phi: f64) -> f64 {
+    if lumps == 0.0 {
+        1.0
+    } else {
+        1.0 + lumps * (0.6 * (5.0 * phi).sin() + 0.4 * (11.0 * phi + 1.3).sin())
+    }
+}
+
+/// `p` in the frame of a rectangle at `centre` turned by `heading_deg`.
+pub fn to_local(p: Gaze, centre: Gaze, heading_deg: f64) -> DVec2 {
+    let (s, c) = heading_deg.to_radians().sin_cos();
+    let d = p - centre;
+    DVec2::new(d.x * c + d.y * s, -d.x * s + d.y * c)
+}
+
+/// The axis-aligned box of an oriented rectangle.
+pub fn rect_bounds(centre: Gaze, length: f64, width: f64, heading_deg: f64) -> GazeBox {
+    let (s, c) = heading_deg.to_radians().sin_cos();
+    let half = DVec2::new(
+        0.5 * (length * c.abs() + width * s.abs()),
+        0.5 * (length * s.abs() + width * c.abs()),
+    );
+    GazeBox::new(centre - half, centre + half)
+}
+
+/// The object classes the search looks for.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetClass {
+    #[default]
+    Car,
+}
+
+/// The paper's three car sizes, in search pixels at nominal range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SizeClass {
+    /// 94 × 29 px.
+    Small,
+    /// 101 × 43 px.
+    Medium,
+    /// 144 × 43 px.
+    Large,
+}
+
+impl SizeClass {
+    pub const ALL: [SizeClass; 3] = [SizeClass::Small, SizeClass::Medium, SizeClass::Large];
+
+    /// Length × width in search pixels at nominal range.
+    pub fn pixels(self) -> DVec2 {
+        match self {
+            SizeClass::Small => DVec2::new(94.0, 29.0),
+            SizeClass::Medium => DVec2::new(101.0, 43.0),
+            SizeClass::Large => DVec2::new(144.0, 43.0),
+        }
+    }
+
+    /// Length × width in gaze degrees at nominal range.
+    pub fn degrees(self) -> DVec2 {
+        self.pixels() * NOMINAL_ALPHA_DEG_PER_PX
+    }
+}
+
+/// Where a target is and which way it faces.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub centre: Gaze,
+    pub heading_deg: f64,
+}
+
+/// How a target moves; `t` is rig time in seconds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Motion {
+    Static {
+        position: [f64; 2],
+        heading_deg: f64,
+    },
+    /// Constant speed along a polyline (a lane of a road). Open paths are
+    /// driven back and forth, closed ones round and round.
+    Path {
+        points: Vec<[f64; 2]>,
+        speed_dps: f64,
+        #[serde(default)]
+        start_deg: f64,
+        #[serde(default)]
+        closed: bool,
+    },
+    /// Turning at a constant rate on a circle; positive `rate_dps` turns
+    /// from +θh towards +θv.
+    Turn {
+        centre: [f64; 2],
+        radius: f64,
+        rate_dps: f64,
+        #[serde(default)]
+        phase_deg: f64,
+    },
+}
+
+impl Motion {
+    pub fn pose_at(&self, t: f64) -> Pose {
+        match self {
+            Motion::Static {
+                position,
+                heading_deg,
+            } => Pose {
+                centre: DVec2::from(*position),
+                heading_deg: *heading_deg,
+            },
+            Motion::Path {
+                points,
+                speed_dps,
+                start_deg,
+                closed,
+            } => path_pose(points, start_deg + speed_dps * t, *closed),
+            Motion::Turn {
+                centre,
+                radius,
+                rate_dps,
+                phase_deg,
+            } => {
+                let phi = (phase_deg + rate_dps * t).to_radians();
+                let centre = DVec2::from(*centre) + DVec2::new(phi.cos(), phi.sin()) * *radius;
+                let tangent = phi.to_degrees() + 90.0f64.copysign(*rate_dps);
+                Pose {
+                    centre,
+                    heading_deg: tangent,
+                }
+            }
+        }
+    }
+
+    /// Speed in degrees of gaze per second.
+    pub fn speed_dps(&self) -> f64 {
+        match self {
+            Motion::Static { .. } => 0.0,
+            Motion::Path { speed_dps, .. } => speed_dps.abs(),
+            Motion::Turn {
+                radius, rate_dps, ..
+            } => (radius * rate_dps.to_radians()).abs(),
+        }
+    }
+
+    pub fn is_moving(&self) -> bool {
+        self.speed_dps() > 0.0
+    }
+}
+
+/// The pose at arc length `s` along a polyline: looping if closed, back and
+/// forth (turning round at the ends) if open.
+fn path_pose(points: &[[f64; 2]], s: f64, closed: bool) -> Pose {
+    let pts: Vec<DVec2> = points.iter().map(|&p| DVec2::from(p)).collect();
+    match pts.len() {
+        0 => {
+            return Pose {
+                centre: DVec2::ZERO,
+                heading_deg: 0.0,
+            };
+        }
+        1 => {
+            return Pose {
+                centre: pts[0],
+                heading_deg: 0.0,
+            };
+        }
+        _ => {}
+    }
+    let mut legs: Vec<(DVec2, DVec2)> = pts.windows(2).map(|w| (w[0], w[1])).collect();
+    if closed {
+        legs.push((pts[pts.len() - 1], pts[0]));
+    }
+    let total: f64 = legs.iter().map(|(a, b)| (*b - *a).length()).sum();
+    if total <= 0.0 {
+        return Pose {
+            centre: pts[0],
+            heading_deg: 0.0,
+        };
+    }
+    let (mut s, backwards) = if closed {
+        (s.rem_euclid(total), false)
+    } else {
+        let m = s.rem_euclid(2.0 * total);
+        if m > total {
+            (2.0 * total - m, true)
+        } else {
+            (m, false)
+        }
+    };
+    let last = legs.len() - 1;
+    for (i, (a, b)) in legs.iter().enumerate() {
+        let len = (*b - *a).length();
+        if s <= len || i == last {
+            let dir = (*b - *a) / len.max(1e-12);
+            let dir = if backwards { -dir } else { dir };
+            return Pose {
+                centre: *a + (*b - *a) * (s / len.max(1e-12)).min(1.0),
+                heading_deg: dir.y.atan2(dir.x).to_degrees(),
+            };
+        }
+        s -= len;
+    }
+    unreachable!("the last leg always returns")
+}
+
+/// A target the search must find.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Target {
+    pub id: u32,
+    #[serde(default)]
+    pub class: TargetClass,
+    pub size: SizeClass,
+    /// Apparent size relative to nominal range (farther is smaller).
+    #[serde(default = "one")]
+    pub scale: f64,
+    pub colour: Rgb,
+    /// Illumination, 1 in full light, lower in shadow.
+    #[serde(default = "one")]
+    pub shade: f64,
+    pub motion: Motion,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl Target {
+    /// Length × width in gaze degrees.
+    pub fn extent(&self) -> DVec2 {
+        self.size.degrees() * self.scale
+    }
+
+    pub fn pose_at(&self, t: f64) -> Pose {
+        self.motion.pose_at(t)
+    }
+
+    /// The target's outline at `t`.
+    pub fn footprint_at(&self, t: f64) -> Shape {
+        let pose = self.pose_at(t);
+        let e = self.extent();
+        Shape::Rect {
+            centre: pose.centre.to_array(),
+            length: e.x,
+            width: e.y,
+            heading_deg: pose.heading_deg,
+        }
+    }
+
+    /// The axis-aligned gaze box a perfect detector would report at `t`.
+    pub fn gaze_box_at(&self, t: f64) -> GazeBox {
+        let pose = self.pose_at(t);
+        let e = self.extent();
+        rect_bounds(pose.centre, e.x, e.y, pose.heading_deg)
+    }
+}
+
+/// What stands between the camera and a target.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OccluderKind {
+    Tree,
+    Pole,
+    /// A non-target vehicle (bus, truck, van).
+    Vehicle,
+    /// Boxes and furniture indoors.
+    Box,
+}
+
+/// A shape drawn over targets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Occluder {
+    pub kind: OccluderKind,
+    #[serde(flatten)]
+    pub shape: Shape,
+    pub colour: Rgb,
+}
+
+/// Non-targets that look like targets in colour or size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DistractorKind {
+    /// A car-sized container or dumpster in a car colour.
+    Container,
+    /// A round sign or painted disc in a car colour.
+    Sign,
+    /// A painted patch on the ground.
+    Patch,
+}
+
+/// A shape drawn on the ground, under targets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Distractor {
+    pub kind: DistractorKind,
+    #[serde(flatten)]
+    pub shape: Shape,
+    pub colour: Rgb,
+}
+
+/// A whole scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub name: String,
+    /// Seeds the scene's textures and sensor noise.
+    pub seed: u64,
+    #[serde(default)]
+    pub field: FieldOfRegard,
+    /// The label of everything no region covers.
+    pub background: Label,
+    #[serde(default)]
+    pub regions: Vec<Region>,
+    #[serde(default)]
+    pub targets: Vec<Target>,
+    #[serde(default)]
+    pub occluders: Vec<Occluder>,
+    #[serde(default)]
+    pub distractors: Vec<Distractor>,
+}
+
+impl Scene {
+    /// Checks what serde cannot: finite numbers, positive sizes, unique ids.
+    pub fn validate(&self) -> Result<(), String> {
+        self.field.validate()?;
+        for (i, r) in self.regions.iter().enumerate() {
+            if r.polygon.len() < 3 {
+                return Err(format!(
+                    "regions[{i}] ({}) needs at least 3 polygon points, found {}",
+                    r.label.name(),
+                    r.polygon.len()
+                ));
+            }
+            if r.polygon.iter().flatten().any(|c| !c.is_finite()) {
+                return Err(format!(
+                    "regions[{i}] has a coordinate that is not a number"
+                ));
+            }
+        }
+        let mut ids: Vec<u32> = self.targets.iter().map(|t| t.id).collect();
+        ids.sort_unstable();
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            return Err(format!("targets: id {} is used twice", w[0]));
+        }
+        for (i, t) in self.targets.iter().enumerate() {
+            if !(t.scale.is_finite() && t.scale > 0.0) {
+                return Err(format!("targets[{i}].scale must be > 0, found {}", t.scale));
+            }
+            if !(t.shade.is_finite() && (0.0..=1.5).contains(&t.shade)) {
+                return Err(format!(
+                    "targets[{i}].shade must be in [0, 1.5], found {}",
+                    t.shade
+                ));
+            }
+            if let Motion::Path { points, .. } = &t.motion
+                && points.len() < 2
+            {
+                return Err(format!(
+                    "targets[{i}].motion: a path needs at least 2 points, found {}",
+                    points.len()
+                ));
+            }
+        }
+        let shapes = self
+            .occluders
+            .iter()
+            .map(|o| ("occluders", &o.shape))
+            .chain(self.distractors.iter().map(|d| ("distractors", &d.shape)));
+        for (what, s) in shapes {
+            let ok = match *s {
+                Shape::Disc { radius, .. } => radius > 0.0,
+                Shape::Rect { length, width, .. } => length > 0.0 && width > 0.0,
+                Shape::Segment { width, .. } => width > 0.0,
+            };
+            if !ok {
+                return Err(format!("{what}: a shape has a size that is not positive"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_sizes_in_degrees() {
+        // 144 px × 0.008 °/px = 1.152°.
+        assert!((SizeClass::Large.degrees().x - 1.152).abs() < 1e-12);
+        assert!((SizeClass::Small.degrees().y - 0.232).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rect_box_of_a_quarter_turn_swaps_axes() {
+        let b = rect_bounds(DVec2::ZERO, 2.0, 1.0, 90.0);
+        assert!((b.size() - DVec2::new(1.0, 2.0)).length() < 1e-12);
+    }
+
+    #[test]
+    fn signed_distance_of_a_rect() {
+        let r = Shape::Rect {
+            centre: [0.0, 0.0],
+            length: 2.0,
+            width: 1.0,
+            heading_deg: 0.0,
+        };
+        assert!((r.signed_distance(DVec2::new(2.0, 0.0)) - 1.0).abs() < 1e-12);
+        assert!((r.signed_distance(DVec2::ZERO) + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn open_paths_are_driven_back_and_forth() {
+        let m = Motion::Path {
+            points: vec![[0.0, 0.0], [2.0, 0.0]],
+            speed_dps: 1.0,
+            start_deg: 0.0,
+            closed: false,
+        };
+        let p = m.pose_at(1.5);
+        assert!((p.centre.x - 1.5).abs() < 1e-12 && p.heading_deg.abs() < 1e-9);
+        let back = m.pose_at(2.5);
+        assert!((back.centre.x - 1.5).abs() < 1e-12);
+        assert!((back.heading_deg.abs() - 180.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn turning_targets_stay_on_their_circle_facing_along_it() {
+        let m = Motion::Turn {
+            centre: [1.0, 1.0],
+            radius: 2.0,
+            rate_dps: 90.0,
+            phase_deg: 0.0,
+        };
+        let p = m.pose_at(1.0); // a quarter turn: from (3, 1) to (1, 3)
+        assert!((p.centre - DVec2::new(1.0, 3.0)).length() < 1e-9);
+        assert!((p.heading_deg - 180.0).abs() < 1e-9);
+        assert!((m.speed_dps() - std::f64::consts::PI).abs() < 1e-12);
+    }
+}

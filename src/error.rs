@@ -1,0 +1,31 @@
+//! The errors a user can meet, each saying what was wrong and how to fix it.
+
+use saccade_components::DeviceError;
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A flag or argument that cannot be used as given.
+    #[error("{0}")]
+    Usage(String),
+    /// A scene file that cannot be read or does not describe a valid scene.
+    #[error("scene file {}: {message}", .path.display())]
+    SceneFile { path: PathBuf, message: String },
+    /// An output that cannot be written.
+    #[error("cannot write {}: {message}", .path.display())]
+    Write { path: PathBuf, message: String },
+    #[error("device: {0}")]
+    Device(#[from] DeviceError),
+}
+
+impl Error {
+    /// 2 for bad input (flags, files), 1 for failures of the rig.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Usage(_) | Error::SceneFile { .. } | Error::Write { .. } => 2,
+            Error::Device(_) => 1,
+        }
+    }
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,18 @@
+//! The simulated rig: scenes, their rendering, ground truth and devices
+//! (DESIGN §6). It is the default source of a run until real hardware is
+//! attached, and it must be honest: see `generate` for how difficulty is
+//! built in.
+
+pub mod devices;
+pub mod difficulty;
+pub mod generate;
+pub mod render;
+pub mod truth;
+pub mod world;
+
+pub use devices::{
+    GazeOutcome, SimFaults, SimMirror, SimSearchCamera, SimWideCamera, acquire_gaze,
+};
+pub use generate::{Knobs, Preset, generate};
+pub use render::{SceneRenderer, SensorModel};
+pub use truth::{TargetTruth, truth_at, visible_fraction};
