@@ -122,34 +122,7 @@ pub enum Shape {
 impl Shape {
     /// Signed distance in degrees from `p` to the shape's edge (negative inside).
     pub fn signed_distance(&self, p: Gaze) -> f64 {
-        match *self {
-            Shape::Disc {
-                centre,
-                radius,
-                lumps,
-            } => {
-                let d = p - DVec2::from(centre);
-                let r = d.length();
-                r - radius * lump_factor(lumps, d.y.atan2(d.x))
-            }
-            Shape::Rect {
-                centre,
-                length,
-                width,
-                heading_deg,
-            } => {
-                let local = to_local(p, DVec2::from(centre), heading_deg);
-                let q = local.abs() - DVec2::new(length, width) * 0.5;
-                let outside = q.max(DVec2::ZERO).length();
-                outside + q.x.max(q.y).min(0.0)
-            }
-            Shape::Segment { a, b, width } => {
-                let (a, b) = (DVec2::from(a), DVec2::from(b));
-                let ab = b - a;
-                let s = ((p - a).dot(ab) / ab.length_squared().max(1e-18)).clamp(0.0, 1.0);
-                (p - (a + ab * s)).length() - width * 0.5
-            }
-        }
+        PreparedShape::new(self).signed_distance(p)
     }
 
     pub fn contains(&self, p: Gaze) -> bool {
@@ -178,37 +151,6 @@ impl Shape {
             }
         }
     }
-
-    pub fn translated(&self, by: DVec2) -> Shape {
-        let mv = |c: [f64; 2]| (DVec2::from(c) + by).to_array();
-        match self.clone() {
-            Shape::Disc {
-                centre,
-                radius,
-                lumps,
-            } => Shape::Disc {
-                centre: mv(centre),
-                radius,
-                lumps,
-            },
-            Shape::Rect {
-                centre,
-                length,
-                width,
-                heading_deg,
-            } => Shape::Rect {
-                centre: mv(centre),
-                length,
-                width,
-                heading_deg,
-            },
-            Shape::Segment { a, b, width } => Shape::Segment {
-                a: mv(a),
-                b: mv(b),
-                width,
-            },
-        }
-    }
 }
 
 /// The radius multiplier of a lumpy disc at polar angle `phi`.
@@ -217,6 +159,134 @@ pub fn lump_factor(lumps: f64, phi: f64) -> f64 {
         1.0
     } else {
         1.0 + lumps * (0.6 * (5.0 * phi).sin() + 0.4 * (11.0 * phi + 1.3).sin())
+    }
+}
+
+/// A shape with its trigonometry done once, for evaluating it at many points
+/// (every pixel of a frame, every sample of a visibility test).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PreparedShape {
+    Disc {
+        c: DVec2,
+        r: f64,
+        lumps: f64,
+    },
+    Rect {
+        c: DVec2,
+        half: DVec2,
+        cos: f64,
+        sin: f64,
+    },
+    Segment {
+        a: DVec2,
+        ab: DVec2,
+        inv_len2: f64,
+        half_w: f64,
+        normal: DVec2,
+    },
+}
+
+impl PreparedShape {
+    pub fn new(s: &Shape) -> Self {
+        match *s {
+            Shape::Disc {
+                centre,
+                radius,
+                lumps,
+            } => PreparedShape::Disc {
+                c: DVec2::from(centre),
+                r: radius,
+                lumps,
+            },
+            Shape::Rect {
+                centre,
+                length,
+                width,
+                heading_deg,
+            } => PreparedShape::rect(
+                DVec2::from(centre),
+                heading_deg,
+                DVec2::new(length, width) * 0.5,
+            ),
+            Shape::Segment { a, b, width } => {
+                let (a, b) = (DVec2::from(a), DVec2::from(b));
+                let ab = b - a;
+                PreparedShape::Segment {
+                    a,
+                    ab,
+                    inv_len2: 1.0 / ab.length_squared().max(1e-18),
+                    half_w: width * 0.5,
+                    normal: ab.perp().normalize_or_zero(),
+                }
+            }
+        }
+    }
+
+    /// An oriented rectangle of half-extents `half`.
+    pub fn rect(centre: DVec2, heading_deg: f64, half: DVec2) -> Self {
+        let (sin, cos) = heading_deg.to_radians().sin_cos();
+        PreparedShape::Rect {
+            c: centre,
+            half,
+            cos,
+            sin,
+        }
+    }
+
+    /// `p` in a rectangle's own frame (unchanged for other shapes).
+    #[inline]
+    pub fn local(&self, p: DVec2) -> DVec2 {
+        match *self {
+            PreparedShape::Rect { c, cos, sin, .. } => {
+                let d = p - c;
+                DVec2::new(d.x * cos + d.y * sin, -d.x * sin + d.y * cos)
+            }
+            _ => p,
+        }
+    }
+
+    /// Exact signed distance to the edge (negative inside).
+    #[inline]
+    pub fn signed_distance(&self, p: DVec2) -> f64 {
+        self.signed_distance_within(p, f64::INFINITY)
+    }
+
+    /// Signed distance, exact within `tolerance` of the edge; farther away
+    /// only its sign and a bound are kept. A lumpy disc's wavy rim then
+    /// costs its trigonometry only near the rim.
+    #[inline]
+    pub fn signed_distance_within(&self, p: DVec2, tolerance: f64) -> f64 {
+        match *self {
+            PreparedShape::Disc { c, r, lumps } => {
+                let d = p - c;
+                let dist = d.length();
+                if lumps == 0.0 {
+                    return dist - r;
+                }
+                let (inner, outer) = (r * (1.0 - lumps.abs()), r * (1.0 + lumps.abs()));
+                if dist > outer + tolerance {
+                    dist - outer
+                } else if dist < inner - tolerance {
+                    dist - inner
+                } else {
+                    dist - r * lump_factor(lumps, d.y.atan2(d.x))
+                }
+            }
+            PreparedShape::Rect { half, .. } => {
+                let q = self.local(p).abs() - half;
+                q.max(DVec2::ZERO).length() + q.x.max(q.y).min(0.0)
+            }
+            PreparedShape::Segment {
+                a,
+                ab,
+                inv_len2,
+                half_w,
+                ..
+            } => {
+                let s = ((p - a).dot(ab) * inv_len2).clamp(0.0, 1.0);
+                (p - (a + ab * s)).length() - half_w
+            }
+        }
     }
 }
 

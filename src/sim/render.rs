@@ -11,10 +11,10 @@
 
 use super::world::{World, hash3, paint_world};
 use glam::DVec2;
-use saccade_components::scene::lump_factor;
+use saccade_components::scene::PreparedShape as Prepared;
 use saccade_components::{
     DistractorKind, Frame, GazeBox, MirrorMove, OccluderKind, RigDuration, RigTime, Scene,
-    SearchOptics, Shape, WideCalibration,
+    SearchOptics, WideCalibration,
 };
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
@@ -123,16 +123,16 @@ impl SceneRenderer {
             };
             self.draw_things(img, &view, start, exposure);
             let seed = hash3(self.scene.seed ^ 0x5EA4C4, start.0, sequence) as u64;
-            self.finish(img, w, h, &self.search_sensor, seed);
-            Frame {
+            let frame = Frame {
                 width: w as u32,
                 height: h as u32,
-                rgb: quantise(img),
+                rgb: Vec::new(),
                 exposure_start: start,
                 exposure,
                 gaze: thetas[0],
                 sequence,
-            }
+            };
+            self.finish(img, frame, &self.search_sensor, seed)
         })
     }
 
@@ -153,16 +153,16 @@ impl SceneRenderer {
             };
             self.draw_things(img, &view, start, exposure);
             let seed = hash3(self.scene.seed ^ 0x3ADE, start.0, sequence) as u64;
-            self.finish(img, w, h, &self.wide_sensor, seed);
-            Frame {
+            let frame = Frame {
                 width: w as u32,
                 height: h as u32,
-                rgb: quantise(img),
+                rgb: Vec::new(),
                 exposure_start: start,
                 exposure,
                 gaze: DVec2::from(self.wide.axis_gaze),
                 sequence,
-            }
+            };
+            self.finish(img, frame, &self.wide_sensor, seed)
         })
     }
 
@@ -220,7 +220,7 @@ impl SceneRenderer {
             let shapes: Vec<Prepared> = (0..k)
                 .map(|i| {
                     let pose = t.pose_at(t0 + (t1 - t0) * (i as f64 + 0.5) / k as f64);
-                    Prepared::car(pose.centre, pose.heading_deg, half)
+                    Prepared::rect(pose.centre, pose.heading_deg, half)
                 })
                 .collect();
             let paint = Paint::Car {
@@ -237,13 +237,17 @@ impl SceneRenderer {
         }
     }
 
-    fn finish(&self, img: &mut [f32], w: usize, h: usize, sensor: &SensorModel, seed: u64) {
+    /// Optics and sensor, then 8 bits into `frame`.
+    fn finish(&self, img: &mut [f32], mut frame: Frame, sensor: &SensorModel, seed: u64) -> Frame {
+        let (w, h) = (frame.width as usize, frame.height as usize);
         for _ in 0..sensor.blur_passes {
             binomial_blur(img, w, h);
         }
         if sensor.read_noise > 0.0 || sensor.shot_gain > 0.0 {
             add_noise(img, w, sensor, seed, &self.gauss);
         }
+        frame.rgb = quantise(img);
+        frame
     }
 
     /// Gaze of a wide pixel's centre.
@@ -443,126 +447,6 @@ enum Paint {
     Over(OccluderKind, [f32; 3]),
 }
 
-/// A shape with its trigonometry done once per frame, not once per pixel.
-#[derive(Clone, Copy)]
-enum Prepared {
-    Disc {
-        c: DVec2,
-        r: f64,
-        lumps: f64,
-    },
-    Rect {
-        c: DVec2,
-        half: DVec2,
-        cos: f64,
-        sin: f64,
-    },
-    Segment {
-        a: DVec2,
-        ab: DVec2,
-        inv_len2: f64,
-        half_w: f64,
-        normal: DVec2,
-    },
-}
-
-impl Prepared {
-    fn new(s: &Shape) -> Self {
-        match *s {
-            Shape::Disc {
-                centre,
-                radius,
-                lumps,
-            } => Prepared::Disc {
-                c: DVec2::from(centre),
-                r: radius,
-                lumps,
-            },
-            Shape::Rect {
-                centre,
-                length,
-                width,
-                heading_deg,
-            } => {
-                let (sin, cos) = heading_deg.to_radians().sin_cos();
-                Prepared::Rect {
-                    c: DVec2::from(centre),
-                    half: DVec2::new(length, width) * 0.5,
-                    cos,
-                    sin,
-                }
-            }
-            Shape::Segment { a, b, width } => {
-                let (a, b) = (DVec2::from(a), DVec2::from(b));
-                let ab = b - a;
-                Prepared::Segment {
-                    a,
-                    ab,
-                    inv_len2: 1.0 / ab.length_squared().max(1e-18),
-                    half_w: width * 0.5,
-                    normal: ab.perp().normalize_or_zero(),
-                }
-            }
-        }
-    }
-
-    fn car(centre: DVec2, heading_deg: f64, half: DVec2) -> Self {
-        let (sin, cos) = heading_deg.to_radians().sin_cos();
-        Prepared::Rect {
-            c: centre,
-            half,
-            cos,
-            sin,
-        }
-    }
-
-    /// `p` in a rectangle's own frame (identity for other shapes).
-    #[inline]
-    fn local(&self, p: DVec2) -> DVec2 {
-        match *self {
-            Prepared::Rect { c, cos, sin, .. } => {
-                let d = p - c;
-                DVec2::new(d.x * cos + d.y * sin, -d.x * sin + d.y * cos)
-            }
-            _ => p,
-        }
-    }
-
-    /// Signed distance to the edge. A lumpy disc's wavy rim is evaluated
-    /// only within a pixel of it; elsewhere a bound decides the coverage.
-    #[inline]
-    fn sd(&self, p: DVec2, foot: f64) -> f64 {
-        match *self {
-            Prepared::Disc { c, r, lumps } => {
-                let d = p - c;
-                let dist = d.length();
-                if lumps == 0.0 {
-                    return dist - r;
-                }
-                let (inner, outer) = (r * (1.0 - lumps.abs()), r * (1.0 + lumps.abs()));
-                if dist > outer + foot {
-                    dist - outer
-                } else if dist < inner - foot {
-                    dist - inner
-                } else {
-                    dist - r * lump_factor(lumps, d.y.atan2(d.x))
-                }
-            }
-            Prepared::Rect { half, .. } => rect_sd(self.local(p), half),
-            Prepared::Segment {
-                a,
-                ab,
-                inv_len2,
-                half_w,
-                ..
-            } => {
-                let s = ((p - a).dot(ab) * inv_len2).clamp(0.0, 1.0);
-                (p - (a + ab * s)).length() - half_w
-            }
-        }
-    }
-}
-
 /// Draws one thing into `img` with coverage-weighted averaging over time and
 /// pixel sub-samples.
 fn draw_thing(
@@ -617,12 +501,6 @@ fn coverage(sd: f64, foot: f64) -> f32 {
 }
 
 #[inline]
-fn rect_sd(local: DVec2, half: DVec2) -> f64 {
-    let q = local.abs() - half;
-    q.max(DVec2::ZERO).length() + q.x.max(q.y).min(0.0)
-}
-
-#[inline]
 fn scale(c: [f32; 3], k: f32) -> [f32; 3] {
     [c[0] * k, c[1] * k, c[2] * k]
 }
@@ -630,7 +508,7 @@ fn scale(c: [f32; 3], k: f32) -> [f32; 3] {
 /// Coverage and colour of a thing at gaze `g`.
 #[inline]
 fn paint_at(paint: &Paint, shape: &Prepared, g: DVec2, foot: f64, seed: u64) -> (f32, [f32; 3]) {
-    let a = coverage(shape.sd(g, foot), foot);
+    let a = coverage(shape.signed_distance_within(g, foot), foot);
     if a <= 0.0 {
         return (0.0, [0.0; 3]);
     }
