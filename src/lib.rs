@@ -11,3 +11,4 @@ pub mod cli;
 pub mod error;
 pub mod scene_file;
 pub mod sim;
+pub mod vision;

@@ -8,10 +8,12 @@
 //! pixels in the panorama, search pixels in one search frame.
 
 pub mod calibration;
+pub mod detect;
 pub mod devices;
 pub mod frame;
 pub mod geometry;
 pub mod scene;
+pub mod segment;
 pub mod time;
 
 pub use calibration::{SearchOptics, WideCalibration};

@@ -1,0 +1,491 @@
+//! The built-in search-frame detector.
+//!
+//! On a 2×2-averaged frame it marks pixels whose colour belongs to no ground
+//! (or looks like window glass), closes small gaps, and takes each blob's
+//! oriented extent from its second moments. A blob is scored as a car by
+//! its size, elongation, fill and the window glass inside it — containers
+//! and painted patches in car colours have no windows. σ grows for blobs cut
+//! by the frame edge (on the cut side), for ragged (occluded) outlines and
+//! for faint ones.
+
+use super::palette::{LabelSet, ground_distance};
+use glam::DVec2;
+use saccade_components::Frame;
+use saccade_components::detect::{DetectError, Detection, Detector};
+
+pub struct BuiltinDetector {
+    /// Quantised colour (5 bits a channel) → distance to the nearest ground.
+    ground: Vec<u8>,
+    /// Quantised colour → looks like window glass.
+    glass: Vec<bool>,
+    threshold: u8,
+}
+
+impl BuiltinDetector {
+    pub fn new(labels: LabelSet) -> Self {
+        let protos = labels.prototypes();
+        let mut ground = vec![0u8; 1 << 15];
+        let mut glass = vec![false; 1 << 15];
+        for q in 0..(1usize << 15) {
+            let c = [
+                ((q >> 10) & 31) as f32 * 8.0 + 4.0,
+                ((q >> 5) & 31) as f32 * 8.0 + 4.0,
+                (q & 31) as f32 * 8.0 + 4.0,
+            ];
+            ground[q] = ground_distance(protos, c).min(255.0) as u8;
+            glass[q] = super::palette::is_glass(c);
+        }
+        BuiltinDetector {
+            ground,
+            glass,
+            threshold: 40,
+        }
+    }
+}
+
+#[inline]
+fn quantise(c: [u8; 3]) -> usize {
+    ((c[0] as usize >> 3) << 10) | ((c[1] as usize >> 3) << 5) | (c[2] as usize >> 3)
+}
+
+impl Detector for BuiltinDetector {
+    fn name(&self) -> &str {
+        "builtin"
+    }
+
+    fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
+        frames
+            .iter()
+            .map(|f| {
+                if f.width < 16 || f.height < 16 || f.rgb.len() != (f.width * f.height * 3) as usize
+                {
+                    return Err(DetectError {
+                        detector: "builtin".into(),
+                        message: format!(
+                            "frame of {}×{} pixels is too small or malformed",
+                            f.width, f.height
+                        ),
+                    });
+                }
+                Ok(self.detect_frame(f))
+            })
+            .collect()
+    }
+}
+
+/// Per half-resolution pixel: 0 background, 1 non-ground colour, 2 glass.
+const BG: u8 = 0;
+const FG: u8 = 1;
+const GLASS_PX: u8 = 2;
+
+impl BuiltinDetector {
+    fn detect_frame(&self, f: &Frame) -> Vec<Detection> {
+        let (w, h) = (f.width as usize, f.height as usize);
+        let (hw, hh) = (w / 2, h / 2);
+        let mut mask = vec![BG; hw * hh];
+        let mut strength = vec![0u8; hw * hh];
+        for y in 0..hh {
+            let r0 = &f.rgb[3 * (2 * y) * w..];
+            let r1 = &f.rgb[3 * (2 * y + 1) * w..];
+            for x in 0..hw {
+                let i = 6 * x;
+                let avg = |k: usize| {
+                    ((r0[i + k] as u16
+                        + r0[i + 3 + k] as u16
+                        + r1[i + k] as u16
+                        + r1[i + 3 + k] as u16
+                        + 2)
+                        / 4) as u8
+                };
+                let q = quantise([avg(0), avg(1), avg(2)]);
+                let s = self.ground[q];
+                strength[y * hw + x] = s;
+                mask[y * hw + x] = if self.glass[q] {
+                    GLASS_PX
+                } else if s >= self.threshold {
+                    FG
+                } else {
+                    BG
+                };
+            }
+        }
+        // Cars of any colour: from the layout of their windows.
+        let glass: Vec<bool> = mask.iter().map(|&m| m == GLASS_PX).collect();
+        // Speckles of bluish asphalt go (opening); then windscreen, side and
+        // rear windows merge into one hull (closing).
+        let glass = morph(&morph(&glass, hw, hh, false), hw, hh, true);
+        let hull = box_filter(&box_filter(&glass, hw, hh, 8, true), hw, hh, 8, false);
+        let mut found: Vec<Detection> = blobs(&hull, hw, hh, 8)
+            .into_iter()
+            .filter_map(|b| car_from_glass(&b, &glass, hw, hh))
+            .collect();
+        // Cars whose paint differs from the ground: from the blob's extent.
+        // Paint blobs include the cleaned glass, not the speckles.
+        for (m, &g) in mask.iter_mut().zip(&glass) {
+            if *m == GLASS_PX && !g {
+                *m = BG;
+            }
+        }
+        let closed = close(&mask, hw, hh);
+        found.extend(
+            blobs(&closed, hw, hh, 30)
+                .into_iter()
+                .filter_map(|b| score_blob(&b, &mask, &strength, hw, hh, w, h)),
+        );
+        merge_hypotheses(found)
+    }
+}
+
+/// Keeps the best of overlapping hypotheses; two cues agreeing raise its score.
+fn merge_hypotheses(mut found: Vec<Detection>) -> Vec<Detection> {
+    found.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept: Vec<Detection> = Vec::new();
+    for d in found {
+        let b = saccade_components::GazeBox::new(d.min, d.max);
+        match kept
+            .iter_mut()
+            .find(|k| saccade_components::GazeBox::new(k.min, k.max).iou(&b) > 0.4)
+        {
+            Some(k) => k.score = 1.0 - (1.0 - k.score) * (1.0 - 0.5 * d.score),
+            None => kept.push(d),
+        }
+    }
+    kept
+}
+
+/// A car inferred from its windows: windscreen, side windows and rear window
+/// form one ring of glass spanning 46 % of the car's length and 86 % of its
+/// width, centred on the car.
+fn car_from_glass(pts: &[usize], glass: &[bool], hw: usize, hh: usize) -> Option<Detection> {
+    let n = pts.len() as f64;
+    let xy = |i: usize| DVec2::new((i % hw) as f64 + 0.5, (i / hw) as f64 + 0.5);
+    let mean = pts.iter().fold(DVec2::ZERO, |a, &i| a + xy(i)) / n;
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for &i in pts {
+        let d = xy(i) - mean;
+        sxx += d.x * d.x;
+        syy += d.y * d.y;
+        sxy += d.x * d.y;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let (s, c) = angle.sin_cos();
+    let (axis, across) = (DVec2::new(c, s), DVec2::new(-s, c));
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    let mut cut = [false; 4];
+    for &i in pts {
+        let p = xy(i);
+        let d = p - mean;
+        let (u, v) = (d.dot(axis), d.dot(across));
+        u0 = u0.min(u);
+        u1 = u1.max(u);
+        v0 = v0.min(v);
+        v1 = v1.max(v);
+        cut[0] |= p.x < 1.0;
+        cut[1] |= p.y < 1.0;
+        cut[2] |= p.x > hw as f64 - 1.0;
+        cut[3] |= p.y > hh as f64 - 1.0;
+    }
+    let (glass_len, glass_wid) = ((u1 - u0 + 1.0) * 2.0, (v1 - v0 + 1.0) * 2.0);
+    // Windows cover about 56 % of their hull.
+    let fill = pts.iter().filter(|&&i| glass[i]).count() as f64 / n;
+    let length = glass_len / 0.46;
+    let width = glass_wid / 0.86;
+    let truncated = cut.iter().any(|&c| c);
+    let centre = (mean + axis * (u0 + u1) * 0.5 + across * (v0 + v1) * 0.5) * 2.0;
+    let size = plausible(length, 72.0, 180.0, 25.0) * plausible(width, 22.0, 56.0, 10.0);
+    let ring = plausible(fill, 0.3, 0.8, 0.2);
+    if fill > 0.9 {
+        return None; // solid dark-blue paint, not windows
+    }
+    let shape = plausible(length / width, 2.0, 4.2, 1.0);
+    let score = if truncated {
+        0.35 * ring
+    } else {
+        0.2 + 0.78 * size * ring * shape
+    };
+    if score < 0.25 {
+        return None;
+    }
+    let half = DVec2::new(
+        0.5 * (length * c.abs() + width * s.abs()),
+        0.5 * (length * s.abs() + width * c.abs()),
+    );
+    // The 3 % offset of the glass from the car's centre is unknown in sign.
+    let mut sigma = [2.0 + 0.03 * length; 4];
+    for (k, &is_cut) in cut.iter().enumerate() {
+        if is_cut {
+            sigma[k] = 40.0;
+        }
+    }
+    Some(Detection {
+        min: centre - half,
+        max: centre + half,
+        score,
+        sigma,
+        class: 0,
+    })
+}
+
+/// Separable square dilation (`max`) or erosion (min) of radius `r`.
+fn box_filter(src: &[bool], w: usize, h: usize, r: usize, dilate: bool) -> Vec<bool> {
+    let pass = |src: &[bool], stride: usize, step: usize, len: usize, lines: usize| {
+        let mut out = vec![false; src.len()];
+        for line in 0..lines {
+            let at = |k: usize| line * stride + k * step;
+            for k in 0..len {
+                let (a, b) = (k.saturating_sub(r), (k + r).min(len - 1));
+                let v = if dilate {
+                    (a..=b).any(|j| src[at(j)])
+                } else {
+                    (a..=b).all(|j| src[at(j)])
+                };
+                out[at(k)] = v;
+            }
+        }
+        out
+    };
+    let rows = pass(src, w, 1, w, h);
+    pass(&rows, 1, w, h, w)
+}
+
+/// Morphological closing (3×3 dilate then erode) of the non-background mask.
+fn close(mask: &[u8], w: usize, h: usize) -> Vec<bool> {
+    let on: Vec<bool> = mask.iter().map(|&m| m != BG).collect();
+    let dilated = morph(&on, w, h, true);
+    morph(&dilated, w, h, false)
+}
+
+fn morph(src: &[bool], w: usize, h: usize, dilate: bool) -> Vec<bool> {
+    let mut out = vec![false; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let mut any = false;
+            let mut all = true;
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                    let v = if nx < 0 || ny < 0 || nx as usize >= w || ny as usize >= h {
+                        src[y * w + x]
+                    } else {
+                        src[ny as usize * w + nx as usize]
+                    };
+                    any |= v;
+                    all &= v;
+                }
+            }
+            out[y * w + x] = if dilate { any } else { all };
+        }
+    }
+    out
+}
+
+/// Connected blobs (8-connected) of a mask, as lists of pixel indices.
+fn blobs(on: &[bool], w: usize, h: usize, min_size: usize) -> Vec<Vec<usize>> {
+    let mut seen = vec![false; w * h];
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if seen[start] || !on[start] {
+            continue;
+        }
+        let mut pts = Vec::new();
+        seen[start] = true;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            pts.push(i);
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if nx < 0 || ny < 0 || nx as usize >= w || ny as usize >= h {
+                        continue;
+                    }
+                    let j = ny as usize * w + nx as usize;
+                    if on[j] && !seen[j] {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        if pts.len() >= min_size {
+            out.push(pts);
+        }
+    }
+    out
+}
+
+/// A smooth bump: 1 inside `[lo, hi]`, falling off over `soft` outside.
+fn plausible(v: f64, lo: f64, hi: f64, soft: f64) -> f64 {
+    if v < lo {
+        (1.0 - (lo - v) / soft).max(0.0)
+    } else if v > hi {
+        (1.0 - (v - hi) / soft).max(0.0)
+    } else {
+        1.0
+    }
+}
+
+/// Scores one blob and turns it into a detection in full-resolution pixels.
+fn score_blob(
+    pts: &[usize],
+    mask: &[u8],
+    strength: &[u8],
+    hw: usize,
+    hh: usize,
+    w: usize,
+    h: usize,
+) -> Option<Detection> {
+    let n = pts.len() as f64;
+    let xy = |i: usize| DVec2::new((i % hw) as f64 + 0.5, (i / hw) as f64 + 0.5);
+    let mean = pts.iter().fold(DVec2::ZERO, |a, &i| a + xy(i)) / n;
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    let (mut glass, mut fg, mut contrast) = (0usize, 0usize, 0.0f64);
+    let (mut lo, mut hi) = (DVec2::splat(f64::MAX), DVec2::splat(f64::MIN));
+    for &i in pts {
+        let d = xy(i) - mean;
+        sxx += d.x * d.x;
+        syy += d.y * d.y;
+        sxy += d.x * d.y;
+        lo = lo.min(xy(i) - 0.5);
+        hi = hi.max(xy(i) + 0.5);
+        match mask[i] {
+            GLASS_PX => glass += 1,
+            FG => {
+                fg += 1;
+                contrast += strength[i] as f64;
+            }
+            _ => {}
+        }
+    }
+    let (sxx, syy, sxy) = (sxx / n, syy / n, sxy / n);
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let tr = sxx + syy;
+    let disc = ((sxx - syy).powi(2) * 0.25 + sxy * sxy).sqrt();
+    // Full-resolution extents: a uniform rectangle of side a has variance a²/12.
+    let length = 2.0 * (12.0 * (tr * 0.5 + disc)).sqrt();
+    let width = 2.0 * (12.0 * (tr * 0.5 - disc).max(0.0)).sqrt();
+    let (s, c) = angle.sin_cos();
+    let centre = mean * 2.0;
+    let half = DVec2::new(
+        0.5 * (length * c.abs() + width * s.abs()),
+        0.5 * (length * s.abs() + width * c.abs()),
+    );
+    // The box: the oriented extent, kept within what the blob covers.
+    let (bmin, bmax) = ((centre - half).max(lo * 2.0), (centre + half).min(hi * 2.0));
+    let cut = [
+        lo.x <= 0.5,
+        lo.y <= 0.5,
+        hi.x >= hw as f64 - 0.5,
+        hi.y >= hh as f64 - 0.5,
+    ];
+    let truncated = cut.iter().any(|&c| c);
+    let fill = (n * 4.0 / (length * width).max(1.0)).min(1.0);
+    let glass_share = glass as f64 / n;
+    let contrast = if fg > 0 { contrast / fg as f64 } else { 0.0 };
+    let aspect = length / width.max(1.0);
+    let size = if truncated {
+        plausible(width, 18.0, 60.0, 15.0)
+    } else {
+        plausible(length, 70.0, 175.0, 30.0) * plausible(width, 20.0, 60.0, 15.0)
+    };
+    let shape = if truncated {
+        0.7
+    } else {
+        plausible(aspect, 1.9, 4.0, 1.2)
+    };
+    let windows = plausible(glass_share, 0.08, 0.45, 0.08);
+    if width < 14.0 || (!truncated && length < 45.0) {
+        return None; // lines, dashes and specks
+    }
+    let score = (0.25 + 0.75 * windows) * size * (0.4 + 0.6 * shape) * (0.6 + 0.4 * fill);
+    if score < 0.15 {
+        return None;
+    }
+    // σ per edge: base 1.5 px; ragged outlines and faint blobs are less sure;
+    // an edge cut by the frame could be anywhere beyond it.
+    let base = 1.5 * (1.0 + 3.0 * (1.0 - fill)) * (1.0 + (60.0 - contrast).max(0.0) / 60.0);
+    let mut sigma = [base; 4];
+    for (k, &is_cut) in cut.iter().enumerate() {
+        if is_cut {
+            sigma[k] = 40.0;
+        }
+    }
+    let _ = (w, h);
+    Some(Detection {
+        min: bmin,
+        max: bmax,
+        score: score.clamp(0.0, 1.0),
+        sigma,
+        class: 0,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{Knobs, Preset, SceneRenderer, generate, truth_at};
+    use saccade_components::{
+        CameraTiming, GazeBox, MirrorMove, RigTime, SearchOptics, WideCalibration,
+    };
+
+    /// Gazes centred on every target of a few scenes: most visible cars are
+    /// detected with a box that matches, and few detections are spurious.
+    #[test]
+    fn detects_cars_centred_in_the_frame() {
+        let mut det = BuiltinDetector::new(LabelSet::Outdoor);
+        let (mut hits, mut visible, mut false_pos) = (0, 0, 0);
+        for seed in 0..3 {
+            let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).unwrap();
+            let r = SceneRenderer::new(scene, WideCalibration::default(), SearchOptics::default());
+            for t in truth_at(&r.scene, 0.0) {
+                let g = t.centre;
+                if !r.scene.field.contains(g) {
+                    continue;
+                }
+                let still = MirrorMove::still(g, RigTime::ZERO);
+                let f = r.render_search(&still, RigTime::ZERO, CameraTiming::SEARCH.exposure(), 0);
+                let dets = det.detect(&[&f]).unwrap().remove(0);
+                let o = &r.optics;
+                let truth_px = GazeBox::new(
+                    o.gaze_to_pixel(g, t.gaze_box.min),
+                    o.gaze_to_pixel(g, t.gaze_box.max),
+                );
+                let good = dets
+                    .iter()
+                    .any(|d| d.score > 0.3 && GazeBox::new(d.min, d.max).iou(&truth_px) >= 0.5);
+                if t.visible_fraction > 0.5 {
+                    visible += 1;
+                    hits += good as usize;
+                }
+                // Spurious: overlapping no car at all (neighbours count as cars).
+                let cars: Vec<GazeBox> = truth_at(&r.scene, 0.0)
+                    .iter()
+                    .map(|o| {
+                        GazeBox::new(
+                            r.optics.gaze_to_pixel(g, o.gaze_box.min),
+                            r.optics.gaze_to_pixel(g, o.gaze_box.max),
+                        )
+                    })
+                    .collect();
+                false_pos += dets
+                    .iter()
+                    .filter(|d| {
+                        d.score > 0.3
+                            && cars.iter().all(|c| GazeBox::new(d.min, d.max).iou(c) < 0.1)
+                    })
+                    .count();
+            }
+        }
+        let recall = hits as f64 / visible as f64;
+        println!("recall {recall} ({hits}/{visible}), false positives {false_pos}");
+        assert!(
+            false_pos <= visible / 2,
+            "{false_pos} false positives for {visible} cars"
+        );
+        assert!(
+            recall >= 0.8,
+            "recall {recall} ({hits}/{visible}), false positives {false_pos}"
+        );
+    }
+}
