@@ -28,6 +28,8 @@ pub struct Cli {
 pub enum Command {
     /// Render what the simulated rig's cameras see, and save or measure scenes.
     Scene(SceneArgs),
+    /// Run a search on the simulated rig and score it against ground truth.
+    Run(crate::run_cli::RunArgs),
 }
 
 /// Where the scene comes from: a preset with knobs, or a TOML file.
@@ -127,6 +129,7 @@ pub fn parse_gaze(s: &str) -> std::result::Result<DVec2, String> {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Scene(args) => scene_command(args),
+        Command::Run(args) => crate::run_cli::run_command(args),
     }
 }
 

@@ -8,7 +8,12 @@ pub use saccade_components as components;
 pub use saccade_systems as systems;
 
 pub mod cli;
+pub mod engine;
 pub mod error;
+pub mod eval;
+pub mod registry;
+pub mod run_cli;
 pub mod scene_file;
 pub mod sim;
+pub mod timing;
 pub mod vision;

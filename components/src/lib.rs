@@ -13,6 +13,7 @@ pub mod devices;
 pub mod frame;
 pub mod geometry;
 pub mod scene;
+pub mod search;
 pub mod segment;
 pub mod time;
 

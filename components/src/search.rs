@@ -1,0 +1,460 @@
+//! The search's entities, resources and configuration (DESIGN §4).
+//!
+//! Everything the search reasons about is an entity: particles, regions and
+//! their object sub-regions, targets, and the three devices. Resources hold
+//! the run: its configuration, the stage counter, the gaze budget, the
+//! current panorama and probability maps.
+
+use crate::detect::Detection;
+use crate::devices::{DeviceHealth, MirrorModel};
+use crate::frame::Frame;
+use crate::geometry::{Gaze, GazeBox};
+use crate::scene::Label;
+use crate::time::RigTime;
+use bevy_ecs::prelude::*;
+use glam::DVec2;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The search methods compared in the paper's experiments.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// PPM + probability searching + variance voting: the full method.
+    PpmPs,
+    /// PPM sampling every stage, no probability searching, plain NMS.
+    Ppm,
+    /// Region priors only (no panorama objects), a particle filter with a
+    /// fixed spread, plain NMS (RPM-guided PF).
+    Rpm,
+    /// Uniform global sampling; 90 % confidence-proportional resampling
+    /// around detections and 10 % global; merging by distance (MPF).
+    Mpf,
+    /// A systematic coverage scan of the field.
+    Raster,
+}
+
+impl Method {
+    pub const ALL: [Method; 5] = [
+        Method::PpmPs,
+        Method::Ppm,
+        Method::Rpm,
+        Method::Mpf,
+        Method::Raster,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::PpmPs => "ppm-ps",
+            Method::Ppm => "ppm",
+            Method::Rpm => "rpm",
+            Method::Mpf => "mpf",
+            Method::Raster => "raster",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// Whether the method builds a map from the panorama.
+    pub fn uses_map(self) -> bool {
+        matches!(self, Method::PpmPs | Method::Ppm | Method::Rpm)
+    }
+
+    /// Whether the map includes panorama objects and their sub-regions.
+    pub fn uses_objects(self) -> bool {
+        matches!(self, Method::PpmPs | Method::Ppm)
+    }
+}
+
+/// `P(T|S_r)`: how likely a target is on each label.
+///
+/// The defaults for cars follow the object–region co-occurrence statistics
+/// of Visual Genome that the paper uses (cars are annotated on roads most
+/// often, then parking and sidewalks; rarely on grass, trees or buildings,
+/// never in the sky), rounded; indoor labels follow the same reasoning for
+/// toy cars on a floor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Priors(pub BTreeMap<Label, f64>);
+
+impl Default for Priors {
+    fn default() -> Self {
+        Priors(BTreeMap::from([
+            (Label::Road, 0.85),
+            (Label::Parking, 0.80),
+            (Label::Sidewalk, 0.13),
+            (Label::Grass, 0.03),
+            (Label::Tree, 0.02),
+            (Label::Water, 0.001),
+            (Label::Building, 0.002),
+            (Label::Sky, 0.0),
+            (Label::Floor, 0.85),
+            (Label::Furniture, 0.05),
+            (Label::Wall, 0.0),
+        ]))
+    }
+}
+
+impl Priors {
+    pub fn get(&self, label: Label) -> f64 {
+        self.0.get(&label).copied().unwrap_or(0.0)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        for (label, p) in &self.0 {
+            if !(0.0..=1.0).contains(p) {
+                return Err(format!(
+                    "priors.{}: P(T|S) must be in [0, 1], found {p}",
+                    label.name()
+                ));
+            }
+        }
+        if self.0.values().all(|&p| p == 0.0) {
+            return Err("priors: every P(T|S) is 0, so no region could be searched".into());
+        }
+        Ok(())
+    }
+}
+
+/// How the search runs; a resource.
+#[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SearchConfig {
+    pub method: Method,
+    /// Gazes to spend, stage 0 included.
+    pub budget: u32,
+    /// Seeds every random draw of the search.
+    pub seed: u64,
+    /// Particles of stage 0 and of each later stage.
+    pub first_stage: u32,
+    pub stage_size: u32,
+    /// Share of a later stage drawn from the map rather than around targets.
+    pub exploration: f64,
+    /// The paper's `r` (sub-region radius per unit σ_o, wide pixels): 50.
+    pub r: f64,
+    /// The paper's σ_t of variance voting: 0.025.
+    pub sigma_t: f64,
+    /// Detections below this score are ignored.
+    pub min_score: f64,
+    /// How often the wide camera's panorama is re-mapped, rig seconds.
+    pub panorama_period_s: f64,
+    pub priors: Priors,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        SearchConfig {
+            method: Method::PpmPs,
+            budget: 400,
+            seed: 0,
+            first_stage: 64,
+            stage_size: 40,
+            exploration: 0.1,
+            r: 50.0,
+            sigma_t: 0.025,
+            min_score: 0.2,
+            panorama_period_s: 0.5,
+            priors: Priors::default(),
+        }
+    }
+}
+
+impl SearchConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.budget == 0 {
+            return Err("--budget must be at least 1 gaze".into());
+        }
+        if self.first_stage == 0 || self.stage_size == 0 {
+            return Err("first_stage and stage_size must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.exploration) {
+            return Err(format!(
+                "exploration must be in [0, 1], found {}",
+                self.exploration
+            ));
+        }
+        if !(self.r > 0.0 && self.sigma_t > 0.0 && self.panorama_period_s > 0.0) {
+            return Err("r, sigma_t and panorama_period_s must be > 0".into());
+        }
+        self.priors.validate()
+    }
+}
+
+/// Where a particle was drawn from (regions and objects by their index in
+/// the map, which is stable across runs, unlike entity ids).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Origin {
+    /// The remainder `S_rm` of a region.
+    Region(u32),
+    /// An object sub-region `S_ro`.
+    Object(u32),
+    /// The proposal around a retained particle of the previous stage.
+    Proposal,
+    /// The exploration share (map or uniform).
+    Explore,
+    /// A systematic scan position.
+    Scan,
+}
+
+/// A particle: one gaze of one stage.
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct Particle {
+    pub gaze: Gaze,
+    pub weight: f64,
+    pub stage: u32,
+    /// Spread (degrees per axis) of its children in the next stage.
+    pub sigma: DVec2,
+    pub origin: Origin,
+    /// Order of drawing within the stage (stable tie-break).
+    pub index: u32,
+}
+
+/// Where a particle sits in the stage's visit order, set by Steer.
+#[derive(Component, Clone, Copy, Debug, PartialEq)]
+pub struct Visit {
+    pub order: u32,
+    /// Predicted trigger time under the mirror model.
+    pub predicted: RigTime,
+}
+
+/// The frame a particle's gaze produced (none if it was dropped).
+#[derive(Component, Clone, Debug)]
+pub struct Observation {
+    pub trigger: RigTime,
+    pub frame: Option<Frame>,
+}
+
+/// The detector's output on a particle's frame, in search pixels.
+#[derive(Component, Clone, Debug, Default)]
+pub struct Detections(pub Vec<Detection>);
+
+/// A segmented region `S_r`.
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct Region {
+    pub index: u32,
+    pub label: Label,
+    /// Cells (indices into the PPM grid) of the region.
+    pub cells: Vec<u32>,
+    /// `P(S_r)`: share of the reachable panorama.
+    pub p_area: f64,
+    /// `P(T|S_r)`.
+    pub prior: f64,
+    /// `F(S_r, T)`.
+    pub f: f64,
+    /// `x_r`, `x_rm` of stage 0.
+    pub x_r: f64,
+    pub x_rm: f64,
+}
+
+/// An object sub-region `S_ro` around a panorama object in region `parent`.
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct ObjectRegion {
+    pub index: u32,
+    pub parent: Entity,
+    pub centre: Gaze,
+    /// Radius `r·σ_o` in wide pixels, and in gaze degrees.
+    pub radius_px: f64,
+    pub radius_deg: f64,
+    pub sigma_o: f64,
+    pub confidence: f64,
+    /// `x_ro` of stage 0.
+    pub x_ro: f64,
+}
+
+/// A target the search has found.
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct Target {
+    pub id: u32,
+    /// Refined gaze box at `last_seen`.
+    pub bbox: GazeBox,
+    pub confidence: f64,
+    /// Uncertainty of the box centre, degrees per axis.
+    pub sigma: DVec2,
+    pub first_seen: RigTime,
+    pub last_seen: RigTime,
+    pub observations: u32,
+    /// Estimated motion, degrees per second.
+    pub velocity: DVec2,
+    /// First found in the panorama (before any gaze).
+    pub from_panorama: bool,
+    /// Search-pixel offset of its centre from the frame centre in its last
+    /// gazed observation.
+    pub last_offset_px: Option<DVec2>,
+}
+
+impl Target {
+    /// Where its box is expected at `t`.
+    pub fn predicted_box(&self, t: RigTime) -> GazeBox {
+        let dt = (t.0 as f64 - self.last_seen.0 as f64) * 1e-9;
+        let shift = self.velocity * dt;
+        GazeBox::new(self.bbox.min + shift, self.bbox.max + shift)
+    }
+}
+
+/// Which device an entity stands for.
+#[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Device {
+    Mirror,
+    SearchCamera,
+    WideCamera,
+}
+
+/// A device's last known state.
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct DeviceState {
+    pub health: DeviceHealth,
+    /// The mirror's angle, or the camera's last frame number.
+    pub position: Option<Gaze>,
+    pub last_frame: Option<u64>,
+}
+
+/// The mirror's timing model, for Steer.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct MirrorTiming {
+    pub model: MirrorModel,
+    pub frame_period_ns: u64,
+    pub exposure_ns: u64,
+}
+
+/// The stage counter and the budget.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Progress {
+    pub stage: u32,
+    pub gazes_used: u32,
+    pub done: bool,
+    /// Why the run stopped early, if it did.
+    pub error: Option<String>,
+}
+
+/// The newest panorama, and whether Map has used it.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct Panorama {
+    pub frame: Option<Frame>,
+    pub fresh: bool,
+}
+
+/// The rig's fixed geometry: the search camera's optics, the wide camera's
+/// calibration and the mirror's field.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct RigGeometry {
+    pub optics: crate::calibration::SearchOptics,
+    pub wide: crate::calibration::WideCalibration,
+    pub field: crate::geometry::FieldOfRegard,
+}
+
+/// The map the search samples from: one cell per 4×4 wide pixels inside the
+/// mirror's field, with the stage-0 mass (`F(S_r,T)` spread over the
+/// region, plus object sub-regions) and, for probability searching, a
+/// posterior mass that gazes which found nothing lower.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct PpmGrid {
+    /// Gaze of each cell's centre.
+    pub gaze: Vec<Gaze>,
+    /// Region index of each cell.
+    pub region: Vec<u32>,
+    pub prior: Vec<f64>,
+    /// Per cell, the factor by which gazes that found nothing lowered the
+    /// prior (1 = never seen); the posterior is `prior · seen`.
+    pub seen: Vec<f64>,
+    /// Half the cell's side, degrees (for jitter).
+    pub half_cell_deg: f64,
+    /// Rig time the posterior was last relaxed towards the prior.
+    pub updated: RigTime,
+}
+
+/// The proposal for the next stage: the retained particles.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Proposal {
+    pub components: Vec<ProposalComponent>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProposalComponent {
+    pub gaze: Gaze,
+    pub weight: f64,
+    pub sigma: DVec2,
+    pub target: u32,
+}
+
+/// How a method samples (set by its plugin).
+#[derive(Resource, Clone, Copy, Debug, PartialEq)]
+pub struct SamplerPolicy {
+    pub first: Source,
+    pub explore: Source,
+    /// Share of a later stage drawn from the proposal, at most.
+    pub proposal_share: f64,
+    /// Spread of children: the detector's σ (probability searching) or a
+    /// fixed spread in degrees.
+    pub fixed_sigma: Option<f64>,
+    /// Stop revisiting targets seen centred with a small σ.
+    pub settle: bool,
+    /// Children per retained particle in proportion to its weight (MPF's
+    /// resampling) rather than one each (probability searching).
+    pub proportional_children: bool,
+    /// Place map draws by greedy coverage of the unseen mass rather than
+    /// spread-out random draws.
+    pub coverage: bool,
+}
+
+/// Where particles come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Source {
+    /// Stage-0 allocation `x_r`, `x_ro`, `x_rm` of the PPM.
+    PpmAllocation,
+    /// The PPM as a static map.
+    PpmMap,
+    /// The PPM posterior (lowered where gazes found nothing).
+    Posterior,
+    /// Uniform over the field.
+    Uniform,
+    /// The systematic scan.
+    Scan,
+}
+
+/// How a method merges detections (set by its plugin).
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RefinePolicy {
+    /// NMS with variance voting (probability searching).
+    VarianceVoting,
+    /// NMS keeping the best box.
+    Nms,
+    /// MPF's merging by centre distance.
+    MergeByDistance,
+}
+
+/// The systematic scan's next position.
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq)]
+pub struct ScanCursor(pub u32);
+
+/// What one stage did, for the summary and the recording.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct StageRow {
+    pub stage: u32,
+    pub particles: u32,
+    pub detections: u32,
+    pub targets: u32,
+    pub rig_time_s: f64,
+    /// Rig time of the stage's gazes in the sampled order and as scheduled.
+    pub sampled_order_s: f64,
+    pub scheduled_s: f64,
+    /// Recall after the stage, where ground truth is known.
+    pub recall: Option<f64>,
+}
+
+/// The run's log of stages.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct StageLog {
+    pub rows: Vec<StageRow>,
+    pub next_target_id: u32,
+    pub panorama_targets: Vec<(u32, GazeBox, f64)>,
+}
+
+/// The active detector.
+#[derive(Resource)]
+pub struct ActiveDetector(pub Box<dyn crate::detect::Detector>);
+
+/// The active segmenter.
+#[derive(Resource)]
+pub struct ActiveSegmenter(pub Box<dyn crate::segment::Segmenter>);

@@ -1,0 +1,691 @@
+//! Assembly of the search: the stage schedule, the core and method plugins,
+//! the simulated source, and the run loop.
+//!
+//! One update of [`StageSchedule`] is one particle-filter stage. Its system
+//! sets run chained (Capture → Map → Sample → Steer → Acquire → Detect →
+//! Refine → Reweight → Record) on the single-threaded executor, and the
+//! schedule refuses to build if any two systems could run in either order.
+
+use crate::eval::{self, Output};
+use crate::registry::{ModelContext, ModelRegistry};
+use crate::sim::{
+    SceneRenderer, SimFaults, SimMirror, SimSearchCamera, SimWideCamera, acquire_gaze,
+};
+use crate::timing::{HostTimes, TimedCamera, TimedDetector, TimedSegmenter, TimedWide};
+use crate::vision::palette::LabelSet;
+use bevy_app::{App, Plugin};
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings, ScheduleLabel, SingleThreadedExecutor};
+use saccade_components::search::*;
+use saccade_components::{
+    CameraTiming, DeviceHealth, Mirror, MirrorModel, RigClock, RigTime, Scene, SearchCamera,
+    SearchOptics, WideCalibration, WideCamera,
+};
+use saccade_systems::stages::{
+    Associations, StageSet, detect_stage, map_panorama, refine_stage, reweight_stage, sample_stage,
+    steer_stage,
+};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// The schedule one update of which is one stage.
+#[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct StageSchedule;
+
+/// Resources, the chained sets and the method-independent systems.
+pub struct SearchCorePlugin;
+
+impl Plugin for SearchCorePlugin {
+    fn build(&self, app: &mut App) {
+        let mut schedule = Schedule::new(StageSchedule);
+        schedule.set_executor(SingleThreadedExecutor::new());
+        schedule.set_build_settings(ScheduleBuildSettings {
+            ambiguity_detection: LogLevel::Error,
+            ..Default::default()
+        });
+        app.add_schedule(schedule);
+        app.configure_sets(
+            StageSchedule,
+            (
+                StageSet::Capture,
+                StageSet::Map,
+                StageSet::Sample,
+                StageSet::Steer,
+                StageSet::Acquire,
+                StageSet::Detect,
+                StageSet::Refine,
+                StageSet::Reweight,
+                StageSet::Record,
+            )
+                .chain(),
+        );
+        app.init_resource::<Progress>()
+            .init_resource::<Panorama>()
+            .init_resource::<PpmGrid>()
+            .init_resource::<Proposal>()
+            .init_resource::<ScanCursor>()
+            .init_resource::<StageLog>()
+            .init_resource::<Associations>()
+            .init_resource::<History>()
+            .init_resource::<RigClock>();
+        app.add_systems(StageSchedule, sample_stage.in_set(StageSet::Sample))
+            .add_systems(StageSchedule, steer_stage.in_set(StageSet::Steer))
+            .add_systems(StageSchedule, detect_stage.in_set(StageSet::Detect))
+            .add_systems(StageSchedule, refine_stage.in_set(StageSet::Refine))
+            .add_systems(StageSchedule, reweight_stage.in_set(StageSet::Reweight));
+    }
+}
+
+/// A search method: its sampling and merging policies, and the map if it
+/// uses one. All methods share the rest of the schedule.
+pub struct MethodPlugin(pub Method);
+
+impl MethodPlugin {
+    pub fn policies(method: Method, exploration: f64) -> (SamplerPolicy, RefinePolicy) {
+        match method {
+            Method::PpmPs => (
+                SamplerPolicy {
+                    first: Source::PpmAllocation,
+                    explore: Source::Posterior,
+                    proposal_share: 1.0 - exploration,
+                    fixed_sigma: None,
+                    settle: true,
+                    proportional_children: false,
+                    coverage: true,
+                },
+                RefinePolicy::VarianceVoting,
+            ),
+            Method::Ppm => (
+                SamplerPolicy {
+                    first: Source::PpmAllocation,
+                    explore: Source::PpmMap,
+                    proposal_share: 0.0,
+                    fixed_sigma: Some(0.1),
+                    settle: false,
+                    proportional_children: false,
+                    coverage: false,
+                },
+                RefinePolicy::Nms,
+            ),
+            Method::Rpm => (
+                SamplerPolicy {
+                    first: Source::PpmAllocation,
+                    explore: Source::PpmMap,
+                    proposal_share: 0.5,
+                    fixed_sigma: Some(0.5),
+                    settle: false,
+                    proportional_children: true,
+                    coverage: false,
+                },
+                RefinePolicy::Nms,
+            ),
+            Method::Mpf => (
+                SamplerPolicy {
+                    first: Source::Uniform,
+                    explore: Source::Uniform,
+                    proposal_share: 0.9,
+                    fixed_sigma: Some(0.6),
+                    settle: false,
+                    proportional_children: true,
+                    coverage: false,
+                },
+                RefinePolicy::MergeByDistance,
+            ),
+            Method::Raster => (
+                SamplerPolicy {
+                    first: Source::Scan,
+                    explore: Source::Scan,
+                    proposal_share: 0.0,
+                    fixed_sigma: Some(0.1),
+                    settle: false,
+                    proportional_children: false,
+                    coverage: false,
+                },
+                RefinePolicy::Nms,
+            ),
+        }
+    }
+}
+
+impl Plugin for MethodPlugin {
+    fn build(&self, app: &mut App) {
+        let exploration = app.world().resource::<SearchConfig>().exploration;
+        let (sampler, refine) = MethodPlugin::policies(self.0, exploration);
+        app.insert_resource(sampler).insert_resource(refine);
+        if self.0.uses_map() {
+            app.add_systems(StageSchedule, map_panorama.in_set(StageSet::Map));
+        }
+    }
+}
+
+/// The simulated rig's devices, driven by Capture and Acquire.
+#[derive(Resource)]
+pub struct Rig {
+    pub mirror: Box<dyn Mirror>,
+    pub camera: Box<dyn SearchCamera>,
+    pub wide: Box<dyn WideCamera>,
+}
+
+/// The scene, for scoring every stage.
+#[derive(Resource, Clone)]
+pub struct GroundTruth(pub Arc<SceneRenderer>);
+
+/// The simulated source: the rig's devices rendered from a scene.
+pub struct SimSourcePlugin {
+    pub renderer: Arc<SceneRenderer>,
+    pub faults: SimFaults,
+    pub seed: u64,
+    pub times: Arc<HostTimes>,
+}
+
+impl Plugin for SimSourcePlugin {
+    fn build(&self, app: &mut App) {
+        let model = MirrorModel {
+            limits: self.renderer.scene.field,
+            ..Default::default()
+        };
+        let camera = SimSearchCamera::new(
+            self.renderer.clone(),
+            CameraTiming::SEARCH,
+            &self.faults,
+            self.seed,
+        );
+        let wide = SimWideCamera::new(self.renderer.clone(), CameraTiming::WIDE);
+        app.insert_resource(Rig {
+            mirror: Box::new(SimMirror::new(model.clone(), &self.faults, self.seed)),
+            camera: Box::new(TimedCamera {
+                inner: camera,
+                times: self.times.clone(),
+            }),
+            wide: Box::new(TimedWide {
+                inner: wide,
+                times: self.times.clone(),
+            }),
+        });
+        app.insert_resource(MirrorTiming {
+            model,
+            frame_period_ns: CameraTiming::SEARCH.frame_period().0,
+            exposure_ns: CameraTiming::SEARCH.exposure().0,
+        });
+        app.insert_resource(RigGeometry {
+            optics: self.renderer.optics,
+            wide: self.renderer.wide.clone(),
+            field: self.renderer.scene.field,
+        });
+        app.insert_resource(GroundTruth(self.renderer.clone()));
+        for device in [Device::Mirror, Device::SearchCamera, Device::WideCamera] {
+            app.world_mut().spawn((
+                device,
+                DeviceState {
+                    health: DeviceHealth::default(),
+                    position: (device == Device::Mirror).then_some(glam::DVec2::ZERO),
+                    last_frame: None,
+                },
+            ));
+        }
+        app.add_systems(StageSchedule, capture_panorama.in_set(StageSet::Capture))
+            .add_systems(StageSchedule, acquire_stage.in_set(StageSet::Acquire))
+            .add_systems(
+                StageSchedule,
+                (score_stage, keep_history).chain().in_set(StageSet::Record),
+            );
+    }
+}
+
+/// Takes a panorama at the start and whenever one is due.
+fn capture_panorama(
+    cfg: Res<SearchConfig>,
+    clock: Res<RigClock>,
+    progress: Res<Progress>,
+    mut rig: ResMut<Rig>,
+    mut pano: ResMut<Panorama>,
+    mut devices: Query<(&Device, &mut DeviceState)>,
+) {
+    if progress.done || !cfg.method.uses_map() {
+        return;
+    }
+    let due = pano
+        .frame
+        .as_ref()
+        .is_none_or(|f| clock.now().since(f.exposure_start).as_secs_f64() >= cfg.panorama_period_s);
+    if !due {
+        return;
+    }
+    if let Ok(frame) = rig.wide.capture(clock.now()) {
+        for (d, mut s) in devices.iter_mut() {
+            if *d == Device::WideCamera {
+                s.last_frame = Some(frame.sequence);
+                s.health = rig.wide.health();
+            }
+        }
+        pano.frame = Some(frame);
+        pano.fresh = true;
+    }
+}
+
+/// Moves the mirror and triggers the camera for each particle in visit
+/// order; every attempt spends one gaze of the budget.
+fn acquire_stage(
+    mut rig: ResMut<Rig>,
+    mut clock: ResMut<RigClock>,
+    mut progress: ResMut<Progress>,
+    particles: Query<(Entity, &Particle, &Visit)>,
+    mut devices: Query<(&Device, &mut DeviceState)>,
+    mut commands: Commands,
+) {
+    let mut ps: Vec<(Entity, &Particle, &Visit)> = particles.iter().collect();
+    ps.sort_by_key(|(_, _, v)| v.order);
+    let mut now = clock.now();
+    let rig = &mut *rig;
+    for (e, p, _) in ps {
+        let outcome = acquire_gaze(rig.mirror.as_mut(), rig.camera.as_mut(), &mut now, p.gaze);
+        progress.gazes_used += 1;
+        let observation = match outcome {
+            Ok(o) => Observation {
+                trigger: o.trigger,
+                frame: o.frame.ok(),
+            },
+            Err(_) => Observation {
+                trigger: now,
+                frame: None,
+            },
+        };
+        commands.entity(e).insert(observation);
+    }
+    clock.advance_to(now);
+    for (d, mut s) in devices.iter_mut() {
+        match d {
+            Device::Mirror => {
+                s.position = Some(rig.mirror.position());
+                s.health = rig.mirror.health();
+            }
+            Device::SearchCamera => s.health = rig.camera.health(),
+            Device::WideCamera => {}
+        }
+    }
+}
+
+/// Recall after each stage, against the simulator's ground truth.
+fn score_stage(truth: Res<GroundTruth>, targets: Query<&Target>, mut log: ResMut<StageLog>) {
+    let outputs: Vec<Output> = targets.iter().map(Output::from).collect();
+    let (_, recall) = eval::recall(&truth.0.scene, &outputs);
+    if let Some(row) = log.rows.last_mut() {
+        row.recall = Some(recall);
+    }
+}
+
+/// Every stage's particles, kept for pictures and summaries.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct History {
+    /// `(stage, gaze, found something)` per particle.
+    pub particles: Vec<(u32, glam::DVec2, bool)>,
+}
+
+fn keep_history(
+    mut history: ResMut<History>,
+    cfg: Res<SearchConfig>,
+    particles: Query<(&Particle, Option<&saccade_components::search::Detections>)>,
+) {
+    let mut ps: Vec<_> = particles.iter().collect();
+    ps.sort_by_key(|(p, _)| p.index);
+    for (p, d) in ps {
+        let found = d.is_some_and(|d| d.0.iter().any(|x| x.score >= cfg.min_score));
+        history.particles.push((p.stage, p.gaze, found));
+    }
+}
+
+/// Everything a simulated run needs.
+pub struct RunSetup {
+    pub config: SearchConfig,
+    pub renderer: Arc<SceneRenderer>,
+    pub faults: SimFaults,
+    pub detector: String,
+    pub segmenter: String,
+    pub labels: LabelSet,
+    pub registry: ModelRegistry,
+}
+
+/// A built search, ready to run stage by stage.
+pub struct Search {
+    pub app: App,
+    pub times: Arc<HostTimes>,
+}
+
+/// Builds the world and the schedule; checks the schedule (no ambiguity).
+pub fn build_search(setup: RunSetup) -> Result<Search, String> {
+    setup.config.validate()?;
+    let times = Arc::new(HostTimes::default());
+    let ctx = ModelContext {
+        labels: setup.labels,
+    };
+    let detector = setup.registry.detector(&setup.detector, &ctx)?;
+    let segmenter = setup.registry.segmenter(&setup.segmenter, &ctx)?;
+    let mut app = App::empty();
+    app.insert_resource(setup.config.clone());
+    app.insert_resource(ActiveDetector(Box::new(TimedDetector {
+        inner: detector,
+        times: times.clone(),
+    })));
+    app.insert_resource(ActiveSegmenter(Box::new(TimedSegmenter {
+        inner: segmenter,
+        times: times.clone(),
+    })));
+    app.insert_resource(setup.registry);
+    app.add_plugins(SearchCorePlugin);
+    app.add_plugins(MethodPlugin(setup.config.method));
+    app.add_plugins(SimSourcePlugin {
+        renderer: setup.renderer,
+        faults: setup.faults,
+        seed: setup.config.seed,
+        times: times.clone(),
+    });
+    app.world_mut()
+        .schedule_scope(StageSchedule, |world, schedule| {
+            schedule.initialize(world).map(|_| ())
+        })
+        .map_err(|e| format!("the stage schedule does not build: {e:?}"))?;
+    Ok(Search { app, times })
+}
+
+impl Search {
+    /// Runs one stage; false once the run is over.
+    pub fn step(&mut self) -> bool {
+        if self.app.world().resource::<Progress>().done {
+            return false;
+        }
+        self.app.world_mut().run_schedule(StageSchedule);
+        !self.app.world().resource::<Progress>().done
+    }
+
+    pub fn progress(&self) -> &Progress {
+        self.app.world().resource::<Progress>()
+    }
+
+    pub fn log(&self) -> &StageLog {
+        self.app.world().resource::<StageLog>()
+    }
+
+    /// The targets, in id order.
+    pub fn targets(&mut self) -> Vec<Target> {
+        let world = self.app.world_mut();
+        let mut ts: Vec<Target> = world.query::<&Target>().iter(world).cloned().collect();
+        ts.sort_by_key(|t| t.id);
+        ts
+    }
+
+    /// Particles of the last stage, in draw order.
+    pub fn particles(&mut self) -> Vec<Particle> {
+        let world = self.app.world_mut();
+        let mut ps: Vec<Particle> = world.query::<&Particle>().iter(world).cloned().collect();
+        ps.sort_by_key(|p| p.index);
+        ps
+    }
+}
+
+/// The result of a whole run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RunReport {
+    pub method: String,
+    pub detector: String,
+    pub scene: String,
+    pub seed: u64,
+    pub budget: u32,
+    pub particles_used: u32,
+    pub stages: u32,
+    pub targets_total: usize,
+    pub targets_found: usize,
+    pub targets_output: usize,
+    pub recall: f64,
+    pub ap: f64,
+    pub panorama_recall: f64,
+    pub rig_time_s: f64,
+    pub compute_time_s: f64,
+    pub detector_time_s: f64,
+    pub segmenter_time_s: f64,
+    pub render_time_s: f64,
+    /// Compute time less detector, segmenter and render time, per gaze
+    /// (every wall-clock figure is named `*_time_s`).
+    pub framework_overhead_per_gaze_time_s: f64,
+    pub detector_per_frame_time_s: f64,
+    pub mean_deviation_px: Option<f64>,
+    /// Rig time of the stages in sampled order over the scheduled order.
+    pub steer_saving: f64,
+    pub error: Option<String>,
+    pub per_stage: Vec<StageRow>,
+}
+
+/// Runs a search to its end, calling `on_stage` after each stage.
+pub fn run_search(
+    setup: RunSetup,
+    mut on_stage: impl FnMut(&StageRow),
+) -> Result<(RunReport, Search), String> {
+    let detector = setup.detector.clone();
+    let renderer = setup.renderer.clone();
+    let config = setup.config.clone();
+    let start = Instant::now();
+    let mut search = build_search(setup)?;
+    let mut reported = 0;
+    loop {
+        let more = search.step();
+        let rows = &search.log().rows;
+        for row in &rows[reported..] {
+            on_stage(row);
+        }
+        reported = rows.len();
+        if !more {
+            break;
+        }
+    }
+    let compute = start.elapsed().as_secs_f64();
+    let report = make_report(&config, &detector, &renderer, &mut search, compute);
+    Ok((report, search))
+}
+
+fn make_report(
+    config: &SearchConfig,
+    detector: &str,
+    renderer: &SceneRenderer,
+    search: &mut Search,
+    compute: f64,
+) -> RunReport {
+    let scene: &Scene = &renderer.scene;
+    let targets = search.targets();
+    let outputs: Vec<Output> = targets.iter().map(Output::from).collect();
+    let (found, recall) = eval::recall(scene, &outputs);
+    let ap = eval::average_precision(scene, &outputs);
+    let log = search.log().clone();
+    let pano_outputs: Vec<Output> = log
+        .panorama_targets
+        .iter()
+        .map(|(_, b, c)| Output {
+            bbox: *b,
+            confidence: *c,
+            time: RigTime::ZERO,
+        })
+        .collect();
+    let (_, panorama_recall) = eval::recall(scene, &pano_outputs);
+    let progress = search.progress().clone();
+    let times = &search.times;
+    let detector_s = HostTimes::secs(&times.detector_ns);
+    let segmenter_s = HostTimes::secs(&times.segmenter_ns);
+    let render_s = HostTimes::secs(&times.render_ns);
+    let frames = times
+        .detector_frames
+        .load(std::sync::atomic::Ordering::Relaxed)
+        .max(1) as f64;
+    let gazes = progress.gazes_used.max(1) as f64;
+    let (sampled, scheduled) = log.rows.iter().fold((0.0, 0.0), |(a, b), r| {
+        (a + r.sampled_order_s, b + r.scheduled_s)
+    });
+    RunReport {
+        method: config.method.name().into(),
+        detector: detector.into(),
+        scene: scene.name.clone(),
+        seed: config.seed,
+        budget: config.budget,
+        particles_used: progress.gazes_used,
+        stages: progress.stage,
+        targets_total: scene.targets.len(),
+        targets_found: found,
+        targets_output: targets.len(),
+        recall,
+        ap,
+        panorama_recall,
+        rig_time_s: search
+            .app
+            .world()
+            .resource::<RigClock>()
+            .now()
+            .as_secs_f64(),
+        compute_time_s: compute,
+        detector_time_s: detector_s,
+        segmenter_time_s: segmenter_s,
+        render_time_s: render_s,
+        framework_overhead_per_gaze_time_s: (compute - detector_s - segmenter_s - render_s)
+            .max(0.0)
+            / gazes,
+        detector_per_frame_time_s: detector_s / frames,
+        mean_deviation_px: eval::mean_deviation_px(
+            scene,
+            &outputs,
+            renderer.optics.alpha_deg_per_px,
+        ),
+        steer_saving: if scheduled > 0.0 {
+            sampled / scheduled
+        } else {
+            1.0
+        },
+        error: progress.error,
+        per_stage: log.rows,
+    }
+}
+
+/// The label set a scene's ground belongs to.
+pub fn labels_for(scene: &Scene) -> LabelSet {
+    let indoor = scene
+        .regions
+        .iter()
+        .map(|r| r.label)
+        .chain([scene.background])
+        .any(|l| {
+            matches!(
+                l,
+                saccade_components::Label::Floor | saccade_components::Label::Wall
+            )
+        });
+    if indoor {
+        LabelSet::Indoor
+    } else {
+        LabelSet::Outdoor
+    }
+}
+
+/// The default rig for a scene: the paper's cameras and mirror.
+pub fn default_renderer(scene: Scene) -> SceneRenderer {
+    SceneRenderer::new(scene, WideCalibration::default(), SearchOptics::default())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{Knobs, Preset, generate};
+
+    fn setup(method: Method, budget: u32) -> RunSetup {
+        let scene = generate(Preset::PaperIndoor, 1, &Knobs::default()).unwrap();
+        RunSetup {
+            config: SearchConfig {
+                method,
+                budget,
+                seed: 3,
+                ..Default::default()
+            },
+            labels: labels_for(&scene),
+            renderer: Arc::new(default_renderer(scene)),
+            faults: SimFaults::default(),
+            detector: "builtin".into(),
+            segmenter: "builtin".into(),
+            registry: ModelRegistry::default(),
+        }
+    }
+
+    #[test]
+    fn every_method_builds_an_unambiguous_schedule_and_spends_its_budget() {
+        for method in Method::ALL {
+            let (report, mut search) = run_search(setup(method, 90), |_| {}).unwrap();
+            assert_eq!(report.particles_used, 90, "{method:?}");
+            assert!(report.error.is_none());
+            assert!((0.0..=1.0).contains(&report.recall) && (0.0..=1.0).contains(&report.ap));
+            // Devices and targets are entities.
+            let world = search.app.world_mut();
+            assert_eq!(world.query::<&Device>().iter(world).count(), 3);
+            let targets = search.targets().len();
+            assert_eq!(targets, report.targets_output);
+            if method.uses_map() {
+                let world = search.app.world_mut();
+                assert!(
+                    world.query::<&Region>().iter(world).count() > 0,
+                    "{method:?} has regions"
+                );
+            }
+        }
+    }
+
+    fn ambiguous_a(mut p: ResMut<Progress>) {
+        p.stage += 0;
+    }
+    fn ambiguous_b(mut p: ResMut<Progress>) {
+        p.stage += 0;
+    }
+
+    #[test]
+    fn an_ambiguous_pair_of_systems_is_refused() {
+        let s = setup(Method::PpmPs, 10);
+        let mut search = build_search(s).unwrap();
+        search.app.add_systems(
+            StageSchedule,
+            (ambiguous_a, ambiguous_b).in_set(StageSet::Refine),
+        );
+        let result = search
+            .app
+            .world_mut()
+            .schedule_scope(StageSchedule, |world, schedule| {
+                schedule.initialize(world).map(|_| ())
+            });
+        assert!(
+            result.is_err(),
+            "two unordered writers of Progress must not build"
+        );
+    }
+
+    #[test]
+    fn the_same_seed_makes_the_same_decisions() {
+        let run = || {
+            let (r, mut search) = run_search(setup(Method::PpmPs, 120), |_| {}).unwrap();
+            (
+                r.per_stage.clone(),
+                r.recall,
+                r.ap,
+                search.targets(),
+                search.particles(),
+            )
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a.0, b.0);
+        assert_eq!((a.1, a.2), (b.1, b.2));
+        assert_eq!(a.3, b.3);
+        assert_eq!(a.4, b.4);
+    }
+
+    #[test]
+    fn budget_zero_and_unknown_models_are_refused() {
+        let mut s = setup(Method::PpmPs, 0);
+        assert!(build_search(s).err().unwrap().contains("--budget"));
+        s = setup(Method::PpmPs, 10);
+        s.detector = "nope".into();
+        let e = build_search(s).err().unwrap();
+        assert!(
+            e.contains("unknown detector `nope`") && e.contains("builtin"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,246 @@
+//! `saccade run`: a headless search on the simulated rig, scored against
+//! ground truth, with progress per stage, a summary, `--json` and
+//! `--snapshot`.
+
+use crate::cli::{SceneSource, write_png};
+use crate::engine::{History, RunReport, RunSetup, default_renderer, labels_for, run_search};
+use crate::error::{Error, Result};
+use crate::registry::ModelRegistry;
+use crate::sim::SimFaults;
+use clap::Args;
+use glam::DVec2;
+use saccade_components::search::{Method, Priors, SearchConfig, Target};
+use saccade_components::{CameraTiming, Frame, GazeBox, RigTime};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub source: SceneSource,
+    /// Search method: ppm-ps, ppm, rpm, mpf or raster.
+    #[arg(long, default_value = "ppm-ps", value_parser = parse_method)]
+    pub method: Method,
+    /// Gazes to spend (stage 0 included).
+    #[arg(long, default_value_t = 400, value_name = "N")]
+    pub budget: u32,
+    /// Seed of the search's random draws.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub seed: u64,
+    /// Detector, by registered name.
+    #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
+    pub detector: String,
+    /// Panorama segmenter, by registered name.
+    #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
+    pub segmenter: String,
+    /// P(T|S) per label as a TOML table (`road = 0.85`, …).
+    #[arg(long, value_name = "FILE.toml")]
+    pub priors: Option<PathBuf>,
+    /// Print one JSON object with the results on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw the panorama with regions, PPM heat, particles and targets.
+    #[arg(long, value_name = "OUT.png")]
+    pub snapshot: Option<PathBuf>,
+    /// No progress lines on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
+    Method::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+        format!("unknown method `{s}`; choose one of {}", names.join(", "))
+    })
+}
+
+fn load_priors(path: &Path) -> Result<Priors> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::Usage(format!("cannot read priors {}: {e}", path.display())))?;
+    let priors: Priors = toml::from_str(&text)
+        .map_err(|e| Error::Usage(format!("priors {}: {}", path.display(), e.message().trim())))?;
+    let mut all = Priors::default();
+    all.0.extend(priors.0);
+    Ok(all)
+}
+
+pub fn run_command(args: RunArgs) -> Result<()> {
+    let scene = args.source.load()?;
+    let mut config = SearchConfig {
+        method: args.method,
+        budget: args.budget,
+        seed: args.seed,
+        ..Default::default()
+    };
+    if let Some(p) = &args.priors {
+        config.priors = load_priors(p)?;
+    }
+    config.validate().map_err(Error::Usage)?;
+    let labels = labels_for(&scene);
+    let renderer = Arc::new(default_renderer(scene));
+    let setup = RunSetup {
+        config,
+        renderer: renderer.clone(),
+        faults: SimFaults::default(),
+        detector: args.detector.clone(),
+        segmenter: args.segmenter.clone(),
+        labels,
+        registry: ModelRegistry::default(),
+    };
+    let quiet = args.quiet;
+    let (report, mut search) = run_search(setup, |row| {
+        if !quiet {
+            eprintln!(
+                "stage {:3}: {:3} gazes, {:3} detections, {:3} targets, recall {}, rig {:.3} s (scheduling ×{:.1})",
+                row.stage,
+                row.particles,
+                row.detections,
+                row.targets,
+                row.recall.map_or("-".into(), |r| format!("{r:.2}")),
+                row.rig_time_s,
+                row.sampled_order_s / row.scheduled_s.max(1e-12),
+            );
+        }
+    })
+    .map_err(Error::Usage)?;
+    if let Some(err) = &report.error {
+        return Err(Error::Usage(format!("the run stopped early: {err}")));
+    }
+    if let Some(path) = &args.snapshot {
+        let history = search.app.world().resource::<History>().clone();
+        let targets = search.targets();
+        let pano = renderer.render_wide(RigTime::ZERO, CameraTiming::WIDE.exposure(), 0);
+        let frame = snapshot(&renderer, pano, &history, &targets);
+        write_png(path, &frame)?;
+        if !quiet {
+            eprintln!("wrote {}", path.display());
+        }
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&report).expect("a report serialises")
+        );
+    } else {
+        print_summary(&report);
+    }
+    Ok(())
+}
+
+fn print_summary(r: &RunReport) {
+    println!("method      {}", r.method);
+    println!("scene       {} (search seed {})", r.scene, r.seed);
+    println!(
+        "gazes       {} of {} in {} stages",
+        r.particles_used, r.budget, r.stages
+    );
+    println!(
+        "recall      {:.3} ({} of {} targets; {} output targets)",
+        r.recall, r.targets_found, r.targets_total, r.targets_output
+    );
+    println!("AP@0.5      {:.3}", r.ap);
+    println!(
+        "panorama    recall {:.3} before any gaze",
+        r.panorama_recall
+    );
+    println!(
+        "rig time    {:.3} s ({:.0} gazes per rig second)",
+        r.rig_time_s,
+        r.particles_used as f64 / r.rig_time_s.max(1e-9)
+    );
+    println!(
+        "compute     {:.3} s: detector {:.3} s, segmenter {:.3} s, render {:.3} s, framework {:.1} µs per gaze",
+        r.compute_time_s,
+        r.detector_time_s,
+        r.segmenter_time_s,
+        r.render_time_s,
+        r.framework_overhead_per_gaze_time_s * 1e6
+    );
+    println!(
+        "steering    ×{:.2} less rig time than the sampled order",
+        r.steer_saving
+    );
+    if let Some(d) = r.mean_deviation_px {
+        println!("deviation   {d:.1} px mean offset of found targets from the frame centre");
+    }
+}
+
+/// The panorama with its PPM regions, particles by stage, ground truth
+/// (white) and the output targets (green if they match, red if not).
+fn snapshot(
+    r: &crate::sim::SceneRenderer,
+    mut pano: Frame,
+    history: &History,
+    targets: &[Target],
+) -> Frame {
+    let to_px = |g: DVec2| r.wide.gaze_to_wide(g);
+    let boxed = |b: GazeBox| GazeBox::new(to_px(b.min), to_px(b.max));
+    let stages = history.particles.iter().map(|p| p.0).max().unwrap_or(0) + 1;
+    for &(stage, g, found) in &history.particles {
+        let hue = stage as f64 / stages as f64;
+        let colour = if found {
+            [255, 255, 0]
+        } else {
+            hue_colour(hue)
+        };
+        let p = to_px(g);
+        for d in -2i64..=2 {
+            put(&mut pano, p.x as i64 + d, p.y as i64, colour);
+            put(&mut pano, p.x as i64, p.y as i64 + d, colour);
+        }
+    }
+    for t in &r.scene.targets {
+        draw_outline(
+            &mut pano,
+            boxed(t.gaze_box_at(0.0)).expanded(1.0),
+            [255, 255, 255],
+        );
+    }
+    for t in targets {
+        let matched = r
+            .scene
+            .targets
+            .iter()
+            .any(|g| g.gaze_box_at(t.last_seen.as_secs_f64()).iou(&t.bbox) >= 0.5);
+        let colour = if matched {
+            [40, 230, 60]
+        } else {
+            [255, 40, 40]
+        };
+        draw_outline(&mut pano, boxed(t.bbox).expanded(2.0), colour);
+    }
+    pano
+}
+
+fn hue_colour(h: f64) -> [u8; 3] {
+    let x = (h * 6.0) % 6.0;
+    let f = |k: f64| {
+        let v = (1.0 - ((x - k).rem_euclid(6.0) - 3.0).abs()).clamp(0.0, 1.0);
+        (80.0 + 175.0 * v) as u8
+    };
+    [f(0.0), f(2.0), f(4.0)]
+}
+
+fn put(f: &mut Frame, x: i64, y: i64, c: [u8; 3]) {
+    if x >= 0 && y >= 0 && (x as u32) < f.width && (y as u32) < f.height {
+        let i = 3 * (y as usize * f.width as usize + x as usize);
+        f.rgb[i..i + 3].copy_from_slice(&c);
+    }
+}
+
+fn draw_outline(f: &mut Frame, b: GazeBox, c: [u8; 3]) {
+    let (x0, y0, x1, y1) = (
+        b.min.x as i64,
+        b.min.y as i64,
+        b.max.x as i64,
+        b.max.y as i64,
+    );
+    for x in x0..=x1 {
+        put(f, x, y0, c);
+        put(f, x, y1, c);
+    }
+    for y in y0..=y1 {
+        put(f, x0, y, c);
+        put(f, x1, y, c);
+    }
+}

@@ -1,0 +1,212 @@
+//! Greedy coverage planning: of several candidate gazes drawn from the map,
+//! take the one whose frame holds the most not-yet-seen probability mass,
+//! then count that frame as seen and pick the next. Random draws, even
+//! spread out, leave a third of an area unseen after as many frames as it
+//! takes to tile it; greedy coverage tiles it.
+
+use glam::DVec2;
+use saccade_components::{FieldOfRegard, GazeBox};
+
+/// Probability mass on a square grid over the field.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CoverageMap {
+    pub origin: DVec2,
+    pub cell: f64,
+    pub cols: usize,
+    pub rows: usize,
+    pub mass: Vec<f64>,
+}
+
+impl CoverageMap {
+    /// Bins weighted points (map cells) into `cell`-degree squares.
+    pub fn from_points(
+        field: &FieldOfRegard,
+        cell: f64,
+        points: impl IntoIterator<Item = (DVec2, f64)>,
+    ) -> Self {
+        let b = field.as_box();
+        let cols = (b.size().x / cell).ceil() as usize;
+        let rows = (b.size().y / cell).ceil() as usize;
+        let mut map = CoverageMap {
+            origin: b.min,
+            cell,
+            cols,
+            rows,
+            mass: vec![0.0; cols * rows],
+        };
+        for (g, w) in points {
+            if let Some(i) = map.index(g) {
+                map.mass[i] += w;
+            }
+        }
+        map
+    }
+
+    fn index(&self, g: DVec2) -> Option<usize> {
+        let c = ((g - self.origin) / self.cell).floor();
+        (c.x >= 0.0 && c.y >= 0.0 && (c.x as usize) < self.cols && (c.y as usize) < self.rows)
+            .then(|| c.y as usize * self.cols + c.x as usize)
+    }
+
+    /// The cells whose centres lie in a box, as index ranges.
+    fn span(&self, b: GazeBox) -> (usize, usize, usize, usize) {
+        let lo = ((b.min - self.origin) / self.cell - 0.5)
+            .ceil()
+            .max(DVec2::ZERO);
+        let hi = ((b.max - self.origin) / self.cell - 0.5).floor() + 1.0;
+        let x1 = (hi.x.max(0.0) as usize).min(self.cols);
+        let y1 = (hi.y.max(0.0) as usize).min(self.rows);
+        (lo.x as usize, lo.y as usize, x1, y1)
+    }
+
+    /// Mass whose cell centres lie inside `b`.
+    pub fn mass_in(&self, b: GazeBox) -> f64 {
+        let (x0, y0, x1, y1) = self.span(b);
+        let mut sum = 0.0;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                sum += self.mass[y * self.cols + x];
+            }
+        }
+        sum
+    }
+
+    /// Scales the mass inside `b` by `keep`.
+    pub fn scale_in(&mut self, b: GazeBox, keep: f64) {
+        let (x0, y0, x1, y1) = self.span(b);
+        for y in y0..y1 {
+            for x in x0..x1 {
+                self.mass[y * self.cols + x] *= keep;
+            }
+        }
+    }
+
+    pub fn total(&self) -> f64 {
+        self.mass.iter().sum()
+    }
+
+    /// Mixes `share` of a box blur of `radius` cells into the mass: what
+    /// lies next to likely ground is somewhat likely too (a car under a
+    /// tree's canopy stands on the road beside it, not in the tree).
+    pub fn spread(&mut self, radius: usize, share: f64) {
+        let (w, h) = (self.cols, self.rows);
+        // Summed-area table.
+        let mut sat = vec![0.0; (w + 1) * (h + 1)];
+        for y in 0..h {
+            let mut row = 0.0;
+            for x in 0..w {
+                row += self.mass[y * w + x];
+                sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+            }
+        }
+        let total = self.total();
+        let mut blurred = vec![0.0; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let (x0, y0) = (x.saturating_sub(radius), y.saturating_sub(radius));
+                let (x1, y1) = ((x + radius + 1).min(w), (y + radius + 1).min(h));
+                let sum = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
+                    + sat[y0 * (w + 1) + x0];
+                blurred[y * w + x] = sum / ((x1 - x0) * (y1 - y0)) as f64;
+            }
+        }
+        let blurred_total: f64 = blurred.iter().sum();
+        let norm = if blurred_total > 0.0 {
+            total / blurred_total
+        } else {
+            0.0
+        };
+        for (m, b) in self.mass.iter_mut().zip(blurred) {
+            *m = (1.0 - share) * *m + share * b * norm;
+        }
+    }
+}
+
+/// Picks `n` gazes greedily: each the best of `k` candidates by the mass
+/// its footprint (`size` degrees, seen well inside `edge` of its rim) would
+/// see, which is then counted as seen with probability `pd`.
+pub fn plan_coverage(
+    map: &mut CoverageMap,
+    n: usize,
+    k: usize,
+    size: DVec2,
+    edge: f64,
+    pd: f64,
+    mut candidate: impl FnMut() -> DVec2,
+) -> Vec<DVec2> {
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        let mut best = candidate();
+        let mut best_mass = map.mass_in(GazeBox::from_centre_size(best, size));
+        for _ in 1..k {
+            let c = candidate();
+            let m = map.mass_in(GazeBox::from_centre_size(c, size));
+            if m > best_mass {
+                best = c;
+                best_mass = m;
+            }
+        }
+        let fp = GazeBox::from_centre_size(best, size);
+        map.scale_in(fp.expanded(-edge), 1.0 - pd);
+        out.push(best);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn greedy_coverage_tiles_a_uniform_strip() {
+        // A 10° × 2° strip of uniform mass; frames of 2° × 2°: five frames
+        // tile it, and greedy planning sees nearly all of it with five.
+        let field = FieldOfRegard::default();
+        let pts = (0..100).flat_map(|i| {
+            (0..20).map(move |j| {
+                (
+                    DVec2::new(-5.0 + 0.1 * i as f64 + 0.05, 0.1 * j as f64 + 0.05),
+                    1.0,
+                )
+            })
+        });
+        let mut map = CoverageMap::from_points(&field, 0.1, pts);
+        let before = map.total();
+        let mut x = 0u32;
+        // Candidates on a fine sweep along the strip.
+        let gazes = plan_coverage(&mut map, 5, 40, DVec2::splat(2.0), 0.0, 1.0, || {
+            x = (x + 37) % 100;
+            DVec2::new(-5.0 + 0.1 * x as f64 + 0.05, 1.0)
+        });
+        assert_eq!(gazes.len(), 5);
+        let seen = 1.0 - map.total() / before;
+        assert!(seen > 0.9, "saw {seen}");
+    }
+
+    #[test]
+    fn spreading_keeps_the_total_and_reaches_neighbours() {
+        let field = FieldOfRegard::default();
+        let mut map = CoverageMap::from_points(&field, 1.0, [(DVec2::new(0.5, 0.5), 9.0)]);
+        map.spread(1, 0.5);
+        assert!((map.total() - 9.0).abs() < 1e-9);
+        assert!(map.mass_in(GazeBox::new(DVec2::new(1.0, 0.0), DVec2::new(2.0, 1.0))) > 0.0);
+    }
+
+    #[test]
+    fn mass_in_counts_cell_centres() {
+        let field = FieldOfRegard::default();
+        let map = CoverageMap::from_points(
+            &field,
+            1.0,
+            [(DVec2::new(0.5, 0.5), 2.0), (DVec2::new(3.5, 0.5), 1.0)],
+        );
+        assert_eq!(
+            map.mass_in(GazeBox::new(DVec2::ZERO, DVec2::splat(1.0))),
+            2.0
+        );
+        assert_eq!(
+            map.mass_in(GazeBox::new(DVec2::ZERO, DVec2::new(4.0, 1.0))),
+            3.0
+        );
+    }
+}

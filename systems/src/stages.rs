@@ -1,0 +1,1052 @@
+//! The stage systems: Map, Sample, Steer, Detect, Refine and Reweight
+//! (DESIGN §5). Capture, Acquire and Record belong to the source and
+//! recording plugins, which do I/O.
+//!
+//! Every random draw comes from a generator seeded by the run seed, the
+//! stage and the purpose; entities are always visited in a stable order
+//! (particle index, visit order, target id), never in query order.
+
+use crate::coverage::{CoverageMap, plan_coverage};
+use crate::ppm::{
+    object_allocations, object_sigma, region_allocation, round_allocations, sampling_probabilities,
+    sub_region_area,
+};
+use crate::refine::{
+    GazeDetection, detection_to_gaze, merge_by_distance, nms_clusters, variance_vote,
+};
+use crate::reweight::{MISS_LIKELIHOOD, normalise, update_weight};
+use crate::sampling::{AliasTable, Component, best_candidate, draw_from_proposal};
+use crate::steer::{predicted_triggers, schedule, tour_cost};
+use bevy_ecs::prelude::*;
+use glam::DVec2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use saccade_components::search::*;
+use saccade_components::{CameraTiming, Gaze, GazeBox, Label, RigClock, RigTime};
+
+/// The named, chained system sets of one stage.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StageSet {
+    Capture,
+    Map,
+    Sample,
+    Steer,
+    Acquire,
+    Detect,
+    Refine,
+    Reweight,
+    Record,
+}
+
+impl StageSet {
+    pub const ORDER: [StageSet; 9] = [
+        StageSet::Capture,
+        StageSet::Map,
+        StageSet::Sample,
+        StageSet::Steer,
+        StageSet::Acquire,
+        StageSet::Detect,
+        StageSet::Refine,
+        StageSet::Reweight,
+        StageSet::Record,
+    ];
+}
+
+/// A generator for one purpose of one stage.
+pub fn stage_rng(seed: u64, stage: u32, purpose: u64) -> ChaCha8Rng {
+    let mix = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add((stage as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F))
+        .wrapping_add(purpose.wrapping_mul(0x1656_67B1_9E37_79F9));
+    ChaCha8Rng::seed_from_u64(mix)
+}
+
+/// Regions and object sub-regions: what a new map replaces.
+type MapEntities = Or<(With<Region>, With<ObjectRegion>)>;
+
+/// Which particle fed which target this stage (particle index, target id).
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Associations(pub Vec<(u32, u32)>);
+
+// ----- Map ---------------------------------------------------------------
+
+/// Segments a fresh panorama into regions, computes `F(S_r, T)`, the
+/// object sub-regions `S_ro` and the stage-0 allocation, and fills the
+/// sampling grid. Panorama objects become targets (found before any gaze).
+#[allow(clippy::too_many_arguments)]
+pub fn map_panorama(
+    cfg: Res<SearchConfig>,
+    geom: Res<RigGeometry>,
+    mut pano: ResMut<Panorama>,
+    mut segmenter: ResMut<ActiveSegmenter>,
+    mut grid: ResMut<PpmGrid>,
+    mut log: ResMut<StageLog>,
+    mut progress: ResMut<Progress>,
+    old: Query<Entity, MapEntities>,
+    mut targets: Query<&mut Target>,
+    clock: Res<RigClock>,
+    mut commands: Commands,
+) {
+    if !pano.fresh || progress.done {
+        return;
+    }
+    pano.fresh = false;
+    let Some(frame) = pano.frame.as_ref() else {
+        return;
+    };
+    let seg = match segmenter.0.segment(frame) {
+        Ok(s) => s,
+        Err(e) => {
+            progress.error = Some(e.to_string());
+            progress.done = true;
+            return;
+        }
+    };
+    for e in &old {
+        commands.entity(e).despawn();
+    }
+    let map = &seg.map;
+    // Cells the mirror can reach.
+    let mut cell_of = vec![u32::MAX; map.cols * map.rows];
+    let mut cell_gaze = Vec::new();
+    let mut cell_label = Vec::new();
+    for row in 0..map.rows {
+        for col in 0..map.cols {
+            let g = geom.wide.wide_to_gaze(map.cell_centre(col, row));
+            if geom.field.contains(g) {
+                cell_of[row * map.cols + col] = cell_gaze.len() as u32;
+                cell_gaze.push(g);
+                cell_label.push(map.at(col, row));
+            }
+        }
+    }
+    let regions = connected_regions(map, &cell_of);
+    let n_cells = cell_gaze.len().max(1) as f64;
+    let p_area: Vec<f64> = regions
+        .iter()
+        .map(|(_, cells)| cells.len() as f64 / n_cells)
+        .collect();
+    let prior: Vec<f64> = regions.iter().map(|(l, _)| cfg.priors.get(*l)).collect();
+    let f = sampling_probabilities(&p_area, &prior);
+    let mut region_of_cell = vec![u32::MAX; cell_gaze.len()];
+    for (r, (_, cells)) in regions.iter().enumerate() {
+        for &c in cells {
+            region_of_cell[c as usize] = r as u32;
+        }
+    }
+    // Panorama objects inside the field, each in the region under its centre.
+    let cell_px = (map.cell * map.cell) as f64;
+    let deg_per_px = 1.0 / geom.wide.px_per_deg;
+    let mut objects: Vec<(usize, Gaze, f64, f64)> = Vec::new(); // region, centre, confidence, σ_o
+    if cfg.method.uses_objects() {
+        for o in &seg.objects {
+            let c_px = (o.min + o.max) * 0.5;
+            let (col, row) = (
+                (c_px.x / map.cell as f64) as usize,
+                (c_px.y / map.cell as f64) as usize,
+            );
+            if col >= map.cols || row >= map.rows {
+                continue;
+            }
+            let cell = cell_of[row * map.cols + col];
+            if cell == u32::MAX {
+                continue;
+            }
+            let region = region_of_cell[cell as usize] as usize;
+            objects.push((
+                region,
+                geom.wide.wide_to_gaze(c_px),
+                o.confidence,
+                object_sigma(o.confidence),
+            ));
+        }
+    }
+    // Stage-0 allocation: x_r, then x_ro and x_rm within each region.
+    let n0 = cfg.first_stage.min(cfg.budget) as f64;
+    let mut prior_mass = vec![0.0; cell_gaze.len()];
+    let mut region_entities = Vec::with_capacity(regions.len());
+    let mut object_rows = Vec::new();
+    for (r, (label, cells)) in regions.iter().enumerate() {
+        let x_r = region_allocation(f[r], n0);
+        let mine: Vec<usize> = (0..objects.len()).filter(|&i| objects[i].0 == r).collect();
+        let s_ro: Vec<f64> = mine
+            .iter()
+            .map(|&i| sub_region_area(cfg.r, objects[i].3))
+            .collect();
+        let s_r = cells.len() as f64 * cell_px;
+        let (x_ro, x_rm) = object_allocations(x_r, f[r], s_r, 1.0, &s_ro);
+        for &c in cells {
+            prior_mass[c as usize] += x_rm / cells.len() as f64;
+        }
+        let entity = commands
+            .spawn(Region {
+                index: r as u32,
+                label: *label,
+                cells: cells.clone(),
+                p_area: p_area[r],
+                prior: prior[r],
+                f: f[r],
+                x_r,
+                x_rm,
+            })
+            .id();
+        region_entities.push(entity);
+        for (k, &i) in mine.iter().enumerate() {
+            object_rows.push((i, entity, x_ro[k]));
+        }
+    }
+    for (i, parent, x_ro) in object_rows {
+        let (_, centre, confidence, sigma_o) = objects[i];
+        let radius_px = cfg.r * sigma_o;
+        let radius_deg = radius_px * deg_per_px;
+        // Spread x_ro over the cells of the disc.
+        let inside: Vec<usize> = (0..cell_gaze.len())
+            .filter(|&c| (cell_gaze[c] - centre).length() <= radius_deg.max(0.07))
+            .collect();
+        for &c in &inside {
+            prior_mass[c] += x_ro / inside.len() as f64;
+        }
+        commands.spawn(ObjectRegion {
+            index: i as u32,
+            parent,
+            centre,
+            radius_px,
+            radius_deg,
+            sigma_o,
+            confidence,
+            x_ro,
+        });
+    }
+    let keep_seen = grid.seen.len() == cell_gaze.len();
+    grid.seen = if keep_seen {
+        std::mem::take(&mut grid.seen)
+    } else {
+        vec![1.0; cell_gaze.len()]
+    };
+    grid.gaze = cell_gaze;
+    grid.region = region_of_cell;
+    grid.prior = prior_mass;
+    grid.half_cell_deg = 0.5 * map.cell as f64 * deg_per_px;
+    let _ = cell_label;
+    // Panorama objects as targets, unless one is already known there.
+    if cfg.method.uses_objects() {
+        let now = frame.exposure_start;
+        for o in &seg.objects {
+            let b = GazeBox::new(geom.wide.wide_to_gaze(o.min), geom.wide.wide_to_gaze(o.max));
+            if !geom.field.contains(b.centre()) {
+                continue;
+            }
+            let known = targets
+                .iter_mut()
+                .any(|t| t.predicted_box(now).iou(&b) >= 0.3);
+            if known {
+                continue;
+            }
+            log.next_target_id += 1;
+            let id = log.next_target_id;
+            if progress.stage == 0 {
+                log.panorama_targets.push((id, b, o.confidence));
+            }
+            let sigma = DVec2::splat(deg_per_px * (1.0 + 3.0 * object_sigma(o.confidence)));
+            commands.spawn(Target {
+                id,
+                bbox: b,
+                confidence: o.confidence,
+                sigma,
+                first_seen: now,
+                last_seen: now,
+                observations: 0,
+                velocity: DVec2::ZERO,
+                from_panorama: true,
+                last_offset_px: None,
+            });
+        }
+    }
+    grid.updated = grid.updated.max(clock.now().min(frame.exposure_start));
+}
+
+/// 4-connected regions of equal label over the reachable cells, in scan
+/// order of their first cell.
+fn connected_regions(
+    map: &saccade_components::segment::LabelMap,
+    cell_of: &[u32],
+) -> Vec<(Label, Vec<u32>)> {
+    let (cols, rows) = (map.cols, map.rows);
+    let mut seen = vec![false; cols * rows];
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..cols * rows {
+        if seen[start] || cell_of[start] == u32::MAX {
+            continue;
+        }
+        let label = map.labels[start];
+        let mut cells = Vec::new();
+        seen[start] = true;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            cells.push(cell_of[i]);
+            let (c, r) = (i % cols, i / cols);
+            let mut visit = |j: usize| {
+                if !seen[j] && cell_of[j] != u32::MAX && map.labels[j] == label {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            };
+            if c > 0 {
+                visit(i - 1);
+            }
+            if c + 1 < cols {
+                visit(i + 1);
+            }
+            if r > 0 {
+                visit(i - cols);
+            }
+            if r + 1 < rows {
+                visit(i + cols);
+            }
+        }
+        cells.sort_unstable();
+        out.push((label, cells));
+    }
+    out
+}
+
+// ----- Sample ------------------------------------------------------------
+
+const PURPOSE_SAMPLE: u64 = 1;
+
+/// Despawns the previous stage's particles and draws this stage's: stage 0
+/// from the policy's first source, later stages from the proposal around
+/// the retained particles plus the exploration source.
+#[allow(clippy::too_many_arguments)]
+pub fn sample_stage(
+    cfg: Res<SearchConfig>,
+    policy: Res<SamplerPolicy>,
+    geom: Res<RigGeometry>,
+    grid: Res<PpmGrid>,
+    proposal: Res<Proposal>,
+    mut progress: ResMut<Progress>,
+    mut scan: ResMut<ScanCursor>,
+    regions: Query<&Region>,
+    objects: Query<&ObjectRegion>,
+    old: Query<Entity, With<Particle>>,
+    mut commands: Commands,
+) {
+    for e in &old {
+        commands.entity(e).despawn();
+    }
+    if progress.done {
+        return;
+    }
+    let left = cfg.budget.saturating_sub(progress.gazes_used);
+    let size = if progress.stage == 0 {
+        cfg.first_stage
+    } else {
+        cfg.stage_size
+    };
+    let n = size.min(left);
+    if n == 0 {
+        progress.done = true;
+        return;
+    }
+    let mut rng = stage_rng(cfg.seed, progress.stage, PURPOSE_SAMPLE);
+    let mut drawn: Vec<(Gaze, f64, DVec2, Origin)> = Vec::with_capacity(n as usize);
+    let default_sigma = DVec2::splat(policy.fixed_sigma.unwrap_or(0.1));
+    if progress.stage > 0 && !proposal.components.is_empty() {
+        let most = ((n as f64) * policy.proposal_share).floor() as usize;
+        for (gaze, w, sigma) in proposal_children(&proposal.components, &policy, most, &mut rng) {
+            drawn.push((gaze, w, sigma, Origin::Proposal));
+        }
+    }
+    let source = if progress.stage == 0 {
+        policy.first
+    } else {
+        policy.explore
+    };
+    let rest = n as usize - drawn.len();
+    let mut regions: Vec<&Region> = regions.iter().collect();
+    regions.sort_by_key(|r| r.index);
+    let mut objects: Vec<&ObjectRegion> = objects.iter().collect();
+    objects.sort_by_key(|o| o.index);
+    let chosen: Vec<Gaze> = drawn.iter().map(|d| d.0).collect();
+    let mut planner = policy.coverage.then(|| {
+        let mut map = CoverageMap::from_points(
+            &geom.field,
+            COVERAGE_CELL_DEG,
+            grid.gaze
+                .iter()
+                .zip(grid.prior.iter().zip(&grid.seen))
+                .map(|(g, (p, s))| (*g, p * s)),
+        );
+        map.spread(SPREAD_CELLS, SPREAD_SHARE);
+        let size = geom.optics.footprint(DVec2::ZERO).size();
+        for g in &chosen {
+            map.scale_in(
+                GazeBox::from_centre_size(*g, size).expanded(-EDGE_DEG),
+                1.0 - DETECTION_PROBABILITY,
+            );
+        }
+        map
+    });
+    let fresh = draw_from_source(
+        source,
+        rest,
+        &grid,
+        &regions,
+        &objects,
+        &geom,
+        &mut scan,
+        &chosen,
+        planner.as_mut(),
+        &mut rng,
+    );
+    for (g, origin) in fresh {
+        drawn.push((g, 1.0, default_sigma, origin));
+    }
+    let field = geom.field;
+    for (index, (gaze, weight, sigma, origin)) in drawn.into_iter().enumerate() {
+        commands.spawn(Particle {
+            gaze: field.clamp(gaze),
+            weight,
+            stage: progress.stage,
+            sigma,
+            origin,
+            index: index as u32,
+        });
+    }
+}
+
+/// Children of the retained particles: one each (two for a wide spread), or
+/// in proportion to weight (MPF), at most `most`.
+fn proposal_children(
+    components: &[ProposalComponent],
+    policy: &SamplerPolicy,
+    most: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(Gaze, f64, DVec2)> {
+    let comps: Vec<Component> = components
+        .iter()
+        .map(|c| Component {
+            centre: c.gaze,
+            weight: c.weight,
+            sigma: c.sigma,
+        })
+        .collect();
+    let mut out = Vec::new();
+    if policy.proportional_children {
+        if let Some(table) = AliasTable::new(&comps.iter().map(|c| c.weight).collect::<Vec<_>>()) {
+            for _ in 0..most {
+                let (i, g) = draw_from_proposal(&comps, &table, rng);
+                out.push((g, comps[i].weight, comps[i].sigma));
+            }
+        }
+        return out;
+    }
+    for c in &comps {
+        let children = if c.sigma.max_element() > 0.15 { 2 } else { 1 };
+        for k in 0..children {
+            if out.len() >= most {
+                return out;
+            }
+            // The first child goes to the refined centre itself; others spread.
+            let g = if k == 0 {
+                c.centre
+            } else {
+                c.centre + crate::sampling::normal2(rng) * c.sigma
+            };
+            out.push((g, c.weight, c.sigma));
+        }
+    }
+    out
+}
+
+/// `n` gazes from one source, spread by best candidate where it applies.
+#[allow(clippy::too_many_arguments)]
+fn draw_from_source(
+    source: Source,
+    n: usize,
+    grid: &PpmGrid,
+    regions: &[&Region],
+    objects: &[&ObjectRegion],
+    geom: &RigGeometry,
+    scan: &mut ScanCursor,
+    already: &[Gaze],
+    mut planner: Option<&mut CoverageMap>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(Gaze, Origin)> {
+    let size = geom.optics.footprint(DVec2::ZERO).size();
+    let field = geom.field.as_box();
+    let mut chosen: Vec<Gaze> = already.to_vec();
+    let mut out = Vec::with_capacity(n);
+    let uniform = |rng: &mut ChaCha8Rng| {
+        DVec2::new(
+            rng.random_range(field.min.x..field.max.x),
+            rng.random_range(field.min.y..field.max.y),
+        )
+    };
+    match source {
+        Source::Uniform => {
+            for _ in 0..n {
+                out.push((uniform(rng), Origin::Explore));
+            }
+        }
+        Source::Scan => {
+            let step = geom.optics.footprint(DVec2::ZERO).size();
+            let cols = (field.size().x / step.x).ceil() as u32;
+            let rows = (field.size().y / step.y).ceil() as u32;
+            for _ in 0..n {
+                let k = scan.0 % (cols * rows);
+                scan.0 += 1;
+                let (r, c) = (k / cols, k % cols);
+                let c = if r % 2 == 1 { cols - 1 - c } else { c }; // boustrophedon
+                let g = field.min + step * (DVec2::new(c as f64, r as f64) + 0.5);
+                out.push((g, Origin::Scan));
+            }
+        }
+        Source::PpmMap | Source::Posterior => {
+            let weights: Vec<f64> = if source == Source::Posterior {
+                grid.prior
+                    .iter()
+                    .zip(&grid.seen)
+                    .map(|(p, s)| p * s)
+                    .collect()
+            } else {
+                grid.prior.clone()
+            };
+            let Some(table) = AliasTable::new(&weights) else {
+                return draw_from_source(
+                    Source::Uniform,
+                    n,
+                    grid,
+                    regions,
+                    objects,
+                    geom,
+                    scan,
+                    already,
+                    None,
+                    rng,
+                );
+            };
+            if let Some(map) = planner {
+                let gazes = plan_coverage(
+                    map,
+                    n,
+                    COVERAGE_CANDIDATES,
+                    size,
+                    EDGE_DEG,
+                    DETECTION_PROBABILITY,
+                    || cell_draw(grid, &table, rng),
+                );
+                return gazes.into_iter().map(|g| (g, Origin::Explore)).collect();
+            }
+            for _ in 0..n {
+                let g = best_candidate(|| cell_draw(grid, &table, rng), &chosen, 6);
+                chosen.push(g);
+                out.push((g, Origin::Explore));
+            }
+        }
+        Source::PpmAllocation => {
+            // x_ro per object (at least one each while particles last), x_rm per region.
+            let mut alloc: Vec<f64> = objects.iter().map(|o| o.x_ro).collect();
+            alloc.extend(regions.iter().map(|r| r.x_rm));
+            let n_obj = objects.len().min(n);
+            let mut counts = round_allocations(&alloc, (n - n_obj) as u32);
+            for c in counts.iter_mut().take(n_obj) {
+                *c += 1;
+            }
+            for (k, o) in objects.iter().enumerate() {
+                for _ in 0..counts[k] {
+                    let phi = rng.random_range(0.0..std::f64::consts::TAU);
+                    let rad = o.radius_deg * rng.random::<f64>().sqrt();
+                    let g = o.centre + DVec2::new(phi.cos(), phi.sin()) * rad;
+                    chosen.push(g);
+                    if let Some(map) = planner.as_deref_mut() {
+                        map.scale_in(
+                            GazeBox::from_centre_size(g, size).expanded(-EDGE_DEG),
+                            1.0 - DETECTION_PROBABILITY,
+                        );
+                    }
+                    out.push((g, Origin::Object(o.index)));
+                }
+            }
+            for (k, r) in regions.iter().enumerate() {
+                let count = counts[objects.len() + k];
+                if count == 0 || r.cells.is_empty() {
+                    continue;
+                }
+                let mut from_region = || {
+                    let c = r.cells[rng.random_range(0..r.cells.len())] as usize;
+                    jitter(grid, c, rng)
+                };
+                if let Some(map) = planner.as_deref_mut() {
+                    let gazes = plan_coverage(
+                        map,
+                        count as usize,
+                        COVERAGE_CANDIDATES,
+                        size,
+                        EDGE_DEG,
+                        DETECTION_PROBABILITY,
+                        from_region,
+                    );
+                    out.extend(gazes.into_iter().map(|g| (g, Origin::Region(r.index))));
+                    continue;
+                }
+                for _ in 0..count {
+                    let g = best_candidate(&mut from_region, &chosen, 6);
+                    chosen.push(g);
+                    out.push((g, Origin::Region(r.index)));
+                }
+            }
+            if out.len() < n {
+                let more = draw_from_source(
+                    Source::Uniform,
+                    n - out.len(),
+                    grid,
+                    regions,
+                    objects,
+                    geom,
+                    scan,
+                    &chosen,
+                    None,
+                    rng,
+                );
+                out.extend(more);
+            }
+        }
+    }
+    out
+}
+
+fn cell_draw(grid: &PpmGrid, table: &AliasTable, rng: &mut ChaCha8Rng) -> Gaze {
+    let c = table.sample(rng);
+    jitter(grid, c, rng)
+}
+
+fn jitter(grid: &PpmGrid, cell: usize, rng: &mut ChaCha8Rng) -> Gaze {
+    let h = grid.half_cell_deg;
+    grid.gaze[cell] + DVec2::new(rng.random_range(-h..=h), rng.random_range(-h..=h))
+}
+
+// ----- Steer -------------------------------------------------------------
+
+/// Orders the stage's gazes to minimise rig time and predicts each trigger;
+/// logs the saving against the sampled order.
+pub fn steer_stage(
+    timing: Res<MirrorTiming>,
+    clock: Res<RigClock>,
+    progress: Res<Progress>,
+    devices: Query<(&Device, &DeviceState)>,
+    particles: Query<(Entity, &Particle)>,
+    mut log: ResMut<StageLog>,
+    mut commands: Commands,
+) {
+    let mut ps: Vec<(Entity, &Particle)> = particles.iter().collect();
+    if ps.is_empty() {
+        return;
+    }
+    ps.sort_by_key(|(_, p)| p.index);
+    let start = devices
+        .iter()
+        .find(|(d, _)| **d == Device::Mirror)
+        .and_then(|(_, s)| s.position)
+        .unwrap_or(DVec2::ZERO);
+    let cam = CameraTiming {
+        fps: 1e9 / timing.frame_period_ns as f64,
+        exposure_ms: timing.exposure_ns as f64 * 1e-6,
+    };
+    let gazes: Vec<Gaze> = ps.iter().map(|(_, p)| p.gaze).collect();
+    let order = schedule(&timing.model, &cam, start, &gazes);
+    let sampled: Vec<usize> = (0..gazes.len()).collect();
+    let before = tour_cost(&timing.model, &cam, start, &gazes, &sampled);
+    let after = tour_cost(&timing.model, &cam, start, &gazes, &order);
+    let predicted = predicted_triggers(&timing.model, &cam, start, &gazes, &order);
+    for (rank, (&i, t)) in order.iter().zip(predicted).enumerate() {
+        commands.entity(ps[i].0).insert(Visit {
+            order: rank as u32,
+            predicted: clock.now() + t,
+        });
+    }
+    log.rows.push(StageRow {
+        stage: progress.stage,
+        particles: gazes.len() as u32,
+        sampled_order_s: before as f64 * 1e-9,
+        scheduled_s: after as f64 * 1e-9,
+        ..Default::default()
+    });
+}
+
+// ----- Detect ------------------------------------------------------------
+
+/// Runs the detector on the stage's frames as one batch.
+pub fn detect_stage(
+    mut detector: ResMut<ActiveDetector>,
+    mut progress: ResMut<Progress>,
+    particles: Query<(Entity, &Visit, &Observation)>,
+    mut commands: Commands,
+) {
+    let mut seen: Vec<(Entity, &Visit, &Observation)> = particles
+        .iter()
+        .filter(|(_, _, o)| o.frame.is_some())
+        .collect();
+    if seen.is_empty() {
+        return;
+    }
+    seen.sort_by_key(|(_, v, _)| v.order);
+    let frames: Vec<&saccade_components::Frame> = seen
+        .iter()
+        .filter_map(|(_, _, o)| o.frame.as_ref())
+        .collect();
+    match detector.0.detect(&frames) {
+        Ok(all) => {
+            for ((e, _, _), dets) in seen.iter().zip(all) {
+                commands.entity(*e).insert(Detections(dets));
+            }
+        }
+        Err(e) => {
+            progress.error = Some(e.to_string());
+            progress.done = true;
+        }
+    }
+}
+
+// ----- Refine ------------------------------------------------------------
+
+/// A refined object of this stage.
+#[derive(Clone, Debug)]
+struct StageObject {
+    bbox: GazeBox,
+    sigma: DVec2,
+    score: f64,
+    time: RigTime,
+    theta: Gaze,
+    particles: Vec<u32>,
+}
+
+/// Search pixels → gaze, NMS (with variance voting for probability
+/// searching, or MPF's merging), then targets created or updated; targets a
+/// gaze should have seen but did not lose confidence.
+#[allow(clippy::too_many_arguments)]
+pub fn refine_stage(
+    cfg: Res<SearchConfig>,
+    policy: Res<RefinePolicy>,
+    geom: Res<RigGeometry>,
+    particles: Query<(&Particle, &Observation, Option<&Detections>)>,
+    mut targets: Query<&mut Target>,
+    mut log: ResMut<StageLog>,
+    mut assoc: ResMut<Associations>,
+    mut commands: Commands,
+) {
+    assoc.0.clear();
+    let mut ps: Vec<(&Particle, &Observation, Option<&Detections>)> = particles.iter().collect();
+    ps.sort_by_key(|(p, _, _)| p.index);
+    let mut dets: Vec<GazeDetection> = Vec::new();
+    for (p, obs, d) in &ps {
+        let Some(d) = d else { continue };
+        let theta = obs.frame.as_ref().map_or(p.gaze, |f| f.gaze);
+        for det in &d.0 {
+            if det.score >= cfg.min_score {
+                dets.push(detection_to_gaze(
+                    det,
+                    theta,
+                    &geom.optics,
+                    obs.trigger,
+                    p.index,
+                ));
+            }
+        }
+    }
+    let clusters = match *policy {
+        RefinePolicy::MergeByDistance => merge_by_distance(&dets, 0.5),
+        _ => nms_clusters(&dets),
+    };
+    let mut objects: Vec<StageObject> = clusters
+        .iter()
+        .map(|(m, members)| {
+            let d = &dets[*m];
+            let (bbox, sigma4) = if *policy == RefinePolicy::VarianceVoting {
+                variance_vote(&dets, *m, members, cfg.sigma_t)
+            } else {
+                (d.bbox, d.sigma)
+            };
+            let sigma = DVec2::new(
+                (sigma4[0].powi(2) + sigma4[2].powi(2)).sqrt() * 0.5,
+                (sigma4[1].powi(2) + sigma4[3].powi(2)).sqrt() * 0.5,
+            );
+            StageObject {
+                bbox,
+                sigma,
+                score: d.score,
+                time: d.time,
+                theta: d.theta,
+                particles: members.iter().map(|&i| dets[i].particle).collect(),
+            }
+        })
+        .collect();
+    objects.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut ts: Vec<Mut<Target>> = targets.iter_mut().collect();
+    ts.sort_by_key(|t| t.id);
+    let mut touched = vec![false; ts.len()];
+    for o in objects {
+        let best = ts
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| !touched[*k])
+            .map(|(k, t)| (k, match_score(t, &o)))
+            .filter(|(_, s)| *s > 0.0)
+            .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
+        let offset = (o.bbox.centre() - o.theta) / geom.optics.alpha_deg_per_px;
+        match best {
+            Some((k, _)) => {
+                touched[k] = true;
+                let t = &mut ts[k];
+                update_target(t, &o, offset);
+                for &p in &o.particles {
+                    assoc.0.push((p, t.id));
+                }
+            }
+            None => {
+                log.next_target_id += 1;
+                let id = log.next_target_id;
+                for &p in &o.particles {
+                    assoc.0.push((p, id));
+                }
+                commands.spawn(Target {
+                    id,
+                    bbox: o.bbox,
+                    confidence: o.score,
+                    sigma: o.sigma,
+                    first_seen: o.time,
+                    last_seen: o.time,
+                    observations: 1,
+                    velocity: DVec2::ZERO,
+                    from_panorama: false,
+                    last_offset_px: Some(offset),
+                });
+            }
+        }
+    }
+    // Misses: a target whose predicted centre lay well inside a frame that
+    // found nothing there loses confidence.
+    for (k, t) in ts.iter_mut().enumerate() {
+        if touched[k] {
+            continue;
+        }
+        for (p, obs, _) in &ps {
+            if obs.frame.is_none() {
+                continue;
+            }
+            let fp = geom
+                .optics
+                .footprint(p.gaze)
+                .expanded(-0.25 * t.bbox.size().max_element().min(0.8));
+            if fp.contains(t.predicted_box(obs.trigger).centre()) {
+                t.confidence *= 0.5;
+                break;
+            }
+        }
+    }
+    if let Some(row) = log.rows.last_mut() {
+        row.detections = dets.len() as u32;
+    }
+}
+
+/// How well a stage object matches a target: IoU with the target's
+/// predicted box, or for a moving target nearness of centres.
+fn match_score(t: &Target, o: &StageObject) -> f64 {
+    let predicted = t.predicted_box(o.time);
+    let iou = predicted.iou(&o.bbox);
+    if iou >= 0.3 {
+        return iou;
+    }
+    let reach = 0.5 * o.bbox.size().max_element();
+    let d = (predicted.centre() - o.bbox.centre()).length();
+    if t.velocity.length() > 0.5 && d < reach {
+        0.3 * (1.0 - d / reach)
+    } else {
+        0.0
+    }
+}
+
+/// A target takes a new observation: the box is the latest state (fused
+/// with the prediction when close in time), confidence accumulates, and two
+/// observations far enough apart give a velocity.
+fn update_target(t: &mut Target, o: &StageObject, offset: DVec2) {
+    let dt = (o.time.0 as f64 - t.last_seen.0 as f64) * 1e-9;
+    let old_centre = t.predicted_box(o.time).centre();
+    let new_centre = o.bbox.centre();
+    if t.observations > 0 && dt > 0.02 {
+        let moved = new_centre - t.bbox.centre();
+        let v = moved / dt;
+        let noise = 3.0 * (t.sigma.length() + o.sigma.length());
+        if moved.length() > noise && v.length() < 25.0 {
+            t.velocity = if t.velocity == DVec2::ZERO {
+                v
+            } else {
+                (t.velocity + v) * 0.5
+            };
+        } else if moved.length() <= noise {
+            t.velocity *= 0.5;
+        }
+    }
+    let (centre, sigma) = if dt.abs() < 0.05 && t.observations > 0 {
+        let wa = 1.0 / t.sigma.max(DVec2::splat(1e-4)).powf(2.0);
+        let wb = 1.0 / o.sigma.max(DVec2::splat(1e-4)).powf(2.0);
+        (
+            (old_centre * wa + new_centre * wb) / (wa + wb),
+            (1.0 / (wa + wb)).powf(0.5),
+        )
+    } else {
+        (new_centre, o.sigma)
+    };
+    t.bbox = GazeBox::from_centre_size(centre, o.bbox.size());
+    t.sigma = sigma;
+    t.confidence = 1.0 - (1.0 - t.confidence) * (1.0 - o.score);
+    t.last_seen = t.last_seen.max(o.time);
+    t.observations += 1;
+    t.last_offset_px = Some(offset);
+}
+
+// ----- Reweight ----------------------------------------------------------
+
+/// The probability that a gaze that found nothing would have found a target
+/// well inside its frame; cells there keep `1 − P_D` of their posterior,
+/// cells near the frame's edge (where a target is only partly seen) half.
+const DETECTION_PROBABILITY: f64 = 0.95;
+/// How far inside the frame's edge a target counts as well inside, degrees.
+const EDGE_DEG: f64 = 0.2;
+/// How fast seen cells return to their prior as targets move in, seconds.
+const RELAX_S: f64 = 8.0;
+/// Cells of the coverage planner, degrees, and candidates per planned gaze.
+const COVERAGE_CELL_DEG: f64 = 0.2;
+const COVERAGE_CANDIDATES: usize = 24;
+/// Share of the planning mass spread over a neighbourhood of ±1°.
+const SPREAD_CELLS: usize = 5;
+const SPREAD_SHARE: f64 = 0.3;
+/// Targets less sure than this get no more gazes.
+const DROP_CONFIDENCE: f64 = 0.05;
+
+/// `w_k = w_{k−1}·p(z|x)`, duplicate removal (one retained particle per
+/// target), normalisation, and the next stage's proposal: the retained
+/// particles moved to their targets' refined (predicted) centres with their
+/// σ. Lowers the posterior where gazes found nothing.
+#[allow(clippy::too_many_arguments)]
+pub fn reweight_stage(
+    cfg: Res<SearchConfig>,
+    policy: Res<SamplerPolicy>,
+    geom: Res<RigGeometry>,
+    clock: Res<RigClock>,
+    assoc: Res<Associations>,
+    mut particles: Query<(&mut Particle, &Observation, Option<&Detections>)>,
+    targets: Query<&Target>,
+    mut proposal: ResMut<Proposal>,
+    mut grid: ResMut<PpmGrid>,
+    mut progress: ResMut<Progress>,
+    mut log: ResMut<StageLog>,
+) {
+    let mut ps: Vec<(Mut<Particle>, &Observation, Option<&Detections>)> =
+        particles.iter_mut().collect();
+    ps.sort_by_key(|(p, _, _)| p.index);
+    for (p, _, d) in ps.iter_mut() {
+        let likelihood = d
+            .and_then(|d| {
+                d.0.iter()
+                    .map(|x| x.score)
+                    .filter(|s| *s >= cfg.min_score)
+                    .reduce(f64::max)
+            })
+            .unwrap_or(MISS_LIKELIHOOD);
+        p.weight = update_weight(p.weight, likelihood);
+    }
+    if policy.explore == Source::Posterior && !grid.gaze.is_empty() {
+        relax_posterior(&mut grid, clock.now());
+        // Every frame lowers what it saw: what it found is tracked as targets.
+        for (p, obs, _) in &ps {
+            if obs.frame.is_some() {
+                lower_posterior(&mut grid, geom.optics.footprint(p.gaze));
+            }
+        }
+    }
+    // One retained particle per target: the heaviest that fed it.
+    let mut ts: Vec<&Target> = targets.iter().collect();
+    ts.sort_by_key(|t| t.id);
+    let mut comps: Vec<ProposalComponent> = Vec::new();
+    let lookahead = RigTime(clock.now().0 + 60_000_000);
+    for t in &ts {
+        let fed: Vec<f64> = assoc
+            .0
+            .iter()
+            .filter(|(_, id)| *id == t.id)
+            .filter_map(|(pi, _)| {
+                ps.iter()
+                    .find(|(p, _, _)| p.index == *pi)
+                    .map(|(p, _, _)| p.weight)
+            })
+            .collect();
+        let fresh_panorama = t.observations == 0;
+        if fed.is_empty() && !fresh_panorama && t.velocity.length() < 0.5 {
+            continue;
+        }
+        if (policy.settle && is_settled(t)) || t.confidence < DROP_CONFIDENCE {
+            continue;
+        }
+        let weight = fed
+            .iter()
+            .copied()
+            .fold(0.0, f64::max)
+            .max(t.confidence * 0.5);
+        let motion = t.velocity.length() * 0.03;
+        let sigma = match policy.fixed_sigma {
+            Some(s) => DVec2::splat(s),
+            None => (t.sigma + DVec2::splat(motion)).max(DVec2::splat(0.01)),
+        };
+        comps.push(ProposalComponent {
+            gaze: geom.field.clamp(t.predicted_box(lookahead).centre()),
+            weight,
+            sigma,
+            target: t.id,
+        });
+    }
+    let ws = normalise(&comps.iter().map(|c| c.weight).collect::<Vec<_>>());
+    for (c, w) in comps.iter_mut().zip(ws) {
+        c.weight = w;
+    }
+    proposal.components = comps;
+    if let Some(row) = log.rows.last_mut() {
+        row.targets = ts.len() as u32;
+        row.rig_time_s = clock.now().as_secs_f64();
+    }
+    progress.stage += 1;
+    if progress.gazes_used >= cfg.budget {
+        progress.done = true;
+    }
+}
+
+/// Still, and seen centred twice (or seen four times): no more gazes needed.
+pub fn is_settled(t: &Target) -> bool {
+    let still = t.velocity.length() < 0.5;
+    let centred = t.last_offset_px.is_some_and(|o| o.length() < 30.0);
+    still && ((t.observations >= 2 && centred) || t.observations >= 4)
+}
+
+fn lower_posterior(grid: &mut PpmGrid, footprint: GazeBox) {
+    let inner = footprint.expanded(-EDGE_DEG);
+    for (g, s) in grid.gaze.iter().zip(grid.seen.iter_mut()) {
+        if inner.contains(*g) {
+            *s *= 1.0 - DETECTION_PROBABILITY;
+        } else if footprint.contains(*g) {
+            *s *= 0.5;
+        }
+    }
+}
+
+fn relax_posterior(grid: &mut PpmGrid, now: RigTime) {
+    let dt = now.since(grid.updated).as_secs_f64();
+    if dt <= 0.0 {
+        return;
+    }
+    let keep = (-dt / RELAX_S).exp();
+    for s in grid.seen.iter_mut() {
+        *s = 1.0 - (1.0 - *s) * keep;
+    }
+    grid.updated = now;
+}
