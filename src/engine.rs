@@ -345,6 +345,22 @@ pub struct RunSetup {
     pub registry: ModelRegistry,
 }
 
+impl RunSetup {
+    /// A run of `config` on the paper's simulated rig looking at `scene`,
+    /// with the built-in detector and segmenter and no device faults.
+    pub fn simulated(scene: Scene, config: SearchConfig) -> Self {
+        RunSetup {
+            config,
+            labels: labels_for(&scene),
+            renderer: Arc::new(default_renderer(scene)),
+            faults: SimFaults::default(),
+            detector: "builtin".into(),
+            segmenter: "builtin".into(),
+            registry: ModelRegistry::default(),
+        }
+    }
+}
+
 /// A built search, ready to run stage by stage.
 pub struct Search {
     pub app: App,
@@ -592,20 +608,13 @@ mod tests {
 
     fn setup(method: Method, budget: u32) -> RunSetup {
         let scene = generate(Preset::PaperIndoor, 1, &Knobs::default()).unwrap();
-        RunSetup {
-            config: SearchConfig {
-                method,
-                budget,
-                seed: 3,
-                ..Default::default()
-            },
-            labels: labels_for(&scene),
-            renderer: Arc::new(default_renderer(scene)),
-            faults: SimFaults::default(),
-            detector: "builtin".into(),
-            segmenter: "builtin".into(),
-            registry: ModelRegistry::default(),
-        }
+        let config = SearchConfig {
+            method,
+            budget,
+            seed: 3,
+            ..Default::default()
+        };
+        RunSetup::simulated(scene, config)
     }
 
     #[test]

@@ -3,16 +3,13 @@
 //! `--snapshot`.
 
 use crate::cli::{SceneSource, write_png};
-use crate::engine::{History, RunReport, RunSetup, default_renderer, labels_for, run_search};
+use crate::engine::{History, RunReport, RunSetup, run_search};
 use crate::error::{Error, Result};
-use crate::registry::ModelRegistry;
-use crate::sim::SimFaults;
 use clap::Args;
 use glam::DVec2;
-use saccade_components::search::{Method, Priors, SearchConfig, Target};
+use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig, Target};
 use saccade_components::{CameraTiming, Frame, GazeBox, RigTime};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -76,17 +73,12 @@ pub fn run_command(args: RunArgs) -> Result<()> {
         config.priors = load_priors(p)?;
     }
     config.validate().map_err(Error::Usage)?;
-    let labels = labels_for(&scene);
-    let renderer = Arc::new(default_renderer(scene));
     let setup = RunSetup {
-        config,
-        renderer: renderer.clone(),
-        faults: SimFaults::default(),
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
-        labels,
-        registry: ModelRegistry::default(),
+        ..RunSetup::simulated(scene, config)
     };
+    let renderer = setup.renderer.clone();
     let quiet = args.quiet;
     let (report, mut search) = run_search(setup, |row| {
         if !quiet {
@@ -108,8 +100,12 @@ pub fn run_command(args: RunArgs) -> Result<()> {
     }
     if let Some(path) = &args.snapshot {
         let history = search.app.world().resource::<History>().clone();
+        let grid = search.app.world().resource::<PpmGrid>().clone();
+        let world = search.app.world_mut();
+        let regions: Vec<Region> = world.query::<&Region>().iter(world).cloned().collect();
         let targets = search.targets();
-        let pano = renderer.render_wide(RigTime::ZERO, CameraTiming::WIDE.exposure(), 0);
+        let mut pano = renderer.render_wide(RigTime::ZERO, CameraTiming::WIDE.exposure(), 0);
+        paint_map(&renderer, &mut pano, &grid, &regions);
         let frame = snapshot(&renderer, pano, &history, &targets);
         write_png(path, &frame)?;
         if !quiet {
@@ -165,8 +161,9 @@ fn print_summary(r: &RunReport) {
     }
 }
 
-/// The panorama with its PPM regions, particles by stage, ground truth
-/// (white) and the output targets (green if they match, red if not).
+/// Particles by stage (yellow where they found something), ground truth
+/// (white) and the output targets (green if they match, red if not) over
+/// the tinted panorama.
 fn snapshot(
     r: &crate::sim::SceneRenderer,
     mut pano: Frame,
@@ -210,6 +207,43 @@ fn snapshot(
         draw_outline(&mut pano, boxed(t.bbox).expanded(2.0), colour);
     }
     pano
+}
+
+/// Tints each map cell by its region's label and reddens it by its share
+/// of the PPM's stage-0 mass (the heat map).
+fn paint_map(r: &crate::sim::SceneRenderer, pano: &mut Frame, grid: &PpmGrid, regions: &[Region]) {
+    let peak = grid.prior.iter().copied().fold(0.0, f64::max);
+    if peak <= 0.0 {
+        return;
+    }
+    let mut label = vec![None; grid.gaze.len()];
+    for reg in regions {
+        for &c in &reg.cells {
+            label[c as usize] = Some(reg.label);
+        }
+    }
+    for (c, g) in grid.gaze.iter().enumerate() {
+        let p = r.wide.gaze_to_wide(*g);
+        let tint = label[c].map_or([0.0; 3], |l| {
+            let rgb = crate::sim::world::label_colour(l).0;
+            [rgb[0] as f64, rgb[1] as f64, rgb[2] as f64]
+        });
+        let heat = (grid.prior[c] / peak).sqrt();
+        for dy in -2i64..2 {
+            for dx in -2i64..2 {
+                let (x, y) = (p.x as i64 + dx, p.y as i64 + dy);
+                if x < 0 || y < 0 || x as u32 >= pano.width || y as u32 >= pano.height {
+                    continue;
+                }
+                let i = 3 * (y as usize * pano.width as usize + x as usize);
+                for (k, (px, t)) in pano.rgb[i..i + 3].iter_mut().zip(tint).enumerate() {
+                    let v = *px as f64 * 0.7 + t * 0.3;
+                    let hot = if k == 0 { 255.0 } else { 0.0 };
+                    *px = (v * (1.0 - 0.5 * heat) + hot * 0.5 * heat).clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+    }
 }
 
 fn hue_colour(h: f64) -> [u8; 3] {

@@ -155,7 +155,7 @@ impl Default for SearchConfig {
             r: 50.0,
             sigma_t: 0.025,
             min_score: 0.2,
-            panorama_period_s: 0.5,
+            panorama_period_s: 1.0,
             priors: Priors::default(),
         }
     }
@@ -355,8 +355,16 @@ pub struct PpmGrid {
     /// Region index of each cell.
     pub region: Vec<u32>,
     pub prior: Vec<f64>,
-    /// Per cell, the factor by which gazes that found nothing lowered the
-    /// prior (1 = never seen); the posterior is `prior · seen`.
+    /// The regions' density `F(S_r, T) / |S_r|` binned on a square gaze grid
+    /// of `cov_cell` degrees from `cov_origin`, `cov_cols` × `cov_rows`, for
+    /// coverage planning.
+    pub cov_origin: Gaze,
+    pub cov_cell: f64,
+    pub cov_cols: usize,
+    pub cov_rows: usize,
+    pub cov_prior: Vec<f64>,
+    /// Per square, the factor by which gazes lowered the prior (1 = never
+    /// seen); the posterior is `cov_prior · seen`.
     pub seen: Vec<f64>,
     /// Half the cell's side, degrees (for jitter).
     pub half_cell_deg: f64,

@@ -18,6 +18,8 @@ pub struct BuiltinDetector {
     ground: Vec<u8>,
     /// Quantised colour → looks like window glass.
     glass: Vec<bool>,
+    /// Quantised colour → looks like foliage (what hides cars outdoors).
+    foliage: Vec<bool>,
     threshold: u8,
 }
 
@@ -26,6 +28,7 @@ impl BuiltinDetector {
         let protos = labels.prototypes();
         let mut ground = vec![0u8; 1 << 15];
         let mut glass = vec![false; 1 << 15];
+        let mut foliage = vec![false; 1 << 15];
         for q in 0..(1usize << 15) {
             let c = [
                 ((q >> 10) & 31) as f32 * 8.0 + 4.0,
@@ -34,10 +37,16 @@ impl BuiltinDetector {
             ];
             ground[q] = ground_distance(protos, c).min(255.0) as u8;
             glass[q] = super::palette::is_glass(c);
+            let lum = (c[0] + c[1] + c[2]) / 3.0;
+            let green = c[1] > c[0] + 15.0 && c[1] > c[2] + 15.0;
+            foliage[q] = super::palette::nearest(protos, c, 12.0).0.label
+                == saccade_components::Label::Tree
+                || (green && lum < 80.0);
         }
         BuiltinDetector {
             ground,
             glass,
+            foliage,
             threshold: 40,
         }
     }
@@ -84,6 +93,7 @@ impl BuiltinDetector {
         let (hw, hh) = (w / 2, h / 2);
         let mut mask = vec![BG; hw * hh];
         let mut strength = vec![0u8; hw * hh];
+        let mut leaves = vec![false; hw * hh];
         for y in 0..hh {
             let r0 = &f.rgb[3 * (2 * y) * w..];
             let r1 = &f.rgb[3 * (2 * y + 1) * w..];
@@ -100,9 +110,10 @@ impl BuiltinDetector {
                 let q = quantise([avg(0), avg(1), avg(2)]);
                 let s = self.ground[q];
                 strength[y * hw + x] = s;
+                leaves[y * hw + x] = self.foliage[q];
                 mask[y * hw + x] = if self.glass[q] {
                     GLASS_PX
-                } else if s >= self.threshold {
+                } else if s >= self.threshold && !self.foliage[q] {
                     FG
                 } else {
                     BG
@@ -127,12 +138,205 @@ impl BuiltinDetector {
             }
         }
         let closed = close(&mask, hw, hh);
-        found.extend(
-            blobs(&closed, hw, hh, 30)
-                .into_iter()
-                .filter_map(|b| score_blob(&b, &mask, &strength, hw, hh, w, h)),
-        );
+        let paint_blobs = blobs(&closed, hw, hh, 20);
+        let mut owner = vec![u32::MAX; hw * hh];
+        for (k, b) in paint_blobs.iter().enumerate() {
+            for &i in b {
+                owner[i] = k as u32;
+            }
+        }
+        for (k, b) in paint_blobs.iter().enumerate() {
+            let completed = Occlusion {
+                owner: &owner,
+                leaves: &leaves,
+                closed: &closed,
+                me: k as u32,
+                hw,
+                hh,
+            }
+            .complete(b, &mask, &strength);
+            if let Some(d) = completed.or_else(|| score_blob(b, &mask, &strength, hw, hh, w, h)) {
+                found.push(d);
+            }
+        }
         merge_hypotheses(found)
+    }
+}
+
+/// Amodal completion of a car partly hidden behind foliage or another
+/// object: fits the paper's three car sizes (at 0.85–1.15 of nominal
+/// range), at every orientation, so that the rectangle contains the visible
+/// blob and what else it covers is occluder, not visible ground (a car
+/// cannot be where the ground shows).
+struct Occlusion<'a> {
+    owner: &'a [u32],
+    leaves: &'a [bool],
+    closed: &'a [bool],
+    me: u32,
+    hw: usize,
+    hh: usize,
+}
+
+/// What a half-resolution pixel shows, for completion.
+#[derive(Clone, Copy, PartialEq)]
+enum Seen {
+    Blob,
+    Occluder,
+    Ground,
+}
+
+impl Occlusion<'_> {
+    fn seen(&self, x: i64, y: i64) -> Seen {
+        if x < 0 || y < 0 || x as usize >= self.hw || y as usize >= self.hh {
+            return Seen::Occluder; // beyond the frame: unknown, so not ground
+        }
+        let i = y as usize * self.hw + x as usize;
+        if self.owner[i] == self.me {
+            Seen::Blob
+        } else if self.leaves[i] || self.closed[i] {
+            Seen::Occluder
+        } else {
+            Seen::Ground
+        }
+    }
+
+    /// Share of occluder pixels in a ring of 3 pixels around the blob.
+    fn ring_share(&self, pts: &[usize]) -> f64 {
+        let (mut occ, mut all) = (0usize, 0usize);
+        let mut visited = vec![false; self.hw * self.hh];
+        for &i in pts {
+            let (x, y) = ((i % self.hw) as i64, (i / self.hw) as i64);
+            for (dx, dy) in [
+                (-3, 0),
+                (3, 0),
+                (0, -3),
+                (0, 3),
+                (-2, -2),
+                (2, 2),
+                (-2, 2),
+                (2, -2),
+            ] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx as usize >= self.hw || ny as usize >= self.hh {
+                    continue;
+                }
+                let j = ny as usize * self.hw + nx as usize;
+                if self.owner[j] == self.me || visited[j] {
+                    continue;
+                }
+                visited[j] = true;
+                all += 1;
+                occ += (self.seen(nx, ny) == Seen::Occluder) as usize;
+            }
+        }
+        if all == 0 {
+            0.0
+        } else {
+            occ as f64 / all as f64
+        }
+    }
+
+    fn complete(&self, pts: &[usize], mask: &[u8], strength: &[u8]) -> Option<Detection> {
+        if self.ring_share(pts) < 0.15 {
+            return None;
+        }
+        // Car evidence: window glass or strong paint inside the blob.
+        let glass = pts.iter().filter(|&&i| mask[i] == GLASS_PX).count() as f64 / pts.len() as f64;
+        let paint = pts.iter().filter(|&&i| strength[i] >= 60).count() as f64 / pts.len() as f64;
+        if glass < 0.05 && paint < 0.3 {
+            return None;
+        }
+        let xy = |i: usize| DVec2::new((i % self.hw) as f64 + 0.5, (i / self.hw) as f64 + 0.5);
+        let centroid = pts.iter().fold(DVec2::ZERO, |a, &i| a + xy(i)) / pts.len() as f64;
+        // A visible piece of a rectangle has its principal axis along or
+        // across the car: try both, and a little either side.
+        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+        for &i in pts {
+            let d = xy(i) - centroid;
+            sxx += d.x * d.x;
+            syy += d.y * d.y;
+            sxy += d.x * d.y;
+        }
+        let principal = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let mut best: Option<(f64, DVec2, f64, f64, f64)> = None; // (ground share, centre, L, W, angle)
+        for offset in [0.0f64, -8.0, 8.0, 90.0, 82.0, 98.0] {
+            let angle = principal + offset.to_radians();
+            let (s, c) = angle.sin_cos();
+            let (axis, across) = (DVec2::new(c, s), DVec2::new(-s, c));
+            let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for &i in pts {
+                let d = xy(i) - centroid;
+                u0 = u0.min(d.dot(axis));
+                u1 = u1.max(d.dot(axis));
+                v0 = v0.min(d.dot(across));
+                v1 = v1.max(d.dot(across));
+            }
+            for size in saccade_components::SizeClass::ALL {
+                for scale in [0.85, 1.0, 1.15] {
+                    let dims = size.pixels() * scale * 0.5; // half-resolution pixels
+                    let (l, w) = (dims.x, dims.y);
+                    if v1 - v0 > w * 1.15 + 1.0 || u1 - u0 > l * 1.1 + 1.0 {
+                        continue;
+                    }
+                    let v_mid = (v0 + v1) * 0.5;
+                    for u_mid in [u0 + l * 0.5 - 0.5, u1 - l * 0.5 + 0.5, (u0 + u1) * 0.5] {
+                        let centre = centroid + axis * u_mid + across * v_mid;
+                        let ground = self.ground_share(centre, axis, across, l, w);
+                        if ground <= 0.2
+                            && best.is_none_or(|b| {
+                                ground < b.0 - 1e-9 || (ground <= b.0 + 1e-9 && l * w > b.2 * b.3)
+                            })
+                        {
+                            best = Some((ground, centre, l, w, angle));
+                        }
+                    }
+                }
+            }
+        }
+        let (ground, centre, l, w, angle) = best?;
+        if pts.len() as f64 >= 0.8 * l * w {
+            return None; // most of the car is in view: the plain path measures it
+        }
+        let (s, c) = angle.sin_cos();
+        let (length, width) = (2.0 * l, 2.0 * w);
+        let half = DVec2::new(
+            0.5 * (length * c.abs() + width * s.abs()),
+            0.5 * (length * s.abs() + width * c.abs()),
+        );
+        let centre = centre * 2.0;
+        let score =
+            (0.35 + 0.4 * plausible(glass, 0.05, 0.4, 0.1) + 0.2 * paint.min(1.0)) * (1.0 - ground);
+        // Where the car ends behind the occluder is a guess: σ of a tenth of
+        // its length on every edge.
+        Some(Detection {
+            min: centre - half,
+            max: centre + half,
+            score: score.clamp(0.0, 0.85),
+            sigma: [0.1 * length; 4],
+            class: 0,
+        })
+    }
+
+    /// Share of a rectangle's samples (every second pixel) that show ground.
+    fn ground_share(&self, centre: DVec2, axis: DVec2, across: DVec2, l: f64, w: f64) -> f64 {
+        let (mut ground, mut all) = (0usize, 0usize);
+        let mut u = -l * 0.5 + 1.0;
+        while u < l * 0.5 - 0.5 {
+            let mut v = -w * 0.5 + 1.0;
+            while v < w * 0.5 - 0.5 {
+                let p = centre + axis * u + across * v;
+                all += 1;
+                ground +=
+                    (self.seen(p.x.floor() as i64, p.y.floor() as i64) == Seen::Ground) as usize;
+                v += 2.0;
+            }
+            u += 2.0;
+        }
+        if all == 0 {
+            1.0
+        } else {
+            ground as f64 / all as f64
+        }
     }
 }
 
@@ -226,20 +430,27 @@ fn car_from_glass(pts: &[usize], glass: &[bool], hw: usize, hh: usize) -> Option
     })
 }
 
-/// Separable square dilation (`max`) or erosion (min) of radius `r`.
+/// Separable square dilation (any set) or erosion (all set) of radius `r`,
+/// the window clipped at the edges; running counts make it O(1) a pixel.
 fn box_filter(src: &[bool], w: usize, h: usize, r: usize, dilate: bool) -> Vec<bool> {
     let pass = |src: &[bool], stride: usize, step: usize, len: usize, lines: usize| {
         let mut out = vec![false; src.len()];
         for line in 0..lines {
             let at = |k: usize| line * stride + k * step;
+            let mut count = 0usize;
+            // Window [k − r, k + r]; prime with [0, r).
+            for j in 0..r.min(len) {
+                count += src[at(j)] as usize;
+            }
             for k in 0..len {
-                let (a, b) = (k.saturating_sub(r), (k + r).min(len - 1));
-                let v = if dilate {
-                    (a..=b).any(|j| src[at(j)])
-                } else {
-                    (a..=b).all(|j| src[at(j)])
-                };
-                out[at(k)] = v;
+                if k + r < len {
+                    count += src[at(k + r)] as usize;
+                }
+                if k > r {
+                    count -= src[at(k - r - 1)] as usize;
+                }
+                let size = (k + r).min(len - 1) - k.saturating_sub(r) + 1;
+                out[at(k)] = if dilate { count > 0 } else { count == size };
             }
         }
         out
@@ -256,27 +467,7 @@ fn close(mask: &[u8], w: usize, h: usize) -> Vec<bool> {
 }
 
 fn morph(src: &[bool], w: usize, h: usize, dilate: bool) -> Vec<bool> {
-    let mut out = vec![false; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let mut any = false;
-            let mut all = true;
-            for dy in -1i64..=1 {
-                for dx in -1i64..=1 {
-                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-                    let v = if nx < 0 || ny < 0 || nx as usize >= w || ny as usize >= h {
-                        src[y * w + x]
-                    } else {
-                        src[ny as usize * w + nx as usize]
-                    };
-                    any |= v;
-                    all &= v;
-                }
-            }
-            out[y * w + x] = if dilate { any } else { all };
-        }
-    }
-    out
+    box_filter(src, w, h, 1, dilate)
 }
 
 /// Connected blobs (8-connected) of a mask, as lists of pixel indices.
@@ -431,6 +622,33 @@ mod tests {
 
     /// Gazes centred on every target of a few scenes: most visible cars are
     /// detected with a box that matches, and few detections are spurious.
+    #[test]
+    fn box_filter_matches_a_direct_window() {
+        let (w, h) = (9, 7);
+        let src: Vec<bool> = (0..w * h).map(|i| (i * 7919) % 5 == 0).collect();
+        for r in [1, 2, 3] {
+            for dilate in [true, false] {
+                let fast = box_filter(&src, w, h, r, dilate);
+                for y in 0..h {
+                    for x in 0..w {
+                        let mut vals = Vec::new();
+                        for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+                            for xx in x.saturating_sub(r)..=(x + r).min(w - 1) {
+                                vals.push(src[yy * w + xx]);
+                            }
+                        }
+                        let want = if dilate {
+                            vals.iter().any(|&v| v)
+                        } else {
+                            vals.iter().all(|&v| v)
+                        };
+                        assert_eq!(fast[y * w + x], want, "r {r} dilate {dilate} at ({x}, {y})");
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn detects_cars_centred_in_the_frame() {
         let mut det = BuiltinDetector::new(LabelSet::Outdoor);

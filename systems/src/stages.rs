@@ -61,6 +61,9 @@ pub fn stage_rng(seed: u64, stage: u32, purpose: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(mix)
 }
 
+/// Every label-map cell's centre in gaze, for one map size `(cols, rows, cell)`.
+type CellGazes = ((usize, usize, usize), Vec<Gaze>);
+
 /// Regions and object sub-regions: what a new map replaces.
 type MapEntities = Or<(With<Region>, With<ObjectRegion>)>;
 
@@ -85,6 +88,7 @@ pub fn map_panorama(
     old: Query<Entity, MapEntities>,
     mut targets: Query<&mut Target>,
     clock: Res<RigClock>,
+    mut cache: Local<Option<CellGazes>>,
     mut commands: Commands,
 ) {
     if !pano.fresh || progress.done {
@@ -107,17 +111,25 @@ pub fn map_panorama(
     }
     let map = &seg.map;
     // Cells the mirror can reach.
+    // The calibration does not change during a run: map every cell's centre
+    // to gaze once.
+    if cache
+        .as_ref()
+        .is_none_or(|c| c.0 != (map.cols, map.rows, map.cell))
+    {
+        let gazes = (0..map.rows)
+            .flat_map(|row| (0..map.cols).map(move |col| (col, row)))
+            .map(|(col, row)| geom.wide.wide_to_gaze(map.cell_centre(col, row)))
+            .collect();
+        *cache = Some(((map.cols, map.rows, map.cell), gazes));
+    }
+    let all_gaze: &[Gaze] = &cache.as_ref().expect("just filled").1;
     let mut cell_of = vec![u32::MAX; map.cols * map.rows];
     let mut cell_gaze = Vec::new();
-    let mut cell_label = Vec::new();
-    for row in 0..map.rows {
-        for col in 0..map.cols {
-            let g = geom.wide.wide_to_gaze(map.cell_centre(col, row));
-            if geom.field.contains(g) {
-                cell_of[row * map.cols + col] = cell_gaze.len() as u32;
-                cell_gaze.push(g);
-                cell_label.push(map.at(col, row));
-            }
+    for (i, &g) in all_gaze.iter().enumerate() {
+        if geom.field.contains(g) {
+            cell_of[i] = cell_gaze.len() as u32;
+            cell_gaze.push(g);
         }
     }
     let regions = connected_regions(map, &cell_of);
@@ -200,9 +212,20 @@ pub fn map_panorama(
         let radius_px = cfg.r * sigma_o;
         let radius_deg = radius_px * deg_per_px;
         // Spread x_ro over the cells of the disc.
-        let inside: Vec<usize> = (0..cell_gaze.len())
-            .filter(|&c| (cell_gaze[c] - centre).length() <= radius_deg.max(0.07))
-            .collect();
+        let reach = radius_deg.max(0.07);
+        let c_px = geom.wide.gaze_to_wide(centre) / map.cell as f64;
+        let span = (reach * geom.wide.px_per_deg * 1.3 / map.cell as f64).ceil() as i64 + 1;
+        let mut inside: Vec<usize> = Vec::new();
+        for row in (c_px.y as i64 - span).max(0)..(c_px.y as i64 + span + 1).min(map.rows as i64) {
+            for col in
+                (c_px.x as i64 - span).max(0)..(c_px.x as i64 + span + 1).min(map.cols as i64)
+            {
+                let c = cell_of[row as usize * map.cols + col as usize];
+                if c != u32::MAX && (cell_gaze[c as usize] - centre).length() <= reach {
+                    inside.push(c as usize);
+                }
+            }
+        }
         for &c in &inside {
             prior_mass[c] += x_ro / inside.len() as f64;
         }
@@ -217,17 +240,32 @@ pub fn map_panorama(
             x_ro,
         });
     }
-    let keep_seen = grid.seen.len() == cell_gaze.len();
-    grid.seen = if keep_seen {
-        std::mem::take(&mut grid.seen)
-    } else {
-        vec![1.0; cell_gaze.len()]
-    };
+    // Exploration follows the regions' density F(S_r, T) / |S_r|: the
+    // stage-0 allocation hands most of a small region's particles to its
+    // panorama objects, which are already targets.
+    let mut density = vec![0.0; cell_gaze.len()];
+    for (r, (_, cells)) in regions.iter().enumerate() {
+        for &c in cells {
+            density[c as usize] = f[r] / cells.len() as f64;
+        }
+    }
+    let cov = CoverageMap::from_points(
+        &geom.field,
+        COVERAGE_CELL_DEG,
+        cell_gaze.iter().copied().zip(density),
+    );
+    if grid.seen.len() != cov.mass.len() {
+        grid.seen = vec![1.0; cov.mass.len()];
+    }
+    grid.cov_origin = cov.origin;
+    grid.cov_cell = cov.cell;
+    grid.cov_cols = cov.cols;
+    grid.cov_rows = cov.rows;
+    grid.cov_prior = cov.mass;
     grid.gaze = cell_gaze;
     grid.region = region_of_cell;
     grid.prior = prior_mass;
     grid.half_cell_deg = 0.5 * map.cell as f64 * deg_per_px;
-    let _ = cell_label;
     // Panorama objects as targets, unless one is already known there.
     if cfg.method.uses_objects() {
         let now = frame.exposure_start;
@@ -369,16 +407,8 @@ pub fn sample_stage(
     let mut objects: Vec<&ObjectRegion> = objects.iter().collect();
     objects.sort_by_key(|o| o.index);
     let chosen: Vec<Gaze> = drawn.iter().map(|d| d.0).collect();
-    let mut planner = policy.coverage.then(|| {
-        let mut map = CoverageMap::from_points(
-            &geom.field,
-            COVERAGE_CELL_DEG,
-            grid.gaze
-                .iter()
-                .zip(grid.prior.iter().zip(&grid.seen))
-                .map(|(g, (p, s))| (*g, p * s)),
-        );
-        map.spread(SPREAD_CELLS, SPREAD_SHARE);
+    let mut planner = (policy.coverage && !grid.cov_prior.is_empty()).then(|| {
+        let mut map = posterior_map(&grid);
         let size = geom.optics.footprint(DVec2::ZERO).size();
         for g in &chosen {
             map.scale_in(
@@ -478,18 +508,8 @@ fn draw_from_source(
     let field = geom.field.as_box();
     let mut chosen: Vec<Gaze> = already.to_vec();
     let mut out = Vec::with_capacity(n);
-    let uniform = |rng: &mut ChaCha8Rng| {
-        DVec2::new(
-            rng.random_range(field.min.x..field.max.x),
-            rng.random_range(field.min.y..field.max.y),
-        )
-    };
     match source {
-        Source::Uniform => {
-            for _ in 0..n {
-                out.push((uniform(rng), Origin::Explore));
-            }
-        }
+        Source::Uniform => return uniform_draws(n, &field, rng),
         Source::Scan => {
             let step = geom.optics.footprint(DVec2::ZERO).size();
             let cols = (field.size().x / step.x).ceil() as u32;
@@ -503,42 +523,34 @@ fn draw_from_source(
                 out.push((g, Origin::Scan));
             }
         }
-        Source::PpmMap | Source::Posterior => {
-            let weights: Vec<f64> = if source == Source::Posterior {
-                grid.prior
-                    .iter()
-                    .zip(&grid.seen)
-                    .map(|(p, s)| p * s)
-                    .collect()
-            } else {
-                grid.prior.clone()
+        Source::Posterior => {
+            let mut own;
+            let post = match planner {
+                Some(map) => map,
+                None => {
+                    own = posterior_map(grid);
+                    &mut own
+                }
             };
-            let Some(table) = AliasTable::new(&weights) else {
-                return draw_from_source(
-                    Source::Uniform,
-                    n,
-                    grid,
-                    regions,
-                    objects,
-                    geom,
-                    scan,
-                    already,
-                    None,
-                    rng,
-                );
+            let Some(table) = AliasTable::new(&post.mass) else {
+                return uniform_draws(n, &field, rng);
             };
-            if let Some(map) = planner {
-                let gazes = plan_coverage(
-                    map,
-                    n,
-                    COVERAGE_CANDIDATES,
-                    size,
-                    EDGE_DEG,
-                    DETECTION_PROBABILITY,
-                    || cell_draw(grid, &table, rng),
-                );
-                return gazes.into_iter().map(|g| (g, Origin::Explore)).collect();
-            }
+            let squares = post.clone();
+            let gazes = plan_coverage(
+                post,
+                n,
+                COVERAGE_CANDIDATES,
+                size,
+                EDGE_DEG,
+                DETECTION_PROBABILITY,
+                || square_draw(&squares, &table, rng),
+            );
+            out.extend(gazes.into_iter().map(|g| (g, Origin::Explore)));
+        }
+        Source::PpmMap => {
+            let Some(table) = AliasTable::new(&grid.prior) else {
+                return uniform_draws(n, &field, rng);
+            };
             for _ in 0..n {
                 let g = best_candidate(|| cell_draw(grid, &table, rng), &chosen, 6);
                 chosen.push(g);
@@ -598,23 +610,50 @@ fn draw_from_source(
                 }
             }
             if out.len() < n {
-                let more = draw_from_source(
-                    Source::Uniform,
-                    n - out.len(),
-                    grid,
-                    regions,
-                    objects,
-                    geom,
-                    scan,
-                    &chosen,
-                    None,
-                    rng,
-                );
-                out.extend(more);
+                out.extend(uniform_draws(n - out.len(), &field, rng));
             }
         }
     }
     out
+}
+
+/// The coverage planner's map: the binned prior times what is still unseen,
+/// a share of it spread to the neighbourhood.
+fn posterior_map(grid: &PpmGrid) -> CoverageMap {
+    let mut map = CoverageMap {
+        origin: grid.cov_origin,
+        cell: grid.cov_cell,
+        cols: grid.cov_cols,
+        rows: grid.cov_rows,
+        mass: grid
+            .cov_prior
+            .iter()
+            .zip(&grid.seen)
+            .map(|(p, s)| p * s)
+            .collect(),
+    };
+    map.spread(SPREAD_CELLS, SPREAD_SHARE);
+    map
+}
+
+/// A gaze uniformly within a square drawn by mass.
+fn square_draw(map: &CoverageMap, table: &AliasTable, rng: &mut ChaCha8Rng) -> Gaze {
+    let i = table.sample(rng);
+    let corner = map.origin + DVec2::new((i % map.cols) as f64, (i / map.cols) as f64) * map.cell;
+    corner + DVec2::new(rng.random::<f64>(), rng.random::<f64>()) * map.cell
+}
+
+/// `n` gazes uniform over the field.
+fn uniform_draws(n: usize, field: &GazeBox, rng: &mut ChaCha8Rng) -> Vec<(Gaze, Origin)> {
+    (0..n)
+        .map(|_| {
+            let g = DVec2::new(
+                rng.random_range(field.min.x..field.max.x),
+                rng.random_range(field.min.y..field.max.y),
+            );
+            (g, Origin::Explore)
+        })
+        .collect()
 }
 
 fn cell_draw(grid: &PpmGrid, table: &AliasTable, rng: &mut ChaCha8Rng) -> Gaze {
@@ -957,7 +996,7 @@ pub fn reweight_stage(
             .unwrap_or(MISS_LIKELIHOOD);
         p.weight = update_weight(p.weight, likelihood);
     }
-    if policy.explore == Source::Posterior && !grid.gaze.is_empty() {
+    if policy.explore == Source::Posterior && !grid.seen.is_empty() {
         relax_posterior(&mut grid, clock.now());
         // Every frame lowers what it saw: what it found is tracked as targets.
         for (p, obs, _) in &ps {
@@ -1029,14 +1068,20 @@ pub fn is_settled(t: &Target) -> bool {
 }
 
 fn lower_posterior(grid: &mut PpmGrid, footprint: GazeBox) {
-    let inner = footprint.expanded(-EDGE_DEG);
-    for (g, s) in grid.gaze.iter().zip(grid.seen.iter_mut()) {
-        if inner.contains(*g) {
-            *s *= 1.0 - DETECTION_PROBABILITY;
-        } else if footprint.contains(*g) {
-            *s *= 0.5;
-        }
-    }
+    let mut seen = CoverageMap {
+        origin: grid.cov_origin,
+        cell: grid.cov_cell,
+        cols: grid.cov_cols,
+        rows: grid.cov_rows,
+        mass: std::mem::take(&mut grid.seen),
+    };
+    // The rim (partly seen targets) halves, the inside keeps 1 − P_D.
+    seen.scale_in(footprint, 0.5);
+    seen.scale_in(
+        footprint.expanded(-EDGE_DEG),
+        2.0 * (1.0 - DETECTION_PROBABILITY),
+    );
+    grid.seen = seen.mass;
 }
 
 fn relax_posterior(grid: &mut PpmGrid, now: RigTime) {

@@ -28,7 +28,8 @@ pub fn tour_cost(
 }
 
 /// A visit order of `gazes` from `start`: nearest neighbour, then 2-opt
-/// until no reversal of a segment shortens the open tour.
+/// until no reversal of a segment shortens the open tour. Costs come from
+/// a matrix computed once (node 0 is the start).
 pub fn schedule(
     model: &MirrorModel,
     timing: &CameraTiming,
@@ -36,22 +37,29 @@ pub fn schedule(
     gazes: &[DVec2],
 ) -> Vec<usize> {
     let n = gazes.len();
-    let cost = |a: DVec2, b: DVec2| hop_cost(model, timing, a, b);
-    let mut order = Vec::with_capacity(n);
-    let mut left: Vec<usize> = (0..n).collect();
-    let mut at = start;
+    let node = |k: usize| if k == 0 { start } else { gazes[k - 1] };
+    let m = n + 1;
+    let mut cost = vec![0u64; m * m];
+    for a in 0..m {
+        for b in 0..m {
+            cost[a * m + b] = hop_cost(model, timing, node(a), node(b));
+        }
+    }
+    let c = |a: usize, b: usize| cost[a * m + b];
+    // Tour of nodes 1..=n after the start node 0.
+    let mut tour = Vec::with_capacity(n);
+    let mut left: Vec<usize> = (1..=n).collect();
+    let mut at = 0;
     while !left.is_empty() {
         let (k, _) = left
             .iter()
             .enumerate()
-            .min_by_key(|&(_, &i)| (cost(at, gazes[i]), i))
+            .min_by_key(|&(_, &j)| (c(at, j), j))
             .expect("not empty");
-        let i = left.swap_remove(k);
-        order.push(i);
-        at = gazes[i];
+        at = left.swap_remove(k);
+        tour.push(at);
     }
-    // 2-opt on the open path start → order[0] → … → order[n−1].
-    let point = |order: &[usize], k: usize| if k == 0 { start } else { gazes[order[k - 1]] };
+    let prev = |tour: &[usize], i: usize| if i == 0 { 0 } else { tour[i - 1] };
     let mut improved = true;
     let mut rounds = 0;
     while improved && rounds < 50 {
@@ -59,29 +67,20 @@ pub fn schedule(
         rounds += 1;
         for i in 0..n {
             for j in i + 1..n {
-                // Reverse order[i..=j]: edges (p(i), o[i]) and (o[j], o[j+1]).
-                let a = point(&order, i);
-                let (b, c) = (gazes[order[i]], gazes[order[j]]);
-                let before = cost(a, b)
-                    + if j + 1 < n {
-                        cost(c, gazes[order[j + 1]])
-                    } else {
-                        0
-                    };
-                let after = cost(a, c)
-                    + if j + 1 < n {
-                        cost(b, gazes[order[j + 1]])
-                    } else {
-                        0
-                    };
+                // Reverse tour[i..=j]: edges (prev, t[i]) and (t[j], t[j+1]).
+                let a = prev(&tour, i);
+                let (b, d) = (tour[i], tour[j]);
+                let next = (j + 1 < n).then(|| tour[j + 1]);
+                let before = c(a, b) + next.map_or(0, |e| c(d, e));
+                let after = c(a, d) + next.map_or(0, |e| c(b, e));
                 if after < before {
-                    order[i..=j].reverse();
+                    tour[i..=j].reverse();
                     improved = true;
                 }
             }
         }
     }
-    order
+    tour.into_iter().map(|k| k - 1).collect()
 }
 
 /// Predicted trigger offsets (from the stage start) of each visit.
