@@ -8,4 +8,11 @@ cd "$(dirname "$0")/.."
 # install their packages here.
 
 cargo build --release --workspace --all-targets
-cargo test --release --workspace
+log=$(mktemp)
+status=0
+cargo test --release --workspace 2>&1 | tee "$log" || status=$?
+# One closing line with the totals of every test binary.
+awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+     END { printf "tests: %d passed, %d failed\n", p, f }' "$log"
+rm -f "$log"
+exit "$status"
