@@ -1060,11 +1060,13 @@ pub fn reweight_stage(
     }
 }
 
-/// Still, and seen centred twice (or seen four times): no more gazes needed.
+/// Still, and seen centred with a small σ (or seen four times): no more
+/// gazes needed.
 pub fn is_settled(t: &Target) -> bool {
     let still = t.velocity.length() < 0.5;
     let centred = t.last_offset_px.is_some_and(|o| o.length() < 30.0);
-    still && ((t.observations >= 2 && centred) || t.observations >= 4)
+    still
+        && ((t.observations >= 1 && centred && t.sigma.max_element() < 0.03) || t.observations >= 4)
 }
 
 fn lower_posterior(grid: &mut PpmGrid, footprint: GazeBox) {
