@@ -44,21 +44,9 @@ impl Plugin for SearchCorePlugin {
             ..Default::default()
         });
         app.add_schedule(schedule);
-        app.configure_sets(
-            StageSchedule,
-            (
-                StageSet::Capture,
-                StageSet::Map,
-                StageSet::Sample,
-                StageSet::Steer,
-                StageSet::Acquire,
-                StageSet::Detect,
-                StageSet::Refine,
-                StageSet::Reweight,
-                StageSet::Record,
-            )
-                .chain(),
-        );
+        for pair in StageSet::ORDER.windows(2) {
+            app.configure_sets(StageSchedule, pair[0].before(pair[1]));
+        }
         app.init_resource::<Progress>()
             .init_resource::<Panorama>()
             .init_resource::<PpmGrid>()

@@ -94,30 +94,23 @@ pub fn variance_vote(
 /// overlaps it at all (`IoU > 0`, the paper's voting set) as its members.
 /// Returns `(m, members)` per kept box, in score order (ties by index).
 pub fn nms_clusters(dets: &[GazeDetection]) -> Vec<(usize, Vec<usize>)> {
-    let mut order: Vec<usize> = (0..dets.len()).collect();
-    order.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
-    let mut taken = vec![false; dets.len()];
-    let mut out = Vec::new();
-    for &m in &order {
-        if taken[m] {
-            continue;
-        }
-        let members: Vec<usize> = order
-            .iter()
-            .copied()
-            .filter(|&i| !taken[i] && (i == m || dets[i].bbox.iou(&dets[m].bbox) > 0.0))
-            .collect();
-        for &i in &members {
-            taken[i] = true;
-        }
-        out.push((m, members));
-    }
-    out
+    greedy_groups(dets, |m, i| i.bbox.iou(&m.bbox) > 0.0)
 }
 
 /// MPF's merging: boxes whose centres lie within `radius` degrees of a
 /// stronger one join it.
 pub fn merge_by_distance(dets: &[GazeDetection], radius: f64) -> Vec<(usize, Vec<usize>)> {
+    greedy_groups(dets, |m, i| {
+        (i.bbox.centre() - m.bbox.centre()).length() <= radius
+    })
+}
+
+/// In score order, each box not yet taken takes the remaining boxes that
+/// `joins` it.
+fn greedy_groups(
+    dets: &[GazeDetection],
+    joins: impl Fn(&GazeDetection, &GazeDetection) -> bool,
+) -> Vec<(usize, Vec<usize>)> {
     let mut order: Vec<usize> = (0..dets.len()).collect();
     order.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
     let mut taken = vec![false; dets.len()];
@@ -126,11 +119,10 @@ pub fn merge_by_distance(dets: &[GazeDetection], radius: f64) -> Vec<(usize, Vec
         if taken[m] {
             continue;
         }
-        let cm = dets[m].bbox.centre();
         let members: Vec<usize> = order
             .iter()
             .copied()
-            .filter(|&i| !taken[i] && (dets[i].bbox.centre() - cm).length() <= radius)
+            .filter(|&i| !taken[i] && (i == m || joins(&dets[m], &dets[i])))
             .collect();
         for &i in &members {
             taken[i] = true;
