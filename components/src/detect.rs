@@ -28,15 +28,19 @@ impl Detection {
         (self.min + self.max) * 0.5
     }
 
-    /// σ of the box centre per axis: the mean of the two edges' σ, halved
-    /// for the averaging of two independent edges.
     pub fn centre_sigma(&self) -> DVec2 {
-        let [x0, y0, x1, y1] = self.sigma;
-        DVec2::new(
-            (x0 * x0 + x1 * x1).sqrt() * 0.5,
-            (y0 * y0 + y1 * y1).sqrt() * 0.5,
-        )
+        centre_sigma(self.sigma)
     }
+}
+
+/// σ of a box's centre per axis from the σ of its edges `(x_min, y_min,
+/// x_max, y_max)`: the centre is the mean of two independent edges.
+pub fn centre_sigma(edges: [f64; 4]) -> DVec2 {
+    let [x0, y0, x1, y1] = edges;
+    DVec2::new(
+        (x0 * x0 + x1 * x1).sqrt() * 0.5,
+        (y0 * y0 + y1 * y1).sqrt() * 0.5,
+    )
 }
 
 /// Why a detector could not run.

@@ -155,7 +155,7 @@ impl BuiltinDetector {
                 hh,
             }
             .complete(b, &mask, &strength);
-            if let Some(d) = completed.or_else(|| score_blob(b, &mask, &strength, hw, hh, w, h)) {
+            if let Some(d) = completed.or_else(|| score_blob(b, &mask, &strength, hw, hh)) {
                 found.push(d);
             }
         }
@@ -247,17 +247,11 @@ impl Occlusion<'_> {
             return None;
         }
         let xy = |i: usize| DVec2::new((i % self.hw) as f64 + 0.5, (i / self.hw) as f64 + 0.5);
-        let centroid = pts.iter().fold(DVec2::ZERO, |a, &i| a + xy(i)) / pts.len() as f64;
         // A visible piece of a rectangle has its principal axis along or
         // across the car: try both, and a little either side.
-        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
-        for &i in pts {
-            let d = xy(i) - centroid;
-            sxx += d.x * d.x;
-            syy += d.y * d.y;
-            sxy += d.x * d.y;
-        }
-        let principal = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let moments = Moments::of(pts, self.hw);
+        let centroid = moments.mean;
+        let principal = moments.angle();
         let mut best: Option<(f64, DVec2, f64, f64, f64)> = None; // (ground share, centre, L, W, angle)
         for offset in [0.0f64, -8.0, 8.0, 90.0, 82.0, 98.0] {
             let angle = principal + offset.to_radians();
@@ -357,22 +351,49 @@ fn merge_hypotheses(mut found: Vec<Detection>) -> Vec<Detection> {
     kept
 }
 
+/// Centroid and second-moment sums (not yet divided by the count) of a
+/// blob's pixel centres on a grid `hw` wide.
+struct Moments {
+    mean: DVec2,
+    sxx: f64,
+    syy: f64,
+    sxy: f64,
+}
+
+impl Moments {
+    fn of(pts: &[usize], hw: usize) -> Moments {
+        let xy = |i: usize| DVec2::new((i % hw) as f64 + 0.5, (i / hw) as f64 + 0.5);
+        let mean = pts.iter().fold(DVec2::ZERO, |a, &i| a + xy(i)) / pts.len() as f64;
+        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+        for &i in pts {
+            let d = xy(i) - mean;
+            sxx += d.x * d.x;
+            syy += d.y * d.y;
+            sxy += d.x * d.y;
+        }
+        Moments {
+            mean,
+            sxx,
+            syy,
+            sxy,
+        }
+    }
+
+    /// Direction of the principal axis, radians.
+    fn angle(&self) -> f64 {
+        0.5 * (2.0 * self.sxy).atan2(self.sxx - self.syy)
+    }
+}
+
 /// A car inferred from its windows: windscreen, side windows and rear window
 /// form one ring of glass spanning 46 % of the car's length and 86 % of its
 /// width, centred on the car.
 fn car_from_glass(pts: &[usize], glass: &[bool], hw: usize, hh: usize) -> Option<Detection> {
     let n = pts.len() as f64;
     let xy = |i: usize| DVec2::new((i % hw) as f64 + 0.5, (i / hw) as f64 + 0.5);
-    let mean = pts.iter().fold(DVec2::ZERO, |a, &i| a + xy(i)) / n;
-    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
-    for &i in pts {
-        let d = xy(i) - mean;
-        sxx += d.x * d.x;
-        syy += d.y * d.y;
-        sxy += d.x * d.y;
-    }
-    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-    let (s, c) = angle.sin_cos();
+    let moments = Moments::of(pts, hw);
+    let mean = moments.mean;
+    let (s, c) = moments.angle().sin_cos();
     let (axis, across) = (DVec2::new(c, s), DVec2::new(-s, c));
     let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     let mut cut = [false; 4];
@@ -524,20 +545,18 @@ fn score_blob(
     strength: &[u8],
     hw: usize,
     hh: usize,
-    w: usize,
-    h: usize,
 ) -> Option<Detection> {
     let n = pts.len() as f64;
     let xy = |i: usize| DVec2::new((i % hw) as f64 + 0.5, (i / hw) as f64 + 0.5);
-    let mean = pts.iter().fold(DVec2::ZERO, |a, &i| a + xy(i)) / n;
-    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    let Moments {
+        mean,
+        sxx,
+        syy,
+        sxy,
+    } = Moments::of(pts, hw);
     let (mut glass, mut fg, mut contrast) = (0usize, 0usize, 0.0f64);
     let (mut lo, mut hi) = (DVec2::splat(f64::MAX), DVec2::splat(f64::MIN));
     for &i in pts {
-        let d = xy(i) - mean;
-        sxx += d.x * d.x;
-        syy += d.y * d.y;
-        sxy += d.x * d.y;
         lo = lo.min(xy(i) - 0.5);
         hi = hi.max(xy(i) + 0.5);
         match mask[i] {
@@ -602,7 +621,6 @@ fn score_blob(
             sigma[k] = 40.0;
         }
     }
-    let _ = (w, h);
     Some(Detection {
         min: bmin,
         max: bmax,

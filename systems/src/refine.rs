@@ -20,17 +20,6 @@ pub struct GazeDetection {
     pub particle: u32,
 }
 
-impl GazeDetection {
-    /// σ of the box centre per axis.
-    pub fn centre_sigma(&self) -> DVec2 {
-        let [x0, y0, x1, y1] = self.sigma;
-        DVec2::new(
-            (x0 * x0 + x1 * x1).sqrt() * 0.5,
-            (y0 * y0 + y1 * y1).sqrt() * 0.5,
-        )
-    }
-}
-
 /// A search-pixel detection on a frame taken at mirror gaze `theta`, in
 /// gaze space: both corners through `ĝ = θ + α·(t − W/2)`, σ scaled by α.
 pub fn detection_to_gaze(

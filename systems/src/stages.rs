@@ -807,10 +807,7 @@ pub fn refine_stage(
             } else {
                 (d.bbox, d.sigma)
             };
-            let sigma = DVec2::new(
-                (sigma4[0].powi(2) + sigma4[2].powi(2)).sqrt() * 0.5,
-                (sigma4[1].powi(2) + sigma4[3].powi(2)).sqrt() * 0.5,
-            );
+            let sigma = saccade_components::detect::centre_sigma(sigma4);
             StageObject {
                 bbox,
                 sigma,
