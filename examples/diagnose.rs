@@ -4,11 +4,19 @@
 //! `cargo run --release --example diagnose -- ppm-ps 400 6`.
 
 use saccade::engine::*;
-use saccade::sim::{Knobs, Preset, generate, visible_fraction};
+use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use saccade_components::search::*;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("hits") {
+        let seeds = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(11);
+        return hits(seeds);
+    }
+    if args.get(1).map(String::as_str) == Some("frames") {
+        let seed = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
+        return frames(seed, args.get(3).map(std::path::Path::new));
+    }
     let method = Method::from_name(args.get(1).map(String::as_str).unwrap_or("ppm-ps"))
         .expect("a method name");
     let budget: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
@@ -33,17 +41,19 @@ fn main() {
             let moving = gt.motion.is_moving();
             let best = outs
                 .iter()
-                .map(|o| gt.gaze_box_at(o.last_seen.as_secs_f64()).iou(&o.bbox))
+                .map(|o| {
+                    visible_box(&renderer.scene, gt, o.last_seen.as_secs_f64())
+                        .map_or(0.0, |b| b.iou(&o.bbox))
+                })
                 .fold(0.0, f64::max);
             let covered = hist
                 .particles
                 .iter()
                 .filter(|(_, g, _)| {
-                    renderer
-                        .optics
-                        .footprint(*g)
-                        .expanded(-0.1)
-                        .contains(gt.pose_at(0.0).centre)
+                    renderer.optics.footprint(*g).expanded(-0.1).contains(
+                        visible_box(&renderer.scene, gt, 0.0)
+                            .map_or(gt.pose_at(0.0).centre, |b| b.centre()),
+                    )
                 })
                 .count();
             let kind = if vis <= 0.5 {
@@ -74,4 +84,129 @@ fn main() {
     for ((kind, why), n) in tally {
         println!("{kind:<8} {why:<16} {n}");
     }
+}
+
+/// Centres a frame on each hidden-in-part static target's visible part and
+/// prints what the built-in detector reports there; with a folder, writes
+/// the frames with the visible box (green) and detections (red).
+fn frames(seed: u64, out: Option<&std::path::Path>) {
+    use saccade::components::detect::Detector;
+    use saccade::components::{CameraTiming, GazeBox, MirrorMove, RigTime};
+    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+    let setup = RunSetup::simulated(scene, SearchConfig::default());
+    let r = setup.renderer.clone();
+    let mut det = saccade::vision::BuiltinDetector::new(labels_for(&r.scene));
+    for gt in &r.scene.targets {
+        let vis = visible_fraction(&r.scene, gt, 0.0);
+        if vis > 0.5 || gt.motion.is_moving() {
+            continue;
+        }
+        let Some(vb) = visible_box(&r.scene, gt, 0.0) else {
+            continue;
+        };
+        let g = vb.centre();
+        let still = MirrorMove::still(g, RigTime::ZERO);
+        let mut f = r.render_search(&still, RigTime::ZERO, CameraTiming::SEARCH.exposure(), 0);
+        let dets = det.detect(&[&f]).expect("detect").remove(0);
+        let o = &r.optics;
+        let px = |b: GazeBox| GazeBox::new(o.gaze_to_pixel(g, b.min), o.gaze_to_pixel(g, b.max));
+        let (vpx, fpx) = (px(vb), px(gt.gaze_box_at(0.0)));
+        println!(
+            "target {:2} vis {vis:.2} visible px {:?}..{:?}",
+            gt.id,
+            vpx.min.as_ivec2(),
+            vpx.max.as_ivec2()
+        );
+        for d in &dets {
+            let b = GazeBox::new(d.min, d.max);
+            println!(
+                "    det score {:.2} iou vis {:.2} full {:.2} box {:?}..{:?} σ {:.1?}",
+                d.score,
+                b.iou(&vpx),
+                b.iou(&fpx),
+                d.min.as_ivec2(),
+                d.max.as_ivec2(),
+                d.sigma
+            );
+        }
+        if let Some(dir) = out {
+            saccade::cli::draw_box(&mut f, vpx, [0, 255, 0]);
+            for d in &dets {
+                saccade::cli::draw_box(&mut f, GazeBox::new(d.min, d.max), [255, 0, 0]);
+            }
+            let path = dir.join(format!("seed{seed}_t{}.png", gt.id));
+            saccade::cli::write_png(&path, &f).expect("png");
+        }
+    }
+}
+
+/// Detector-level recall: frames centred on, and 0.3° either side of, each
+/// static target's visible part; a hit is a detection with IoU ≥ 0.5 with
+/// the visible box (score ≥ 0.2), split by visibility.
+fn hits(seeds: u64) {
+    use saccade::components::detect::Detector;
+    use saccade::components::{CameraTiming, GazeBox, MirrorMove, RigTime};
+    let mut tally = [[0usize; 2]; 2]; // [occluded][hit]
+    let mut spurious = 0usize;
+    for seed in 0..seeds {
+        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+        let setup = RunSetup::simulated(scene, SearchConfig::default());
+        let r = setup.renderer.clone();
+        let mut det = saccade::vision::BuiltinDetector::new(labels_for(&r.scene));
+        for gt in &r.scene.targets {
+            if gt.motion.is_moving() {
+                continue;
+            }
+            let Some(vb) = visible_box(&r.scene, gt, 0.0) else {
+                continue;
+            };
+            let occluded = (visible_fraction(&r.scene, gt, 0.0) <= 0.5) as usize;
+            for off in [[0.0, 0.0], [0.3, 0.0], [-0.3, 0.0], [0.0, 0.3], [0.0, -0.3]] {
+                let g = vb.centre() + glam::DVec2::from(off);
+                let still = MirrorMove::still(g, RigTime::ZERO);
+                let f = r.render_search(&still, RigTime::ZERO, CameraTiming::SEARCH.exposure(), 0);
+                let dets = det.detect(&[&f]).expect("detect").remove(0);
+                let o = &r.optics;
+                let vpx = GazeBox::new(o.gaze_to_pixel(g, vb.min), o.gaze_to_pixel(g, vb.max));
+                let hit = dets
+                    .iter()
+                    .any(|d| d.score >= 0.2 && GazeBox::new(d.min, d.max).iou(&vpx) >= 0.5);
+                tally[occluded][hit as usize] += 1;
+                if !hit && std::env::var_os("SHOW").is_some() {
+                    let best = dets
+                        .iter()
+                        .map(|d| (GazeBox::new(d.min, d.max).iou(&vpx), d.score))
+                        .fold((0.0, 0.0), |a, b| if b.0 > a.0 { b } else { a });
+                    println!(
+                        "miss seed {seed} t {:2} occ {occluded} off {off:?} best iou {:.2} score {:.2} ndet {}",
+                        gt.id,
+                        best.0,
+                        best.1,
+                        dets.len()
+                    );
+                }
+                let cars: Vec<GazeBox> = r
+                    .scene
+                    .targets
+                    .iter()
+                    .filter_map(|t| visible_box(&r.scene, t, 0.0))
+                    .map(|b| GazeBox::new(o.gaze_to_pixel(g, b.min), o.gaze_to_pixel(g, b.max)))
+                    .collect();
+                spurious += dets
+                    .iter()
+                    .filter(|d| d.score >= 0.2)
+                    .filter(|d| cars.iter().all(|c| GazeBox::new(d.min, d.max).iou(c) < 0.1))
+                    .count();
+            }
+        }
+    }
+    for (k, name) in ["visible", "occluded"].iter().enumerate() {
+        let [miss, hit] = tally[k];
+        println!(
+            "{name:<9} {hit:4} of {:4} frames hit ({:.3})",
+            hit + miss,
+            hit as f64 / (hit + miss).max(1) as f64
+        );
+    }
+    println!("spurious  {spurious}");
 }

@@ -339,7 +339,7 @@ fn overlay_search_truth(r: &SceneRenderer, frame: &mut Frame, gaze: DVec2) {
 }
 
 /// A one-pixel outline of a box given in continuous pixel coordinates.
-fn draw_box(frame: &mut Frame, b: GazeBox, colour: [u8; 3]) {
+pub fn draw_box(frame: &mut Frame, b: GazeBox, colour: [u8; 3]) {
     let (w, h) = (frame.width as i64, frame.height as i64);
     let (x0, y0) = (b.min.x.floor() as i64, b.min.y.floor() as i64);
     let (x1, y1) = (b.max.x.ceil() as i64 - 1, b.max.y.ceil() as i64 - 1);

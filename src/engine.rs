@@ -439,7 +439,10 @@ pub struct RunReport {
     pub targets_total: usize,
     pub targets_found: usize,
     pub targets_output: usize,
+    /// Found targets over all, matched on their visible extent (DESIGN §9).
     pub recall: f64,
+    /// The same against whole outlines, hidden parts included.
+    pub recall_full: f64,
     pub ap: f64,
     pub panorama_recall: f64,
     pub rig_time_s: f64,
@@ -496,6 +499,7 @@ fn make_report(
     let targets = search.targets();
     let outputs: Vec<Output> = targets.iter().map(Output::from).collect();
     let (found, recall) = eval::recall(scene, &outputs);
+    let (_, recall_full) = eval::recall_against(scene, &outputs, eval::TruthBox::Full);
     let ap = eval::average_precision(scene, &outputs);
     let log = search.log().clone();
     let pano_outputs: Vec<Output> = log
@@ -533,6 +537,7 @@ fn make_report(
         targets_found: found,
         targets_output: targets.len(),
         recall,
+        recall_full,
         ap,
         panorama_recall,
         rig_time_s: search

@@ -1,11 +1,14 @@
 //! Scoring a run against ground truth (DESIGN §9).
 //!
 //! A ground-truth target is found when some output target's box matches its
-//! box with IoU ≥ 0.5 at the time of that output's last observation. AP is
+//! box with IoU ≥ 0.5 at the time of that output's last observation. The
+//! ground-truth box is the visible extent of the target (PASCAL VOC and COCO
+//! annotate occluded objects so): pixels show nothing of the part behind an
+//! occluder. Recall against the full (amodal) outline is reported beside it. AP is
 //! AP@0.5 over the output targets ranked by confidence, each ground truth
 //! matched at most once (VOC, all-point interpolation).
 
-use glam::DVec2;
+use crate::sim::visible_box;
 use saccade_components::search::Target;
 use saccade_components::{GazeBox, RigTime, Scene};
 
@@ -27,18 +30,51 @@ impl From<&Target> for Output {
     }
 }
 
-/// IoU of an output with ground-truth target `k` at the output's time.
-fn iou_with(scene: &Scene, k: usize, o: &Output) -> f64 {
-    scene.targets[k]
-        .gaze_box_at(o.time.as_secs_f64())
-        .iou(&o.bbox)
+/// Which ground-truth box outputs are matched against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TruthBox {
+    /// The visible part's box: the metric every report uses.
+    Visible,
+    /// The whole outline, hidden parts included.
+    Full,
 }
 
-/// Found ground-truth targets over all of them.
+/// IoU of every output (columns) with every ground-truth target (rows),
+/// each at the output's time; 0 for a wholly hidden target. A still
+/// target's box is worked out once: occluders do not move.
+fn iou_table(scene: &Scene, outputs: &[Output], which: TruthBox) -> Vec<Vec<f64>> {
+    let truth_at = |k: usize, t: f64| {
+        let target = &scene.targets[k];
+        match which {
+            TruthBox::Visible => visible_box(scene, target, t),
+            TruthBox::Full => Some(target.gaze_box_at(t)),
+        }
+    };
+    (0..scene.targets.len())
+        .map(|k| {
+            let still = (!scene.targets[k].motion.is_moving()).then(|| truth_at(k, 0.0));
+            outputs
+                .iter()
+                .map(|o| {
+                    let truth = still.unwrap_or_else(|| truth_at(k, o.time.as_secs_f64()));
+                    truth.map_or(0.0, |b| b.iou(&o.bbox))
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Found ground-truth targets over all of them (visible-extent boxes).
 pub fn recall(scene: &Scene, outputs: &[Output]) -> (usize, f64) {
+    recall_against(scene, outputs, TruthBox::Visible)
+}
+
+/// Found ground-truth targets over all of them, matching `which` box.
+pub fn recall_against(scene: &Scene, outputs: &[Output], which: TruthBox) -> (usize, f64) {
     let n = scene.targets.len();
-    let found = (0..n)
-        .filter(|&k| outputs.iter().any(|o| iou_with(scene, k, o) >= 0.5))
+    let found = iou_table(scene, outputs, which)
+        .iter()
+        .filter(|row| row.iter().any(|&iou| iou >= 0.5))
         .count();
     (found, if n == 0 { 1.0 } else { found as f64 / n as f64 })
 }
@@ -56,14 +92,14 @@ pub fn average_precision(scene: &Scene, outputs: &[Output]) -> f64 {
             .total_cmp(&outputs[a].confidence)
             .then(a.cmp(&b))
     });
+    let ious = iou_table(scene, outputs, TruthBox::Visible);
     let mut used = vec![false; n];
     let (mut tp, mut fp) = (0usize, 0usize);
     let mut points: Vec<(f64, f64)> = Vec::new(); // (recall, precision)
     for i in order {
-        let o = &outputs[i];
         let best = (0..n)
             .filter(|&k| !used[k])
-            .map(|k| (k, iou_with(scene, k, o)))
+            .map(|k| (k, ious[k][i]))
             .filter(|(_, iou)| *iou >= 0.5)
             .max_by(|a, b| a.1.total_cmp(&b.1));
         match best {
@@ -86,18 +122,19 @@ pub fn average_precision(scene: &Scene, outputs: &[Output]) -> f64 {
     ap
 }
 
-/// Mean distance (search pixels) of found targets' true centres from their
+/// Mean distance (search pixels) of found targets' true (visible) centres from their
 /// refined centres: how far off-centre the camera would be gazing at them.
 pub fn mean_deviation_px(scene: &Scene, outputs: &[Output], alpha: f64) -> Option<f64> {
+    let ious = iou_table(scene, outputs, TruthBox::Visible);
     let mut devs = Vec::new();
     for (k, t) in scene.targets.iter().enumerate() {
-        let best = outputs
-            .iter()
-            .filter(|o| iou_with(scene, k, o) >= 0.5)
-            .max_by(|a, b| iou_with(scene, k, a).total_cmp(&iou_with(scene, k, b)));
-        if let Some(o) = best {
-            let truth: DVec2 = t.pose_at(o.time.as_secs_f64()).centre;
-            devs.push((truth - o.bbox.centre()).length() / alpha);
+        let best = (0..outputs.len())
+            .filter(|&i| ious[k][i] >= 0.5)
+            .max_by(|&a, &b| ious[k][a].total_cmp(&ious[k][b]).then(b.cmp(&a)));
+        let o = best.map(|i| &outputs[i]);
+        let truth = o.and_then(|o| visible_box(scene, t, o.time.as_secs_f64()).map(|b| (o, b)));
+        if let Some((o, b)) = truth {
+            devs.push((b.centre() - o.bbox.centre()).length() / alpha);
         }
     }
     (!devs.is_empty()).then(|| devs.iter().sum::<f64>() / devs.len() as f64)
@@ -106,6 +143,7 @@ pub fn mean_deviation_px(scene: &Scene, outputs: &[Output], alpha: f64) -> Optio
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec2;
     use saccade_components::{FieldOfRegard, Label, Motion, Rgb, SizeClass, TargetClass};
 
     fn scene(n: usize) -> Scene {
@@ -158,6 +196,40 @@ mod tests {
         let perfect = [exact(&s, 0, 0.8), exact(&s, 1, 0.7)];
         assert!((average_precision(&s, &perfect) - 1.0).abs() < 1e-12);
         assert_eq!(mean_deviation_px(&s, &perfect, 0.008), Some(0.0));
+    }
+
+    #[test]
+    fn an_occluded_target_is_matched_by_its_visible_part() {
+        let mut s = scene(1);
+        // A box over the front half (θh ≥ 0) of the car centred at 0.
+        s.occluders.push(saccade_components::Occluder {
+            kind: saccade_components::OccluderKind::Box,
+            shape: saccade_components::Shape::Rect {
+                centre: [1.0, 0.0],
+                length: 2.0,
+                width: 2.0,
+                heading_deg: 0.0,
+            },
+            colour: Rgb([9, 9, 9]),
+        });
+        let full = s.targets[0].gaze_box_at(0.0);
+        let rear = GazeBox::new(full.min, DVec2::new(0.0, full.max.y));
+        let seen = [Output {
+            bbox: rear,
+            confidence: 0.9,
+            time: RigTime::ZERO,
+        }];
+        // IoU with the visible half is 1, with the whole outline 0.5 − ε.
+        assert_eq!(recall(&s, &seen), (1, 1.0));
+        let shrunk = [Output {
+            bbox: GazeBox::new(full.min, DVec2::new(-0.01, full.max.y)),
+            ..seen[0].clone()
+        }];
+        assert_eq!(recall_against(&s, &shrunk, TruthBox::Full), (0, 0.0));
+        assert_eq!(
+            recall_against(&s, &[exact(&s, 0, 0.9)], TruthBox::Full),
+            (1, 1.0)
+        );
     }
 
     #[test]

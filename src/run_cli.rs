@@ -131,8 +131,8 @@ fn print_summary(r: &RunReport) {
         r.particles_used, r.budget, r.stages
     );
     println!(
-        "recall      {:.3} ({} of {} targets; {} output targets)",
-        r.recall, r.targets_found, r.targets_total, r.targets_output
+        "recall      {:.3} ({} of {} targets; {} output targets; {:.3} on whole outlines)",
+        r.recall, r.targets_found, r.targets_total, r.targets_output, r.recall_full
     );
     println!("AP@0.5      {:.3}", r.ap);
     println!(

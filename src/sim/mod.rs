@@ -15,4 +15,4 @@ pub use devices::{
 };
 pub use generate::{Knobs, Preset, generate};
 pub use render::{SceneRenderer, SensorModel};
-pub use truth::{TargetTruth, truth_at, visible_fraction};
+pub use truth::{TargetTruth, truth_at, visible_box, visible_fraction};

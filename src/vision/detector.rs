@@ -4,9 +4,10 @@
 //! (or looks like window glass), closes small gaps, and takes each blob's
 //! oriented extent from its second moments. A blob is scored as a car by
 //! its size, elongation, fill and the window glass inside it — containers
-//! and painted patches in car colours have no windows. σ grows for blobs cut
-//! by the frame edge (on the cut side), for ragged (occluded) outlines and
-//! for faint ones.
+//! and painted patches in car colours have no windows. A car partly behind
+//! foliage or another object is boxed on what shows (the truth scoring
+//! matches, DESIGN §9); σ grows on the edges an occluder or the frame edge
+//! cuts, for ragged outlines and for faint ones.
 
 use super::palette::{LabelSet, ground_distance};
 use glam::DVec2;
@@ -38,9 +39,13 @@ impl BuiltinDetector {
             ground[q] = ground_distance(protos, c).min(255.0) as u8;
             glass[q] = super::palette::is_glass(c);
             let lum = (c[0] + c[1] + c[2]) / 3.0;
+            // Leaves are green: black and navy paint lie nearer the tree's
+            // colour than any other ground's, but are no foliage.
+            let greenish = c[1] > c[0] + 8.0 && c[1] > c[2] + 8.0;
             let green = c[1] > c[0] + 15.0 && c[1] > c[2] + 15.0;
-            foliage[q] = super::palette::nearest(protos, c, 12.0).0.label
-                == saccade_components::Label::Tree
+            foliage[q] = (greenish
+                && super::palette::nearest(protos, c, 12.0).0.label
+                    == saccade_components::Label::Tree)
                 || (green && lum < 80.0);
         }
         BuiltinDetector {
@@ -126,9 +131,10 @@ impl BuiltinDetector {
         // rear windows merge into one hull (closing).
         let glass = morph(&morph(&glass, hw, hh, false), hw, hh, true);
         let hull = box_filter(&box_filter(&glass, hw, hh, 8, true), hw, hh, 8, false);
-        let mut found: Vec<Detection> = blobs(&hull, hw, hh, 8)
+        let mut found: Vec<(Detection, bool)> = blobs(&hull, hw, hh, 8)
             .into_iter()
             .filter_map(|b| car_from_glass(&b, &glass, hw, hh))
+            .map(|d| (d, false))
             .collect();
         // Cars whose paint differs from the ground: from the blob's extent.
         // Paint blobs include the cleaned glass, not the speckles.
@@ -146,7 +152,7 @@ impl BuiltinDetector {
             }
         }
         for (k, b) in paint_blobs.iter().enumerate() {
-            let completed = Occlusion {
+            let occluded = Occlusion {
                 owner: &owner,
                 leaves: &leaves,
                 closed: &closed,
@@ -154,20 +160,19 @@ impl BuiltinDetector {
                 hw,
                 hh,
             }
-            .complete(b, &mask, &strength);
-            if let Some(d) = completed.or_else(|| score_blob(b, &mask, &strength, hw, hh)) {
-                found.push(d);
+            .edges(b);
+            if let Some(d) = score_blob(b, &mask, &strength, occluded, hw, hh) {
+                found.push((d, occluded.iter().any(|&o| o)));
             }
         }
         merge_hypotheses(found)
     }
 }
 
-/// Amodal completion of a car partly hidden behind foliage or another
-/// object: fits the paper's three car sizes (at 0.85–1.15 of nominal
-/// range), at every orientation, so that the rectangle contains the visible
-/// blob and what else it covers is occluder, not visible ground (a car
-/// cannot be where the ground shows).
+/// Where a blob meets an occluder (foliage or another blob): a car cut
+/// there may go on unseen, as one cut by the frame edge may. The box stays
+/// on what is visible — that is what the pixels show and what scoring
+/// matches — and those edges get a large σ.
 struct Occlusion<'a> {
     owner: &'a [u32],
     leaves: &'a [bool],
@@ -177,178 +182,62 @@ struct Occlusion<'a> {
     hh: usize,
 }
 
-/// What a half-resolution pixel shows, for completion.
-#[derive(Clone, Copy, PartialEq)]
-enum Seen {
-    Blob,
-    Occluder,
-    Ground,
-}
-
 impl Occlusion<'_> {
-    fn seen(&self, x: i64, y: i64) -> Seen {
+    fn hides(&self, x: i64, y: i64) -> bool {
         if x < 0 || y < 0 || x as usize >= self.hw || y as usize >= self.hh {
-            return Seen::Occluder; // beyond the frame: unknown, so not ground
+            return false; // the frame edge is handled as a cut
         }
         let i = y as usize * self.hw + x as usize;
-        if self.owner[i] == self.me {
-            Seen::Blob
-        } else if self.leaves[i] || self.closed[i] {
-            Seen::Occluder
-        } else {
-            Seen::Ground
-        }
+        self.owner[i] != self.me && (self.leaves[i] || self.closed[i])
     }
 
-    /// Share of occluder pixels in a ring of 3 pixels around the blob.
-    fn ring_share(&self, pts: &[usize]) -> f64 {
-        let (mut occ, mut all) = (0usize, 0usize);
-        let mut visited = vec![false; self.hw * self.hh];
+    /// Per box edge (x−, y−, x+, y+): whether most of the blob's outline
+    /// facing that way, looked at 3 pixels out, is occluder.
+    fn edges(&self, pts: &[usize]) -> [bool; 4] {
+        const STEPS: [(i64, i64); 4] = [(-1, 0), (0, -1), (1, 0), (0, 1)];
+        let mut hidden = [0usize; 4];
+        let mut outline = [0usize; 4];
         for &i in pts {
             let (x, y) = ((i % self.hw) as i64, (i / self.hw) as i64);
-            for (dx, dy) in [
-                (-3, 0),
-                (3, 0),
-                (0, -3),
-                (0, 3),
-                (-2, -2),
-                (2, 2),
-                (-2, 2),
-                (2, -2),
-            ] {
+            for (k, (dx, dy)) in STEPS.iter().enumerate() {
                 let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx as usize >= self.hw || ny as usize >= self.hh {
-                    continue;
+                let inside =
+                    nx >= 0 && ny >= 0 && (nx as usize) < self.hw && (ny as usize) < self.hh;
+                if !inside || self.owner[ny as usize * self.hw + nx as usize] == self.me {
+                    continue; // not on the outline facing this way
                 }
-                let j = ny as usize * self.hw + nx as usize;
-                if self.owner[j] == self.me || visited[j] {
-                    continue;
-                }
-                visited[j] = true;
-                all += 1;
-                occ += (self.seen(nx, ny) == Seen::Occluder) as usize;
+                outline[k] += 1;
+                hidden[k] += self.hides(x + 3 * dx, y + 3 * dy) as usize;
             }
         }
-        if all == 0 {
-            0.0
-        } else {
-            occ as f64 / all as f64
-        }
-    }
-
-    fn complete(&self, pts: &[usize], mask: &[u8], strength: &[u8]) -> Option<Detection> {
-        if self.ring_share(pts) < 0.15 {
-            return None;
-        }
-        // Car evidence: window glass or strong paint inside the blob.
-        let glass = pts.iter().filter(|&&i| mask[i] == GLASS_PX).count() as f64 / pts.len() as f64;
-        let paint = pts.iter().filter(|&&i| strength[i] >= 60).count() as f64 / pts.len() as f64;
-        if glass < 0.05 && paint < 0.3 {
-            return None;
-        }
-        let xy = |i: usize| DVec2::new((i % self.hw) as f64 + 0.5, (i / self.hw) as f64 + 0.5);
-        // A visible piece of a rectangle has its principal axis along or
-        // across the car: try both, and a little either side.
-        let moments = Moments::of(pts, self.hw);
-        let centroid = moments.mean;
-        let principal = moments.angle();
-        let mut best: Option<(f64, DVec2, f64, f64, f64)> = None; // (ground share, centre, L, W, angle)
-        for offset in [0.0f64, -8.0, 8.0, 90.0, 82.0, 98.0] {
-            let angle = principal + offset.to_radians();
-            let (s, c) = angle.sin_cos();
-            let (axis, across) = (DVec2::new(c, s), DVec2::new(-s, c));
-            let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-            for &i in pts {
-                let d = xy(i) - centroid;
-                u0 = u0.min(d.dot(axis));
-                u1 = u1.max(d.dot(axis));
-                v0 = v0.min(d.dot(across));
-                v1 = v1.max(d.dot(across));
-            }
-            for size in saccade_components::SizeClass::ALL {
-                for scale in [0.85, 1.0, 1.15] {
-                    let dims = size.pixels() * scale * 0.5; // half-resolution pixels
-                    let (l, w) = (dims.x, dims.y);
-                    if v1 - v0 > w * 1.15 + 1.0 || u1 - u0 > l * 1.1 + 1.0 {
-                        continue;
-                    }
-                    let v_mid = (v0 + v1) * 0.5;
-                    for u_mid in [u0 + l * 0.5 - 0.5, u1 - l * 0.5 + 0.5, (u0 + u1) * 0.5] {
-                        let centre = centroid + axis * u_mid + across * v_mid;
-                        let ground = self.ground_share(centre, axis, across, l, w);
-                        if ground <= 0.2
-                            && best.is_none_or(|b| {
-                                ground < b.0 - 1e-9 || (ground <= b.0 + 1e-9 && l * w > b.2 * b.3)
-                            })
-                        {
-                            best = Some((ground, centre, l, w, angle));
-                        }
-                    }
-                }
-            }
-        }
-        let (ground, centre, l, w, angle) = best?;
-        if pts.len() as f64 >= 0.8 * l * w {
-            return None; // most of the car is in view: the plain path measures it
-        }
-        let (s, c) = angle.sin_cos();
-        let (length, width) = (2.0 * l, 2.0 * w);
-        let half = DVec2::new(
-            0.5 * (length * c.abs() + width * s.abs()),
-            0.5 * (length * s.abs() + width * c.abs()),
-        );
-        let centre = centre * 2.0;
-        let score =
-            (0.35 + 0.4 * plausible(glass, 0.05, 0.4, 0.1) + 0.2 * paint.min(1.0)) * (1.0 - ground);
-        // Where the car ends behind the occluder is a guess: σ of a tenth of
-        // its length on every edge.
-        Some(Detection {
-            min: centre - half,
-            max: centre + half,
-            score: score.clamp(0.0, 0.85),
-            sigma: [0.1 * length; 4],
-            class: 0,
-        })
-    }
-
-    /// Share of a rectangle's samples (every second pixel) that show ground.
-    fn ground_share(&self, centre: DVec2, axis: DVec2, across: DVec2, l: f64, w: f64) -> f64 {
-        let (mut ground, mut all) = (0usize, 0usize);
-        let mut u = -l * 0.5 + 1.0;
-        while u < l * 0.5 - 0.5 {
-            let mut v = -w * 0.5 + 1.0;
-            while v < w * 0.5 - 0.5 {
-                let p = centre + axis * u + across * v;
-                all += 1;
-                ground +=
-                    (self.seen(p.x.floor() as i64, p.y.floor() as i64) == Seen::Ground) as usize;
-                v += 2.0;
-            }
-            u += 2.0;
-        }
-        if all == 0 {
-            1.0
-        } else {
-            ground as f64 / all as f64
-        }
+        std::array::from_fn(|k| outline[k] > 0 && hidden[k] * 10 >= outline[k] * 4)
     }
 }
 
-/// Keeps the best of overlapping hypotheses; two cues agreeing raise its score.
-fn merge_hypotheses(mut found: Vec<Detection>) -> Vec<Detection> {
-    found.sort_by(|a, b| b.score.total_cmp(&a.score));
-    let mut kept: Vec<Detection> = Vec::new();
-    for d in found {
+/// Keeps the best of overlapping hypotheses; two cues agreeing raise its
+/// score. The windows say where a whole car would be; a paint blob cut by
+/// an occluder says what of it shows, so its box wins.
+fn merge_hypotheses(mut found: Vec<(Detection, bool)>) -> Vec<Detection> {
+    found.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
+    let mut kept: Vec<(Detection, bool)> = Vec::new();
+    for (d, partial) in found {
         let b = saccade_components::GazeBox::new(d.min, d.max);
         match kept
             .iter_mut()
-            .find(|k| saccade_components::GazeBox::new(k.min, k.max).iou(&b) > 0.4)
+            .find(|k| saccade_components::GazeBox::new(k.0.min, k.0.max).iou(&b) > 0.4)
         {
-            Some(k) => k.score = 1.0 - (1.0 - k.score) * (1.0 - 0.5 * d.score),
-            None => kept.push(d),
+            Some((k, k_partial)) => {
+                let score = 1.0 - (1.0 - k.score) * (1.0 - 0.5 * d.score);
+                if partial && !*k_partial {
+                    *k = d;
+                    *k_partial = true;
+                }
+                k.score = score;
+            }
+            None => kept.push((d, partial)),
         }
     }
-    kept
+    kept.into_iter().map(|(d, _)| d).collect()
 }
 
 /// Centroid and second-moment sums (not yet divided by the count) of a
@@ -543,6 +432,7 @@ fn score_blob(
     pts: &[usize],
     mask: &[u8],
     strength: &[u8],
+    occluded: [bool; 4],
     hw: usize,
     hh: usize,
 ) -> Option<Detection> {
@@ -581,15 +471,21 @@ fn score_blob(
         0.5 * (length * c.abs() + width * s.abs()),
         0.5 * (length * s.abs() + width * c.abs()),
     );
-    // The box: the oriented extent, kept within what the blob covers.
-    let (bmin, bmax) = ((centre - half).max(lo * 2.0), (centre + half).min(hi * 2.0));
-    let cut = [
+    let frame_cut = [
         lo.x <= 0.5,
         lo.y <= 0.5,
         hi.x >= hw as f64 - 0.5,
         hi.y >= hh as f64 - 0.5,
     ];
-    let truncated = cut.iter().any(|&c| c);
+    let hidden = occluded.iter().any(|&o| o);
+    let truncated = hidden || frame_cut.iter().any(|&c| c);
+    // The box: the oriented extent, kept within what the blob covers; a
+    // blob cut by an occluder is no whole rectangle, so its own extent.
+    let (bmin, bmax) = if hidden {
+        (lo * 2.0, hi * 2.0)
+    } else {
+        ((centre - half).max(lo * 2.0), (centre + half).min(hi * 2.0))
+    };
     let fill = (n * 4.0 / (length * width).max(1.0)).min(1.0);
     let glass_share = glass as f64 / n;
     let contrast = if fg > 0 { contrast / fg as f64 } else { 0.0 };
@@ -616,9 +512,11 @@ fn score_blob(
     // an edge cut by the frame could be anywhere beyond it.
     let base = 1.5 * (1.0 + 3.0 * (1.0 - fill)) * (1.0 + (60.0 - contrast).max(0.0) / 60.0);
     let mut sigma = [base; 4];
-    for (k, &is_cut) in cut.iter().enumerate() {
-        if is_cut {
+    for k in 0..4 {
+        if frame_cut[k] {
             sigma[k] = 40.0;
+        } else if occluded[k] {
+            sigma[k] = sigma[k].max(12.0);
         }
     }
     Some(Detection {
@@ -722,6 +620,62 @@ mod tests {
         assert!(
             recall >= 0.8,
             "recall {recall} ({hits}/{visible}), false positives {false_pos}"
+        );
+    }
+
+    /// Frames centred on what shows of half-hidden cars: the box follows
+    /// the visible part, and its σ is larger than on cars in full view.
+    #[test]
+    fn boxes_what_shows_of_hidden_cars_with_a_larger_sigma() {
+        let mut det = BuiltinDetector::new(LabelSet::Outdoor);
+        let (mut hits, mut hidden) = (0, 0);
+        let (mut sigma_hidden, mut sigma_open) = (Vec::new(), Vec::new());
+        for seed in 0..4 {
+            let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).unwrap();
+            let r = SceneRenderer::new(scene, WideCalibration::default(), SearchOptics::default());
+            for t in truth_at(&r.scene, 0.0) {
+                let Some(vis) = t.visible_box else { continue };
+                let g = vis.centre();
+                let still = MirrorMove::still(g, RigTime::ZERO);
+                let f = r.render_search(&still, RigTime::ZERO, CameraTiming::SEARCH.exposure(), 0);
+                let o = &r.optics;
+                let truth_px =
+                    GazeBox::new(o.gaze_to_pixel(g, vis.min), o.gaze_to_pixel(g, vis.max));
+                let best = det
+                    .detect(&[&f])
+                    .unwrap()
+                    .remove(0)
+                    .into_iter()
+                    .filter(|d| d.score >= 0.2 && GazeBox::new(d.min, d.max).iou(&truth_px) >= 0.5)
+                    .max_by(|a, b| a.score.total_cmp(&b.score));
+                // The least certain edge: the one the occluder cuts.
+                let sigma = best
+                    .as_ref()
+                    .map(|d| d.sigma.iter().cloned().fold(0.0, f64::max));
+                if t.visible_fraction <= 0.5 && t.speed_dps == 0.0 {
+                    hidden += 1;
+                    hits += best.is_some() as usize;
+                    sigma_hidden.extend(sigma);
+                } else if t.visible_fraction == 1.0 {
+                    sigma_open.extend(sigma);
+                }
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        println!(
+            "hidden cars boxed {hits}/{hidden}; mean largest σ {:.1} px hidden, {:.1} px in view",
+            mean(&sigma_hidden),
+            mean(&sigma_open)
+        );
+        assert!(
+            hits * 5 >= hidden,
+            "only {hits} of {hidden} half-hidden cars boxed"
+        );
+        assert!(
+            mean(&sigma_hidden) > 2.0 * mean(&sigma_open),
+            "σ hidden {:?} vs in view {:?}",
+            sigma_hidden,
+            sigma_open
         );
     }
 }
