@@ -39,10 +39,10 @@ pub enum TruthBox {
     Full,
 }
 
-/// IoU of every output (columns) with every ground-truth target (rows),
-/// each at the output's time; 0 for a wholly hidden target. A still
-/// target's box is worked out once: occluders do not move.
-fn iou_table(scene: &Scene, outputs: &[Output], which: TruthBox) -> Vec<Vec<f64>> {
+/// The truth box of every ground-truth target (rows) at every output's
+/// time (columns); `None` for a wholly hidden target. A still target's box
+/// is worked out once: occluders do not move.
+fn truth_table(scene: &Scene, outputs: &[Output], which: TruthBox) -> Vec<Vec<Option<GazeBox>>> {
     let truth_at = |k: usize, t: f64| {
         let target = &scene.targets[k];
         match which {
@@ -55,10 +55,20 @@ fn iou_table(scene: &Scene, outputs: &[Output], which: TruthBox) -> Vec<Vec<f64>
             let still = (!scene.targets[k].motion.is_moving()).then(|| truth_at(k, 0.0));
             outputs
                 .iter()
-                .map(|o| {
-                    let truth = still.unwrap_or_else(|| truth_at(k, o.time.as_secs_f64()));
-                    truth.map_or(0.0, |b| b.iou(&o.bbox))
-                })
+                .map(|o| still.unwrap_or_else(|| truth_at(k, o.time.as_secs_f64())))
+                .collect()
+        })
+        .collect()
+}
+
+/// IoU of every output with every ground-truth target's box of `truths`.
+fn iou_table(truths: &[Vec<Option<GazeBox>>], outputs: &[Output]) -> Vec<Vec<f64>> {
+    truths
+        .iter()
+        .map(|row| {
+            row.iter()
+                .zip(outputs)
+                .map(|(t, o)| t.map_or(0.0, |b| b.iou(&o.bbox)))
                 .collect()
         })
         .collect()
@@ -72,7 +82,7 @@ pub fn recall(scene: &Scene, outputs: &[Output]) -> (usize, f64) {
 /// Found ground-truth targets over all of them, matching `which` box.
 pub fn recall_against(scene: &Scene, outputs: &[Output], which: TruthBox) -> (usize, f64) {
     let n = scene.targets.len();
-    let found = iou_table(scene, outputs, which)
+    let found = iou_table(&truth_table(scene, outputs, which), outputs)
         .iter()
         .filter(|row| row.iter().any(|&iou| iou >= 0.5))
         .count();
@@ -92,7 +102,7 @@ pub fn average_precision(scene: &Scene, outputs: &[Output]) -> f64 {
             .total_cmp(&outputs[a].confidence)
             .then(a.cmp(&b))
     });
-    let ious = iou_table(scene, outputs, TruthBox::Visible);
+    let ious = iou_table(&truth_table(scene, outputs, TruthBox::Visible), outputs);
     let mut used = vec![false; n];
     let (mut tp, mut fp) = (0usize, 0usize);
     let mut points: Vec<(f64, f64)> = Vec::new(); // (recall, precision)
@@ -125,16 +135,15 @@ pub fn average_precision(scene: &Scene, outputs: &[Output]) -> f64 {
 /// Mean distance (search pixels) of found targets' true (visible) centres from their
 /// refined centres: how far off-centre the camera would be gazing at them.
 pub fn mean_deviation_px(scene: &Scene, outputs: &[Output], alpha: f64) -> Option<f64> {
-    let ious = iou_table(scene, outputs, TruthBox::Visible);
+    let truths = truth_table(scene, outputs, TruthBox::Visible);
+    let ious = iou_table(&truths, outputs);
     let mut devs = Vec::new();
-    for (k, t) in scene.targets.iter().enumerate() {
+    for k in 0..scene.targets.len() {
         let best = (0..outputs.len())
             .filter(|&i| ious[k][i] >= 0.5)
             .max_by(|&a, &b| ious[k][a].total_cmp(&ious[k][b]).then(b.cmp(&a)));
-        let o = best.map(|i| &outputs[i]);
-        let truth = o.and_then(|o| visible_box(scene, t, o.time.as_secs_f64()).map(|b| (o, b)));
-        if let Some((o, b)) = truth {
-            devs.push((b.centre() - o.bbox.centre()).length() / alpha);
+        if let Some((i, truth)) = best.and_then(|i| truths[k][i].map(|b| (i, b))) {
+            devs.push((truth.centre() - outputs[i].bbox.centre()).length() / alpha);
         }
     }
     (!devs.is_empty()).then(|| devs.iter().sum::<f64>() / devs.len() as f64)
