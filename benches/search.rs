@@ -76,6 +76,8 @@ fn report_overhead() {
 criterion_group!(benches, bench_detector);
 
 fn main() {
+    // As the `saccade` binary does.
+    saccade::keep_freed_memory();
     report_overhead();
     benches();
     Criterion::default().configure_from_args().final_summary();

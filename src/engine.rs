@@ -154,9 +154,12 @@ pub struct Rig {
     pub wide: Box<dyn WideCamera>,
 }
 
-/// The scene, for scoring every stage.
+/// The scene, for scoring every stage, and where scoring time is booked.
 #[derive(Resource, Clone)]
-pub struct GroundTruth(pub Arc<SceneRenderer>);
+pub struct GroundTruth {
+    pub renderer: Arc<SceneRenderer>,
+    pub times: Arc<HostTimes>,
+}
 
 /// The simulated source: the rig's devices rendered from a scene.
 pub struct SimSourcePlugin {
@@ -200,7 +203,10 @@ impl Plugin for SimSourcePlugin {
             wide: self.renderer.wide.clone(),
             field: self.renderer.scene.field,
         });
-        app.insert_resource(GroundTruth(self.renderer.clone()));
+        app.insert_resource(GroundTruth {
+            renderer: self.renderer.clone(),
+            times: self.times.clone(),
+        });
         for device in [Device::Mirror, Device::SearchCamera, Device::WideCamera] {
             app.world_mut().spawn((
                 device,
@@ -296,7 +302,9 @@ fn acquire_stage(
 /// Recall after each stage, against the simulator's ground truth.
 fn score_stage(truth: Res<GroundTruth>, targets: Query<&Target>, mut log: ResMut<StageLog>) {
     let outputs: Vec<Output> = targets.iter().map(Output::from).collect();
-    let (_, recall) = eval::recall(&truth.0.scene, &outputs);
+    let (_, recall) = truth
+        .times
+        .time_scoring(|| eval::recall(&truth.renderer.scene, &outputs));
     if let Some(row) = log.rows.last_mut() {
         row.recall = Some(recall);
     }
@@ -450,8 +458,14 @@ pub struct RunReport {
     pub detector_time_s: f64,
     pub segmenter_time_s: f64,
     pub render_time_s: f64,
-    /// Compute time less detector, segmenter and render time, per gaze
-    /// (every wall-clock figure is named `*_time_s`).
+    /// Per-stage recall against the simulator's ground truth.
+    pub scoring_time_s: f64,
+    /// Building the world once before the first stage: the detector's and
+    /// segmenter's tables, the schedule.
+    pub setup_time_s: f64,
+    /// Compute time less setup, detector, segmenter, render and scoring
+    /// time, per gaze: the search's own work in steady state (every
+    /// wall-clock figure is named `*_time_s`).
     pub framework_overhead_per_gaze_time_s: f64,
     pub detector_per_frame_time_s: f64,
     pub mean_deviation_px: Option<f64>,
@@ -471,6 +485,7 @@ pub fn run_search(
     let config = setup.config.clone();
     let start = Instant::now();
     let mut search = build_search(setup)?;
+    let setup = start.elapsed().as_secs_f64();
     let mut reported = 0;
     loop {
         let more = search.step();
@@ -484,7 +499,7 @@ pub fn run_search(
         }
     }
     let compute = start.elapsed().as_secs_f64();
-    let report = make_report(&config, &detector, &renderer, &mut search, compute);
+    let report = make_report(&config, &detector, &renderer, &mut search, compute, setup);
     Ok((report, search))
 }
 
@@ -494,6 +509,7 @@ fn make_report(
     renderer: &SceneRenderer,
     search: &mut Search,
     compute: f64,
+    setup: f64,
 ) -> RunReport {
     let scene: &Scene = &renderer.scene;
     let targets = search.targets();
@@ -517,6 +533,7 @@ fn make_report(
     let detector_s = HostTimes::secs(&times.detector_ns);
     let segmenter_s = HostTimes::secs(&times.segmenter_ns);
     let render_s = HostTimes::secs(&times.render_ns);
+    let scoring_s = HostTimes::secs(&times.scoring_ns);
     let frames = times
         .detector_frames
         .load(std::sync::atomic::Ordering::Relaxed)
@@ -550,7 +567,14 @@ fn make_report(
         detector_time_s: detector_s,
         segmenter_time_s: segmenter_s,
         render_time_s: render_s,
-        framework_overhead_per_gaze_time_s: (compute - detector_s - segmenter_s - render_s)
+        scoring_time_s: scoring_s,
+        setup_time_s: setup,
+        framework_overhead_per_gaze_time_s: (compute
+            - setup
+            - detector_s
+            - segmenter_s
+            - render_s
+            - scoring_s)
             .max(0.0)
             / gazes,
         detector_per_frame_time_s: detector_s / frames,

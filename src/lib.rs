@@ -17,3 +17,18 @@ pub mod scene_file;
 pub mod sim;
 pub mod timing;
 pub mod vision;
+
+/// Keeps freed memory in the process instead of handing it back to the
+/// kernel. The stage systems allocate map-sized buffers (a few hundred KB)
+/// every stage; glibc's defaults return such blocks to the kernel on free
+/// and fault fresh pages in on the next allocation, which on a virtual
+/// machine costs more than the work done in them. Call once at start-up.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator thresholds; it is called before
+    // any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+    }
+}

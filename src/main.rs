@@ -5,6 +5,7 @@ use saccade::cli::{Cli, run};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    saccade::keep_freed_memory();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

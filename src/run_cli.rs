@@ -145,11 +145,13 @@ fn print_summary(r: &RunReport) {
         r.particles_used as f64 / r.rig_time_s.max(1e-9)
     );
     println!(
-        "compute     {:.3} s: detector {:.3} s, segmenter {:.3} s, render {:.3} s, framework {:.1} µs per gaze",
+        "compute     {:.3} s: setup {:.3} s, detector {:.3} s, segmenter {:.3} s, render {:.3} s, scoring {:.3} s, framework {:.1} µs per gaze",
         r.compute_time_s,
+        r.setup_time_s,
         r.detector_time_s,
         r.segmenter_time_s,
         r.render_time_s,
+        r.scoring_time_s,
         r.framework_overhead_per_gaze_time_s * 1e6
     );
     println!(

@@ -17,6 +17,9 @@ pub struct HostTimes {
     pub detector_ns: AtomicU64,
     pub segmenter_ns: AtomicU64,
     pub render_ns: AtomicU64,
+    /// Scoring against the simulator's ground truth: evaluation, not search
+    /// work (a real rig has no truth to score against).
+    pub scoring_ns: AtomicU64,
     pub detector_frames: AtomicU64,
 }
 
@@ -27,6 +30,14 @@ impl HostTimes {
 
     pub fn secs(slot: &AtomicU64) -> f64 {
         slot.load(Ordering::Relaxed) as f64 * 1e-9
+    }
+
+    /// Runs `score` and books its time as scoring.
+    pub fn time_scoring<T>(&self, score: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = score();
+        Self::add(&self.scoring_ns, t);
+        out
     }
 }
 

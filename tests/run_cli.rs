@@ -19,11 +19,13 @@ fn json(out: &Output) -> serde_json::Value {
 }
 
 /// Wall-clock figures of the host; everything else is decided by the seed.
-const WALL_CLOCK: [&str; 6] = [
+const WALL_CLOCK: [&str; 8] = [
     "compute_time_s",
+    "setup_time_s",
     "detector_time_s",
     "segmenter_time_s",
     "render_time_s",
+    "scoring_time_s",
     "framework_overhead_per_gaze_time_s",
     "detector_per_frame_time_s",
 ];
@@ -46,6 +48,8 @@ fn the_json_report_has_every_field_and_repeats_exactly() {
         "compute_time_s",
         "detector_time_s",
         "render_time_s",
+        "scoring_time_s",
+        "setup_time_s",
         "mean_deviation_px",
         "per_stage",
     ] {

@@ -74,6 +74,66 @@ impl WideCalibration {
         DVec2::from(self.axis_gaze) + n * self.norm_deg
     }
 
+    /// The gaze of every cell centre of a `cols` × `rows` grid of
+    /// `cell`-pixel cells, in scan order. Exact on every fourth cell along
+    /// each axis (and the last), bilinear between: the map is smooth, so
+    /// the error stays within 0.05 px (an eightieth of a 4-px cell; the
+    /// search jitters draws over the whole cell) for the lenses we model,
+    /// at a sixteenth of the Newton solves.
+    pub fn cell_centre_gazes(&self, cols: usize, rows: usize, cell: usize) -> Vec<Gaze> {
+        let mut out = Vec::with_capacity(cols * rows);
+        self.visit_cell_centre_gazes(cols, rows, cell, |_, g| out.push(g));
+        out
+    }
+
+    /// [`Self::cell_centre_gazes`] without the vector: calls `visit(index,
+    /// gaze)` for each cell in scan order.
+    pub fn visit_cell_centre_gazes(
+        &self,
+        cols: usize,
+        rows: usize,
+        cell: usize,
+        mut visit: impl FnMut(usize, Gaze),
+    ) {
+        const STEP: usize = 4;
+        let knots = |n: usize| -> Vec<usize> {
+            let mut k: Vec<usize> = (0..n).step_by(STEP).collect();
+            if n > 0 && k.last() != Some(&(n - 1)) {
+                k.push(n - 1);
+            }
+            k
+        };
+        let (kx, ky) = (knots(cols), knots(rows));
+        let centre = |c: usize, r: usize| (DVec2::new(c as f64, r as f64) + 0.5) * cell as f64;
+        let exact: Vec<Gaze> = ky
+            .iter()
+            .flat_map(|&r| kx.iter().map(move |&c| (c, r)))
+            .map(|(c, r)| self.wide_to_gaze(centre(c, r)))
+            .collect();
+        // Knot interval and weight of each column and row.
+        let bracket = |k: &[usize], i: usize| -> (usize, f64) {
+            let j = (i / STEP).min(k.len().saturating_sub(2));
+            if k.len() < 2 {
+                return (0, 0.0);
+            }
+            (j, (i - k[j]) as f64 / (k[j + 1] - k[j]) as f64)
+        };
+        let nx = kx.len();
+        for r in 0..rows {
+            let (j, v) = bracket(&ky, r);
+            for c in 0..cols {
+                let (i, u) = bracket(&kx, c);
+                let at = |dj: usize, di: usize| {
+                    let (jj, ii) = ((j + dj).min(ky.len() - 1), (i + di).min(nx - 1));
+                    exact[jj * nx + ii]
+                };
+                let top = at(0, 0).lerp(at(0, 1), u);
+                let bottom = at(1, 0).lerp(at(1, 1), u);
+                visit(r * cols + c, top.lerp(bottom, v));
+            }
+        }
+    }
+
     /// The gaze box the whole image sees (sampled along the border).
     pub fn visible_gaze_box(&self) -> GazeBox {
         let (w, h) = (self.width as f64, self.height as f64);
@@ -185,6 +245,31 @@ impl SearchOptics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cell_centre_gazes_match_the_exact_map() {
+        for k1 in [0.0, -0.02, 0.1] {
+            let cal = WideCalibration {
+                k1,
+                ..Default::default()
+            };
+            // 4-px cells over the whole image; 359 columns leave a short
+            // last knot interval.
+            let (cols, rows, cell) = (359, 300, 4);
+            let fast = cal.cell_centre_gazes(cols, rows, cell);
+            assert_eq!(fast.len(), cols * rows);
+            let mut worst: f64 = 0.0;
+            for r in 0..rows {
+                for c in 0..cols {
+                    let p = (DVec2::new(c as f64, r as f64) + 0.5) * cell as f64;
+                    let err = (fast[r * cols + c] - cal.wide_to_gaze(p)).length();
+                    worst = worst.max(err * cal.px_per_deg);
+                }
+            }
+            // 0.022 px measured for k1 = −0.02 and 0.1; exact when k1 = 0.
+            assert!(worst < 0.05, "k1 {k1}: {worst} px");
+        }
+    }
 
     #[test]
     fn wide_round_trip_within_half_a_pixel_everywhere() {

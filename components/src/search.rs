@@ -350,8 +350,8 @@ pub struct RigGeometry {
 /// posterior mass that gazes which found nothing lower.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct PpmGrid {
-    /// Gaze of each cell's centre.
-    pub gaze: Vec<Gaze>,
+    /// Gaze of each cell's centre (fixed for a run, so shared, not copied).
+    pub gaze: std::sync::Arc<[Gaze]>,
     /// Region index of each cell.
     pub region: Vec<u32>,
     pub prior: Vec<f64>,

@@ -42,7 +42,8 @@ impl CoverageMap {
         map
     }
 
-    fn index(&self, g: DVec2) -> Option<usize> {
+    /// The square holding `g`, if it is on the map.
+    pub fn index(&self, g: DVec2) -> Option<usize> {
         let c = ((g - self.origin) / self.cell).floor();
         (c.x >= 0.0 && c.y >= 0.0 && (c.x as usize) < self.cols && (c.y as usize) < self.rows)
             .then(|| c.y as usize * self.cols + c.x as usize)
@@ -90,24 +91,63 @@ impl CoverageMap {
     /// tree's canopy stands on the road beside it, not in the tree).
     pub fn spread(&mut self, radius: usize, share: f64) {
         let (w, h) = (self.cols, self.rows);
-        // Summed-area table.
-        let mut sat = vec![0.0; (w + 1) * (h + 1)];
-        for y in 0..h {
-            let mut row = 0.0;
-            for x in 0..w {
-                row += self.mass[y * w + x];
-                sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
-            }
+        if w == 0 || h == 0 {
+            return;
         }
         let total = self.total();
+        // The box is separable: blur rows from prefix sums, then columns
+        // with a running window sum; divide by the window's length
+        // (clipped at the border).
+        let inv_len = |n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|i| {
+                    let (a, b) = window(i, radius, n);
+                    1.0 / (b - a) as f64
+                })
+                .collect()
+        };
+        let (inv_x, inv_y) = (inv_len(w), inv_len(h));
+        let mut rows_blurred = vec![0.0; w * h];
+        let mut prefix = vec![0.0; w + 1];
+        for (row, out) in self
+            .mass
+            .chunks_exact(w)
+            .zip(rows_blurred.chunks_exact_mut(w))
+        {
+            let mut acc = 0.0;
+            for (p, m) in prefix[1..].iter_mut().zip(row) {
+                acc += m;
+                *p = acc;
+            }
+            for (x, o) in out.iter_mut().enumerate() {
+                let (x0, x1) = window(x, radius, w);
+                *o = (prefix[x1] - prefix[x0]) * inv_x[x];
+            }
+        }
+        let mut column_sum = vec![0.0; w];
+        for y in 0..radius.min(h) {
+            add_row(&mut column_sum, &rows_blurred[y * w..(y + 1) * w], 1.0);
+        }
         let mut blurred = vec![0.0; w * h];
         for y in 0..h {
-            for x in 0..w {
-                let (x0, y0) = (x.saturating_sub(radius), y.saturating_sub(radius));
-                let (x1, y1) = ((x + radius + 1).min(w), (y + radius + 1).min(h));
-                let sum = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
-                    + sat[y0 * (w + 1) + x0];
-                blurred[y * w + x] = sum / ((x1 - x0) * (y1 - y0)) as f64;
+            if y + radius < h {
+                let enter = y + radius;
+                add_row(
+                    &mut column_sum,
+                    &rows_blurred[enter * w..(enter + 1) * w],
+                    1.0,
+                );
+            }
+            if y > radius {
+                let leave = y - radius - 1;
+                add_row(
+                    &mut column_sum,
+                    &rows_blurred[leave * w..(leave + 1) * w],
+                    -1.0,
+                );
+            }
+            for (b, c) in blurred[y * w..(y + 1) * w].iter_mut().zip(&column_sum) {
+                *b = c * inv_y[y];
             }
         }
         let blurred_total: f64 = blurred.iter().sum();
@@ -120,6 +160,18 @@ impl CoverageMap {
             *m = (1.0 - share) * *m + share * b * norm;
         }
     }
+}
+
+/// `sum += sign · row`, element by element.
+fn add_row(sum: &mut [f64], row: &[f64], sign: f64) {
+    for (s, r) in sum.iter_mut().zip(row) {
+        *s += sign * r;
+    }
+}
+
+/// The window `[i − radius, i + radius]` clipped to `0..n`, half-open.
+fn window(i: usize, radius: usize, n: usize) -> (usize, usize) {
+    (i.saturating_sub(radius), (i + radius + 1).min(n))
 }
 
 /// Picks `n` gazes greedily: each the best of `k` candidates by the mass
@@ -190,6 +242,32 @@ mod tests {
         map.spread(1, 0.5);
         assert!((map.total() - 9.0).abs() < 1e-9);
         assert!(map.mass_in(GazeBox::new(DVec2::new(1.0, 0.0), DVec2::new(2.0, 1.0))) > 0.0);
+    }
+
+    #[test]
+    fn spreading_equals_a_direct_box_blur() {
+        // A 7 × 5 map blurred with radius 1 against the sums written out.
+        let field = FieldOfRegard::default();
+        let mut map = CoverageMap::from_points(&field, 1.0, []);
+        map.cols = 7;
+        map.rows = 5;
+        map.mass = (0..35).map(|i| ((i * 7) % 11) as f64).collect();
+        let before = map.clone();
+        map.spread(1, 1.0);
+        let direct = |x: usize, y: usize| {
+            let (x0, x1) = (x.saturating_sub(1), (x + 2).min(7));
+            let (y0, y1) = (y.saturating_sub(1), (y + 2).min(5));
+            let sum: f64 = (y0..y1)
+                .flat_map(|yy| (x0..x1).map(move |xx| (xx, yy)))
+                .map(|(xx, yy)| before.mass[yy * 7 + xx])
+                .sum();
+            sum / ((x1 - x0) * (y1 - y0)) as f64
+        };
+        let direct_all: Vec<f64> = (0..35).map(|i| direct(i % 7, i / 7)).collect();
+        let norm = before.total() / direct_all.iter().sum::<f64>();
+        for (i, d) in direct_all.iter().enumerate() {
+            assert!((map.mass[i] - d * norm).abs() < 1e-12, "cell {i}");
+        }
     }
 
     #[test]

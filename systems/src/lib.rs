@@ -5,12 +5,13 @@
 //! hand-computed value: `F(S_r, T)`, `x_r`, `x_ro`/`x_rm` and `S_ro` in
 //! [`ppm`]; the proposal `q` in [`sampling`]; `ĝ`, `p_i` and variance voting
 //! in [`refine`]; the weight update and normalisation in [`reweight`].
-//! Mirror scheduling is [`steer`]; the stage systems themselves are
-//! [`stages`].
+//! Mirror scheduling is [`steer`]; the regions `S_r` of a label map are
+//! [`labelling`]; the stage systems themselves are [`stages`].
 
 pub use saccade_components as components;
 
 pub mod coverage;
+pub mod labelling;
 pub mod ppm;
 pub mod refine;
 pub mod reweight;

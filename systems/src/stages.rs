@@ -7,6 +7,7 @@
 //! (particle index, visit order, target id), never in query order.
 
 use crate::coverage::{CoverageMap, plan_coverage};
+use crate::labelling::{UNREACHABLE, connected_regions};
 use crate::ppm::{
     object_allocations, object_sigma, region_allocation, round_allocations, sampling_probabilities,
     sub_region_area,
@@ -15,14 +16,15 @@ use crate::refine::{
     GazeDetection, detection_to_gaze, merge_by_distance, nms_clusters, variance_vote,
 };
 use crate::reweight::{MISS_LIKELIHOOD, normalise, update_weight};
-use crate::sampling::{AliasTable, Component, best_candidate, draw_from_proposal};
+use crate::sampling::{CdfTable, Component, best_candidate, draw_from_proposal};
 use crate::steer::{predicted_triggers, schedule, tour_cost};
 use bevy_ecs::prelude::*;
 use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade_components::search::*;
-use saccade_components::{CameraTiming, Gaze, GazeBox, Label, RigClock, RigTime};
+use saccade_components::segment::LabelMap;
+use saccade_components::{CameraTiming, Gaze, GazeBox, RigClock, RigTime};
 
 /// The named, chained system sets of one stage.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -61,8 +63,46 @@ pub fn stage_rng(seed: u64, stage: u32, purpose: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(mix)
 }
 
-/// Every label-map cell's centre in gaze, for one map size `(cols, rows, cell)`.
-type CellGazes = ((usize, usize, usize), Vec<Gaze>);
+/// What a label map's geometry fixes for the whole run (the calibration
+/// and the field do not change): which cells the mirror reaches, their
+/// gazes and their squares on the coverage grid.
+pub struct MapCells {
+    /// `(cols, rows, cell)` of the label map this was worked out for.
+    key: (usize, usize, usize),
+    /// Per map cell, its number among the reachable cells, or `UNREACHABLE`.
+    cell_of: Vec<u32>,
+    /// Gaze of each reachable cell's centre.
+    gaze: std::sync::Arc<[Gaze]>,
+    /// Coverage square of each reachable cell, or `UNREACHABLE`.
+    square: Vec<u32>,
+    coverage: CoverageMap,
+}
+
+impl MapCells {
+    fn new(map: &LabelMap, geom: &RigGeometry) -> MapCells {
+        let coverage = CoverageMap::from_points(&geom.field, COVERAGE_CELL_DEG, []);
+        let mut cell_of = vec![UNREACHABLE; map.cols * map.rows];
+        let mut gaze = Vec::new();
+        geom.wide
+            .visit_cell_centre_gazes(map.cols, map.rows, map.cell, |i, g| {
+                if geom.field.contains(g) {
+                    cell_of[i] = gaze.len() as u32;
+                    gaze.push(g);
+                }
+            });
+        let square = gaze
+            .iter()
+            .map(|&g| coverage.index(g).map_or(UNREACHABLE, |i| i as u32))
+            .collect();
+        MapCells {
+            key: (map.cols, map.rows, map.cell),
+            cell_of,
+            gaze: gaze.into(),
+            square,
+            coverage,
+        }
+    }
+}
 
 /// Regions and object sub-regions: what a new map replaces.
 type MapEntities = Or<(With<Region>, With<ObjectRegion>)>;
@@ -88,7 +128,7 @@ pub fn map_panorama(
     old: Query<Entity, MapEntities>,
     mut targets: Query<&mut Target>,
     clock: Res<RigClock>,
-    mut cache: Local<Option<CellGazes>>,
+    mut cache: Local<Option<MapCells>>,
     mut commands: Commands,
 ) {
     if !pano.fresh || progress.done {
@@ -110,29 +150,15 @@ pub fn map_panorama(
         commands.entity(e).despawn();
     }
     let map = &seg.map;
-    // Cells the mirror can reach.
-    // The calibration does not change during a run: map every cell's centre
-    // to gaze once.
     if cache
         .as_ref()
-        .is_none_or(|c| c.0 != (map.cols, map.rows, map.cell))
+        .is_none_or(|c| c.key != (map.cols, map.rows, map.cell))
     {
-        let gazes = (0..map.rows)
-            .flat_map(|row| (0..map.cols).map(move |col| (col, row)))
-            .map(|(col, row)| geom.wide.wide_to_gaze(map.cell_centre(col, row)))
-            .collect();
-        *cache = Some(((map.cols, map.rows, map.cell), gazes));
+        *cache = Some(MapCells::new(map, &geom));
     }
-    let all_gaze: &[Gaze] = &cache.as_ref().expect("just filled").1;
-    let mut cell_of = vec![u32::MAX; map.cols * map.rows];
-    let mut cell_gaze = Vec::new();
-    for (i, &g) in all_gaze.iter().enumerate() {
-        if geom.field.contains(g) {
-            cell_of[i] = cell_gaze.len() as u32;
-            cell_gaze.push(g);
-        }
-    }
-    let regions = connected_regions(map, &cell_of);
+    let fixed = cache.as_ref().expect("just filled");
+    let (cell_of, cell_gaze) = (&fixed.cell_of, &fixed.gaze);
+    let regions = connected_regions(&map.labels, map.cols, map.rows, cell_of);
     let n_cells = cell_gaze.len().max(1) as f64;
     let p_area: Vec<f64> = regions
         .iter()
@@ -161,7 +187,7 @@ pub fn map_panorama(
                 continue;
             }
             let cell = cell_of[row * map.cols + col];
-            if cell == u32::MAX {
+            if cell == UNREACHABLE {
                 continue;
             }
             let region = region_of_cell[cell as usize] as usize;
@@ -221,7 +247,7 @@ pub fn map_panorama(
                 (c_px.x as i64 - span).max(0)..(c_px.x as i64 + span + 1).min(map.cols as i64)
             {
                 let c = cell_of[row as usize * map.cols + col as usize];
-                if c != u32::MAX && (cell_gaze[c as usize] - centre).length() <= reach {
+                if c != UNREACHABLE && (cell_gaze[c as usize] - centre).length() <= reach {
                     inside.push(c as usize);
                 }
             }
@@ -249,11 +275,12 @@ pub fn map_panorama(
             density[c as usize] = f[r] / cells.len() as f64;
         }
     }
-    let cov = CoverageMap::from_points(
-        &geom.field,
-        COVERAGE_CELL_DEG,
-        cell_gaze.iter().copied().zip(density),
-    );
+    let mut cov = fixed.coverage.clone();
+    for (&sq, d) in fixed.square.iter().zip(density) {
+        if sq != UNREACHABLE {
+            cov.mass[sq as usize] += d;
+        }
+    }
     if grid.seen.len() != cov.mass.len() {
         grid.seen = vec![1.0; cov.mass.len()];
     }
@@ -262,7 +289,7 @@ pub fn map_panorama(
     grid.cov_cols = cov.cols;
     grid.cov_rows = cov.rows;
     grid.cov_prior = cov.mass;
-    grid.gaze = cell_gaze;
+    grid.gaze = cell_gaze.clone();
     grid.region = region_of_cell;
     grid.prior = prior_mass;
     grid.half_cell_deg = 0.5 * map.cell as f64 * deg_per_px;
@@ -301,52 +328,6 @@ pub fn map_panorama(
         }
     }
     grid.updated = grid.updated.max(clock.now().min(frame.exposure_start));
-}
-
-/// 4-connected regions of equal label over the reachable cells, in scan
-/// order of their first cell.
-fn connected_regions(
-    map: &saccade_components::segment::LabelMap,
-    cell_of: &[u32],
-) -> Vec<(Label, Vec<u32>)> {
-    let (cols, rows) = (map.cols, map.rows);
-    let mut seen = vec![false; cols * rows];
-    let mut out = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..cols * rows {
-        if seen[start] || cell_of[start] == u32::MAX {
-            continue;
-        }
-        let label = map.labels[start];
-        let mut cells = Vec::new();
-        seen[start] = true;
-        stack.push(start);
-        while let Some(i) = stack.pop() {
-            cells.push(cell_of[i]);
-            let (c, r) = (i % cols, i / cols);
-            let mut visit = |j: usize| {
-                if !seen[j] && cell_of[j] != u32::MAX && map.labels[j] == label {
-                    seen[j] = true;
-                    stack.push(j);
-                }
-            };
-            if c > 0 {
-                visit(i - 1);
-            }
-            if c + 1 < cols {
-                visit(i + 1);
-            }
-            if r > 0 {
-                visit(i - cols);
-            }
-            if r + 1 < rows {
-                visit(i + cols);
-            }
-        }
-        cells.sort_unstable();
-        out.push((label, cells));
-    }
-    out
 }
 
 // ----- Sample ------------------------------------------------------------
@@ -464,7 +445,7 @@ fn proposal_children(
         .collect();
     let mut out = Vec::new();
     if policy.proportional_children {
-        if let Some(table) = AliasTable::new(&comps.iter().map(|c| c.weight).collect::<Vec<_>>()) {
+        if let Some(table) = CdfTable::new(&comps.iter().map(|c| c.weight).collect::<Vec<_>>()) {
             for _ in 0..most {
                 let (i, g) = draw_from_proposal(&comps, &table, rng);
                 out.push((g, comps[i].weight, comps[i].sigma));
@@ -532,7 +513,7 @@ fn draw_from_source(
                     &mut own
                 }
             };
-            let Some(table) = AliasTable::new(&post.mass) else {
+            let Some(table) = CdfTable::new(&post.mass) else {
                 return uniform_draws(n, &field, rng);
             };
             let squares = post.clone();
@@ -548,7 +529,7 @@ fn draw_from_source(
             out.extend(gazes.into_iter().map(|g| (g, Origin::Explore)));
         }
         Source::PpmMap => {
-            let Some(table) = AliasTable::new(&grid.prior) else {
+            let Some(table) = CdfTable::new(&grid.prior) else {
                 return uniform_draws(n, &field, rng);
             };
             for _ in 0..n {
@@ -637,7 +618,7 @@ fn posterior_map(grid: &PpmGrid) -> CoverageMap {
 }
 
 /// A gaze uniformly within a square drawn by mass.
-fn square_draw(map: &CoverageMap, table: &AliasTable, rng: &mut ChaCha8Rng) -> Gaze {
+fn square_draw(map: &CoverageMap, table: &CdfTable, rng: &mut ChaCha8Rng) -> Gaze {
     let i = table.sample(rng);
     let corner = map.origin + DVec2::new((i % map.cols) as f64, (i / map.cols) as f64) * map.cell;
     corner + DVec2::new(rng.random::<f64>(), rng.random::<f64>()) * map.cell
@@ -656,7 +637,7 @@ fn uniform_draws(n: usize, field: &GazeBox, rng: &mut ChaCha8Rng) -> Vec<(Gaze, 
         .collect()
 }
 
-fn cell_draw(grid: &PpmGrid, table: &AliasTable, rng: &mut ChaCha8Rng) -> Gaze {
+fn cell_draw(grid: &PpmGrid, table: &CdfTable, rng: &mut ChaCha8Rng) -> Gaze {
     let c = table.sample(rng);
     jitter(grid, c, rng)
 }
