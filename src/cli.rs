@@ -30,6 +30,18 @@ pub enum Command {
     Scene(SceneArgs),
     /// Run a search on the simulated rig and score it against ground truth.
     Run(crate::run_cli::RunArgs),
+    /// Show what an MCAP file holds: channels, message counts, log-time
+    /// span, run metadata, and whether the file is complete.
+    Inspect(InspectArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    /// The MCAP file.
+    pub file: PathBuf,
+    /// Print one JSON object instead of the report.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Where the scene comes from: a preset with knobs, or a TOML file.
@@ -130,7 +142,26 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Scene(args) => scene_command(args),
         Command::Run(args) => crate::run_cli::run_command(args),
+        Command::Inspect(args) => inspect_command(args),
     }
+}
+
+fn inspect_command(args: InspectArgs) -> Result<()> {
+    let fail = |message: String| Error::Recording {
+        path: args.file.clone(),
+        message,
+    };
+    let buf = std::fs::read(&args.file).map_err(|e| fail(format!("cannot read it: {e}")))?;
+    let inv = crate::recording::inspect(&buf).map_err(fail)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&inv).expect("an inventory serialises")
+        );
+    } else {
+        print!("{}", inv.report(&args.file.display().to_string()));
+    }
+    Ok(())
 }
 
 fn scene_command(args: SceneArgs) -> Result<()> {

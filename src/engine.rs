@@ -7,6 +7,7 @@
 //! schedule refuses to build if any two systems could run in either order.
 
 use crate::eval::{self, Output};
+use crate::recording::{Recorder, record_stage};
 use crate::registry::{ModelContext, ModelRegistry};
 use crate::sim::{
     SceneRenderer, SimFaults, SimMirror, SimSearchCamera, SimWideCamera, acquire_gaze,
@@ -26,6 +27,7 @@ use saccade_systems::stages::{
     steer_stage,
 };
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// The schedule one update of which is one stage.
@@ -302,9 +304,9 @@ fn acquire_stage(
 /// Recall after each stage, against the simulator's ground truth.
 fn score_stage(truth: Res<GroundTruth>, targets: Query<&Target>, mut log: ResMut<StageLog>) {
     let outputs: Vec<Output> = targets.iter().map(Output::from).collect();
-    let (_, recall) = truth
-        .times
-        .time_scoring(|| eval::recall(&truth.renderer.scene, &outputs));
+    let (_, recall) = HostTimes::time(&truth.times.scoring_ns, || {
+        eval::recall(&truth.renderer.scene, &outputs)
+    });
     if let Some(row) = log.rows.last_mut() {
         row.recall = Some(recall);
     }
@@ -339,6 +341,10 @@ pub struct RunSetup {
     pub segmenter: String,
     pub labels: LabelSet,
     pub registry: ModelRegistry,
+    /// Where to record the run, if anywhere.
+    pub recorder: Option<Recorder>,
+    /// Set (by a signal handler) to end the run after the current stage.
+    pub interrupt: Option<Arc<AtomicBool>>,
 }
 
 impl RunSetup {
@@ -353,6 +359,8 @@ impl RunSetup {
             detector: "builtin".into(),
             segmenter: "builtin".into(),
             registry: ModelRegistry::default(),
+            recorder: None,
+            interrupt: None,
         }
     }
 }
@@ -391,6 +399,14 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
         seed: setup.config.seed,
         times: times.clone(),
     });
+    if let Some(mut recorder) = setup.recorder {
+        recorder.times = times.clone();
+        app.insert_resource(recorder);
+        app.add_systems(
+            StageSchedule,
+            record_stage.in_set(StageSet::Record).after(score_stage),
+        );
+    }
     app.world_mut()
         .schedule_scope(StageSchedule, |world, schedule| {
             schedule.initialize(world).map(|_| ())
@@ -463,8 +479,10 @@ pub struct RunReport {
     /// Building the world once before the first stage: the detector's and
     /// segmenter's tables, the schedule.
     pub setup_time_s: f64,
-    /// Compute time less setup, detector, segmenter, render and scoring
-    /// time, per gaze: the search's own work in steady state (every
+    /// Encoding and writing the recording (`--record`).
+    pub recording_time_s: f64,
+    /// Compute time less setup, recording, detector, segmenter, render and
+    /// scoring time, per gaze: the search's own work in steady state (every
     /// wall-clock figure is named `*_time_s`).
     pub framework_overhead_per_gaze_time_s: f64,
     pub detector_per_frame_time_s: f64,
@@ -483,6 +501,7 @@ pub fn run_search(
     let detector = setup.detector.clone();
     let renderer = setup.renderer.clone();
     let config = setup.config.clone();
+    let interrupt = setup.interrupt.clone();
     let start = Instant::now();
     let mut search = build_search(setup)?;
     let setup = start.elapsed().as_secs_f64();
@@ -494,11 +513,27 @@ pub fn run_search(
             on_stage(row);
         }
         reported = rows.len();
-        if !more {
+        let interrupted = interrupt
+            .as_ref()
+            .is_some_and(|f| f.load(Ordering::Relaxed));
+        if interrupted {
+            search.app.world_mut().resource_mut::<Progress>().error =
+                Some("interrupted by a signal".into());
+        }
+        if !more || interrupted {
             break;
         }
     }
     let compute = start.elapsed().as_secs_f64();
+    // Close the recording whatever happened: what was written stays.
+    if let Some(recorder) = search.app.world_mut().remove_resource::<Recorder>()
+        && let Err(e) = recorder.finish()
+    {
+        let mut progress = search.app.world_mut().resource_mut::<Progress>();
+        if progress.error.is_none() {
+            progress.error = Some(format!("the recording failed: {e}"));
+        }
+    }
     let report = make_report(&config, &detector, &renderer, &mut search, compute, setup);
     Ok((report, search))
 }
@@ -534,6 +569,7 @@ fn make_report(
     let segmenter_s = HostTimes::secs(&times.segmenter_ns);
     let render_s = HostTimes::secs(&times.render_ns);
     let scoring_s = HostTimes::secs(&times.scoring_ns);
+    let recording_s = HostTimes::secs(&times.recording_ns);
     let frames = times
         .detector_frames
         .load(std::sync::atomic::Ordering::Relaxed)
@@ -569,8 +605,10 @@ fn make_report(
         render_time_s: render_s,
         scoring_time_s: scoring_s,
         setup_time_s: setup,
+        recording_time_s: recording_s,
         framework_overhead_per_gaze_time_s: (compute
             - setup
+            - recording_s
             - detector_s
             - segmenter_s
             - render_s

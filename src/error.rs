@@ -14,6 +14,9 @@ pub enum Error {
     /// An output that cannot be written.
     #[error("cannot write {}: {message}", .path.display())]
     Write { path: PathBuf, message: String },
+    /// A recording that cannot be read or used as asked.
+    #[error("recording {}: {message}", .path.display())]
+    Recording { path: PathBuf, message: String },
     #[error("device: {0}")]
     Device(#[from] DeviceError),
 }
@@ -22,7 +25,10 @@ impl Error {
     /// 2 for bad input (flags, files), 1 for failures of the rig.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Usage(_) | Error::SceneFile { .. } | Error::Write { .. } => 2,
+            Error::Usage(_)
+            | Error::SceneFile { .. }
+            | Error::Write { .. }
+            | Error::Recording { .. } => 2,
             Error::Device(_) => 1,
         }
     }

@@ -11,6 +11,7 @@ pub mod cli;
 pub mod engine;
 pub mod error;
 pub mod eval;
+pub mod recording;
 pub mod registry;
 pub mod run_cli;
 pub mod scene_file;

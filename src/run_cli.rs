@@ -5,11 +5,14 @@
 use crate::cli::{SceneSource, write_png};
 use crate::engine::{History, RunReport, RunSetup, run_search};
 use crate::error::{Error, Result};
+use crate::recording::{ImageMode, Recorder, RunDescription};
 use clap::Args;
 use glam::DVec2;
 use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig, Target};
 use saccade_components::{CameraTiming, Frame, GazeBox, RigTime};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -42,6 +45,12 @@ pub struct RunArgs {
     /// No progress lines on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Record the run to an MCAP file (viewable in Foxglove).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// Which search frames the recording keeps.
+    #[arg(long, value_enum, default_value_t = ImageMode::All, requires = "record")]
+    pub record_images: ImageMode,
 }
 
 pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
@@ -73,9 +82,39 @@ pub fn run_command(args: RunArgs) -> Result<()> {
         config.priors = load_priors(p)?;
     }
     config.validate().map_err(Error::Usage)?;
+    let recorder = match &args.record {
+        Some(path) => Some(
+            Recorder::create(
+                path,
+                &RunDescription {
+                    config: &config,
+                    detector: &args.detector,
+                    segmenter: &args.segmenter,
+                    scene_toml: Some(crate::scene_file::scene_to_toml(&scene)),
+                    images: args.record_images,
+                },
+            )
+            .map_err(|message| Error::Write {
+                path: path.clone(),
+                message,
+            })?,
+        ),
+        None => None,
+    };
+    let interrupt = Arc::new(AtomicBool::new(false));
+    if recorder.is_some() {
+        // SIGINT/SIGTERM end the run after the stage in progress, so the
+        // recording is finished properly.
+        let flag = interrupt.clone();
+        // Only the first handler of a process can be set; a second run in
+        // one process keeps the first's.
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
+    }
     let setup = RunSetup {
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
+        recorder,
+        interrupt: Some(interrupt),
         ..RunSetup::simulated(scene, config)
     };
     let renderer = setup.renderer.clone();
@@ -145,9 +184,10 @@ fn print_summary(r: &RunReport) {
         r.particles_used as f64 / r.rig_time_s.max(1e-9)
     );
     println!(
-        "compute     {:.3} s: setup {:.3} s, detector {:.3} s, segmenter {:.3} s, render {:.3} s, scoring {:.3} s, framework {:.1} µs per gaze",
+        "compute     {:.3} s: setup {:.3} s, recording {:.3} s, detector {:.3} s, segmenter {:.3} s, render {:.3} s, scoring {:.3} s, framework {:.1} µs per gaze",
         r.compute_time_s,
         r.setup_time_s,
+        r.recording_time_s,
         r.detector_time_s,
         r.segmenter_time_s,
         r.render_time_s,

@@ -20,6 +20,8 @@ pub struct HostTimes {
     /// Scoring against the simulator's ground truth: evaluation, not search
     /// work (a real rig has no truth to score against).
     pub scoring_ns: AtomicU64,
+    /// Encoding and writing the recording.
+    pub recording_ns: AtomicU64,
     pub detector_frames: AtomicU64,
 }
 
@@ -32,11 +34,11 @@ impl HostTimes {
         slot.load(Ordering::Relaxed) as f64 * 1e-9
     }
 
-    /// Runs `score` and books its time as scoring.
-    pub fn time_scoring<T>(&self, score: impl FnOnce() -> T) -> T {
+    /// Runs `work` and books its time to `slot`.
+    pub fn time<T>(slot: &AtomicU64, work: impl FnOnce() -> T) -> T {
         let t = Instant::now();
-        let out = score();
-        Self::add(&self.scoring_ns, t);
+        let out = work();
+        Self::add(slot, t);
         out
     }
 }

@@ -19,9 +19,10 @@ fn json(out: &Output) -> serde_json::Value {
 }
 
 /// Wall-clock figures of the host; everything else is decided by the seed.
-const WALL_CLOCK: [&str; 8] = [
+const WALL_CLOCK: [&str; 9] = [
     "compute_time_s",
     "setup_time_s",
+    "recording_time_s",
     "detector_time_s",
     "segmenter_time_s",
     "render_time_s",

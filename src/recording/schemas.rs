@@ -1,0 +1,98 @@
+//! JSON schemas of the search's own channels, written into every recording
+//! so that any MCAP tool can read them (DESIGN §8). `docs/recording.md`
+//! describes the same fields in prose.
+
+/// The JSON schema (draft 2020-12) of one of our message types.
+pub fn json_schema(name: &str) -> String {
+    let items = match name {
+        "saccade.Particles" => PARTICLE,
+        "saccade.MirrorCommands" => MIRROR,
+        "saccade.Detections" => DETECTION,
+        "saccade.Targets" => TARGET,
+        "saccade.Stage" => return stamp(name, STAGE),
+        _ => panic!("no schema named {name}"),
+    };
+    stamp(
+        name,
+        &format!(
+            r##"{{"type":"object","required":["stage","items"],"properties":{{"stage":{{"type":"integer","minimum":0}},"items":{{"type":"array","items":{items}}}}}}}"##
+        ),
+    )
+}
+
+/// Adds the dialect, the title and the shared definitions to an object schema.
+fn stamp(name: &str, body: &str) -> String {
+    format!(
+        r##"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"{name}","$defs":{{"pair":{PAIR}}},{}"##,
+        &body[1..]
+    )
+}
+
+const PAIR: &str = r##"{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2}"##;
+
+const PARTICLE: &str = concat!(
+    r##"{"type":"object","required":["index","gaze","weight","sigma","origin"],"properties":{"##,
+    r##""index":{"type":"integer","description":"order of drawing within the stage"},"##,
+    r##""gaze":{"$ref":"#/$defs/pair","description":"gaze, degrees (horizontal, vertical)"},"##,
+    r##""weight":{"type":"number","description":"particle weight w_k"},"##,
+    r##""sigma":{"$ref":"#/$defs/pair","description":"spread of its children, degrees per axis"},"##,
+    r##""origin":{"description":"what drew it: \"Proposal\", \"Explore\", \"Scan\", {\"Region\": r} or {\"Object\": o}"}}}"##
+);
+
+const MIRROR: &str = concat!(
+    r##"{"type":"object","required":["index","order","gaze","predicted_ns","trigger_ns"],"properties":{"##,
+    r##""index":{"type":"integer"},"order":{"type":"integer","description":"place in the stage's visit order"},"##,
+    r##""gaze":{"$ref":"#/$defs/pair"},"##,
+    r##""predicted_ns":{"type":"integer","description":"trigger time the mirror model predicted, rig ns"},"##,
+    r##""trigger_ns":{"type":"integer","description":"trigger time on the rig clock, ns"},"##,
+    r##""frame":{"type":["integer","null"],"description":"search camera frame sequence, null if dropped"}}}"##
+);
+
+const DETECTION: &str = concat!(
+    r##"{"type":"object","required":["index","min","max","score","sigma","class"],"properties":{"##,
+    r##""index":{"type":"integer","description":"the particle whose frame it is in"},"##,
+    r##""min":{"$ref":"#/$defs/pair","description":"box corner, search pixels"},"##,
+    r##""max":{"$ref":"#/$defs/pair"},"##,
+    r##""score":{"type":"number","description":"p(z|x)"},"##,
+    r##""sigma":{"type":"array","items":{"type":"number"},"minItems":4,"maxItems":4,"description":"σ of x_min, y_min, x_max, y_max, pixels"},"##,
+    r##""class":{"type":"integer","description":"0 = car"}}}"##
+);
+
+const TARGET: &str = concat!(
+    r##"{"type":"object","required":["id","min","max","confidence","sigma"],"properties":{"##,
+    r##""id":{"type":"integer"},"min":{"$ref":"#/$defs/pair","description":"gaze box, degrees"},"##,
+    r##""max":{"$ref":"#/$defs/pair"},"confidence":{"type":"number"},"##,
+    r##""sigma":{"$ref":"#/$defs/pair","description":"σ of the box centre, degrees"},"##,
+    r##""first_seen_ns":{"type":"integer"},"last_seen_ns":{"type":"integer"},"##,
+    r##""observations":{"type":"integer"},"velocity":{"$ref":"#/$defs/pair","description":"degrees per second"},"##,
+    r##""from_panorama":{"type":"boolean"}}}"##
+);
+
+const STAGE: &str = concat!(
+    r##"{"type":"object","required":["stage","particles","detections","targets","rig_time_s"],"properties":{"##,
+    r##""stage":{"type":"integer"},"particles":{"type":"integer"},"detections":{"type":"integer"},"##,
+    r##""targets":{"type":"integer"},"rig_time_s":{"type":"number","description":"rig clock at the end of the stage"},"##,
+    r##""sampled_order_s":{"type":"number"},"scheduled_s":{"type":"number"},"##,
+    r##""recall":{"type":["number","null"]}}}"##
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_schema_is_json_with_its_title() {
+        for name in [
+            "saccade.Particles",
+            "saccade.MirrorCommands",
+            "saccade.Detections",
+            "saccade.Targets",
+            "saccade.Stage",
+        ] {
+            let v: serde_json::Value =
+                serde_json::from_str(&json_schema(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(v["title"], name);
+            assert!(v["$defs"]["pair"].is_object());
+        }
+    }
+}

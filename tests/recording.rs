@@ -1,0 +1,141 @@
+//! End-to-end tests of `saccade run --record` and `saccade inspect`.
+
+use saccade::recording::inspect;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn saccade(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_saccade"))
+        .args(args)
+        .output()
+        .expect("the saccade binary runs")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("saccade-recording-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn record(path: &Path, extra: &[&str]) {
+    let mut args = vec!["run", "--budget", "60", "--quiet", "--record"];
+    args.push(path.to_str().unwrap());
+    args.extend_from_slice(extra);
+    let out = saccade(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn count(inv: &saccade::recording::Inventory, topic: &str) -> u64 {
+    inv.channels
+        .iter()
+        .find(|c| c.topic == topic)
+        .map_or(0, |c| c.messages)
+}
+
+#[test]
+fn the_same_run_records_the_same_bytes_and_inspect_counts_them() {
+    let (a, b) = (temp("a.mcap"), temp("b.mcap"));
+    record(&a, &[]);
+    record(&b, &[]);
+    let bytes = std::fs::read(&a).unwrap();
+    assert!(bytes == std::fs::read(&b).unwrap(), "two recordings differ");
+    let inv = inspect(&bytes).unwrap();
+    assert!(inv.complete, "{:?}", inv.stopped);
+    assert!(inv.is_saccade_recording());
+    // 60 gazes: stage 0 (64 capped to 60) is the only stage.
+    let stages = count(&inv, "/saccade/stage");
+    assert!(stages >= 1);
+    assert_eq!(count(&inv, "/saccade/particles"), stages);
+    assert_eq!(count(&inv, "/search/image"), 60);
+    assert_eq!(count(&inv, "/search/annotations"), 60);
+    assert!(count(&inv, "/wide/image") >= 1);
+    assert_eq!(inv.stated_messages, Some(inv.messages));
+    let run = &inv.metadata["saccade.run"];
+    assert_eq!(run["method"], "ppm-ps");
+    assert_eq!(run["budget"], "60");
+    assert!(run["scene"].contains("paper-outdoor"));
+}
+
+#[test]
+fn hits_only_keeps_fewer_search_frames() {
+    let path = temp("hits.mcap");
+    record(&path, &["--record-images", "hits"]);
+    let inv = inspect(&std::fs::read(&path).unwrap()).unwrap();
+    let frames = count(&inv, "/search/image");
+    assert!(frames > 0 && frames < 60, "{frames} frames kept");
+    assert_eq!(inv.metadata["saccade.run"]["images"], "hits");
+}
+
+#[test]
+fn a_recording_cut_anywhere_reads_up_to_the_cut() {
+    let path = temp("cut.mcap");
+    record(&path, &[]);
+    let bytes = std::fs::read(&path).unwrap();
+    let whole = inspect(&bytes).unwrap().messages;
+    let mut last = 0;
+    for pct in 0..100 {
+        let cut = 8 + (bytes.len() - 8) * pct / 100;
+        let inv = inspect(&bytes[..cut]).unwrap();
+        assert!(
+            !inv.complete,
+            "cut at {cut} of {} reads as complete",
+            bytes.len()
+        );
+        assert!(inv.stopped.is_some());
+        assert!(inv.messages >= last, "fewer messages after a later cut");
+        assert!(inv.messages <= whole);
+        last = inv.messages;
+    }
+    // Stages are closed chunk by chunk: the last percent keeps most messages.
+    assert!(
+        last * 10 >= whole * 8,
+        "{last} of {whole} survive a 1 % cut"
+    );
+}
+
+#[test]
+fn inspect_rejects_what_is_not_mcap() {
+    let out = saccade(&["inspect", "Cargo.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not an MCAP file"), "{err}");
+    let out = saccade(&["inspect", "no/such/file.mcap"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read it"));
+    let out = saccade(&["run", "--record-images", "hits"]);
+    assert_eq!(out.status.code(), Some(2), "--record-images needs --record");
+    let out = saccade(&["run", "--budget", "10", "--record", "/no/such/dir/x.mcap"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot create it"));
+}
+
+#[test]
+fn an_interrupted_run_finishes_its_recording() {
+    let path = temp("interrupted.mcap");
+    let child = Command::new(env!("CARGO_BIN_EXE_saccade"))
+        .args(["run", "--budget", "4000", "--quiet", "--record"])
+        .arg(&path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the first stage to be written, then interrupt.
+    let start = std::time::Instant::now();
+    while std::fs::metadata(&path).map_or(0, |m| m.len()) < 6_000_000 {
+        assert!(start.elapsed().as_secs() < 60, "the run wrote nothing");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // SAFETY: sends SIGINT to our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("interrupted"), "{err}");
+    let inv = inspect(&std::fs::read(&path).unwrap()).unwrap();
+    assert!(inv.complete, "{:?}", inv.stopped);
+    assert!(count(&inv, "/search/image") < 4000);
+}
