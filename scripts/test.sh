@@ -4,13 +4,24 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# Nothing outside Cargo is needed yet; later suites (ONNX Runtime, Aravis)
-# install their packages here.
+# The official Python MCAP reader, to read our recordings as others will.
+python3 -m pip install --quiet --disable-pip-version-check \
+  "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0"
 
 cargo build --release --workspace --all-targets
 log=$(mktemp)
 status=0
 cargo test --release --workspace 2>&1 | tee "$log" || status=$?
+# A recording read back by the official Python reader, every message decoded.
+rec=$(mktemp --suffix=.mcap)
+if ./target/release/saccade run --budget 120 --quiet --record "$rec" >/dev/null &&
+  python3 scripts/read_recording.py "$rec"; then
+  echo "test result: ok. 1 passed; 0 failed (python mcap reader)" | tee -a "$log"
+else
+  echo "test result: FAILED. 0 passed; 1 failed (python mcap reader)" | tee -a "$log"
+  status=1
+fi
+rm -f "$rec"
 # One closing line with the totals of every test binary.
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      END { printf "tests: %d passed, %d failed\n", p, f }' "$log"
