@@ -1,5 +1,6 @@
 """Reads a saccade recording with the official Python MCAP reader and checks
-every message: JSON channels parse and carry their stage, Foxglove channels
+every message: JSON channels parse and carry the fields their embedded
+schema requires (at the top level and in each item), Foxglove channels
 decode as protobuf with the schemas embedded in the file. Prints counts per
 topic; exits non-zero on the first message that does not decode.
 
@@ -24,9 +25,14 @@ def main(path):
         for schema, channel, message in reader.iter_messages():
             if channel.message_encoding == "json":
                 assert schema.encoding == "jsonschema", schema.encoding
-                json.loads(schema.data)
+                spec = json.loads(schema.data)
                 body = json.loads(message.data)
-                assert "stage" in body, channel.topic
+                for key in spec["required"]:
+                    assert key in body, (channel.topic, key)
+                item_spec = spec["properties"].get("items", {}).get("items", {})
+                for item in body.get("items", []):
+                    for key in item_spec.get("required", []):
+                        assert key in item, (channel.topic, key)
             elif channel.message_encoding == "protobuf":
                 decode = decoder.decoder_for("protobuf", schema)
                 msg = decode(message.data)

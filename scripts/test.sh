@@ -22,6 +22,22 @@ else
   status=1
 fi
 rm -f "$rec"
+# The shipped replays, read the same way.
+for replay in replays/*.mcap; do
+  if python3 scripts/read_recording.py "$replay" >/dev/null; then
+    echo "test result: ok. 1 passed; 0 failed (python mcap reader, $replay)" | tee -a "$log"
+  else
+    echo "test result: FAILED. 0 passed; 1 failed (python mcap reader, $replay)" | tee -a "$log"
+    status=1
+  fi
+done
+# The MCAP conformance files on disk are byte for byte the upstream ones.
+if python3 scripts/build_conformance.py --check >/dev/null; then
+  echo "test result: ok. 1 passed; 0 failed (conformance files)" | tee -a "$log"
+else
+  echo "test result: FAILED. 0 passed; 1 failed (conformance files)" | tee -a "$log"
+  status=1
+fi
 # One closing line with the totals of every test binary.
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      END { printf "tests: %d passed, %d failed\n", p, f }' "$log"

@@ -33,6 +33,10 @@ pub enum Command {
     /// Show what an MCAP file holds: channels, message counts, log-time
     /// span, run metadata, and whether the file is complete.
     Inspect(InspectArgs),
+    /// Re-run a recorded run from its file: the recorded frames drive the
+    /// search, everything above Acquire recomputes; `--verify` compares
+    /// every decision with the recording bit for bit.
+    Replay(crate::replay_cli::ReplayArgs),
 }
 
 #[derive(Args, Debug)]
@@ -143,6 +147,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Scene(args) => scene_command(args),
         Command::Run(args) => crate::run_cli::run_command(args),
         Command::Inspect(args) => inspect_command(args),
+        Command::Replay(args) => crate::replay_cli::replay_command(args),
     }
 }
 

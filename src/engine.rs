@@ -7,7 +7,7 @@
 //! schedule refuses to build if any two systems could run in either order.
 
 use crate::eval::{self, Output};
-use crate::recording::{Recorder, record_stage};
+use crate::recording::{Recorder, RigDescription, record_stage};
 use crate::registry::{ModelContext, ModelRegistry};
 use crate::sim::{
     SceneRenderer, SimFaults, SimMirror, SimSearchCamera, SimWideCamera, acquire_gaze,
@@ -19,8 +19,8 @@ use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings, ScheduleLabel, SingleThreadedExecutor};
 use saccade_components::search::*;
 use saccade_components::{
-    CameraTiming, DeviceHealth, Mirror, MirrorModel, RigClock, RigTime, Scene, SearchCamera,
-    SearchOptics, WideCalibration, WideCamera,
+    DeviceHealth, Mirror, RigClock, RigTime, Scene, SearchCamera, SearchOptics, WideCalibration,
+    WideCamera,
 };
 use saccade_systems::stages::{
     Associations, StageSet, detect_stage, map_panorama, refine_stage, reweight_stage, sample_stage,
@@ -47,6 +47,13 @@ impl Plugin for SearchCorePlugin {
         });
         app.add_schedule(schedule);
         for pair in StageSet::ORDER.windows(2) {
+            app.configure_sets(StageSchedule, pair[0].before(pair[1]));
+        }
+        let steps = [RecordStep::Score, RecordStep::Write, RecordStep::Check];
+        for step in steps {
+            app.configure_sets(StageSchedule, step.in_set(StageSet::Record));
+        }
+        for pair in steps.windows(2) {
             app.configure_sets(StageSchedule, pair[0].before(pair[1]));
         }
         app.init_resource::<Progress>()
@@ -159,7 +166,7 @@ pub struct Rig {
 /// The scene, for scoring every stage, and where scoring time is booked.
 #[derive(Resource, Clone)]
 pub struct GroundTruth {
-    pub renderer: Arc<SceneRenderer>,
+    pub scene: Arc<Scene>,
     pub times: Arc<HostTimes>,
 }
 
@@ -173,59 +180,96 @@ pub struct SimSourcePlugin {
 
 impl Plugin for SimSourcePlugin {
     fn build(&self, app: &mut App) {
-        let model = MirrorModel {
-            limits: self.renderer.scene.field,
-            ..Default::default()
-        };
+        let rig = RigDescription::of(&self.renderer);
         let camera = SimSearchCamera::new(
             self.renderer.clone(),
-            CameraTiming::SEARCH,
+            rig.search_timing,
             &self.faults,
             self.seed,
         );
-        let wide = SimWideCamera::new(self.renderer.clone(), CameraTiming::WIDE);
-        app.insert_resource(Rig {
-            mirror: Box::new(SimMirror::new(model.clone(), &self.faults, self.seed)),
+        let wide = SimWideCamera::new(self.renderer.clone(), rig.wide_timing);
+        let mirror = SimMirror::new(rig.mirror.clone(), &self.faults, self.seed);
+        app.insert_resource(Rig::timed(mirror, camera, wide, &self.times));
+        add_rig(app, &rig);
+        app.add_plugins(ScoringPlugin {
+            scene: Arc::new(self.renderer.scene.clone()),
+            times: self.times.clone(),
+        });
+    }
+}
+
+impl Rig {
+    /// The devices, with the cameras' time booked in `times`.
+    pub fn timed(
+        mirror: impl Mirror + 'static,
+        camera: impl SearchCamera + 'static,
+        wide: impl WideCamera + 'static,
+        times: &Arc<HostTimes>,
+    ) -> Rig {
+        Rig {
+            mirror: Box::new(mirror),
             camera: Box::new(TimedCamera {
                 inner: camera,
-                times: self.times.clone(),
+                times: times.clone(),
             }),
             wide: Box::new(TimedWide {
                 inner: wide,
-                times: self.times.clone(),
+                times: times.clone(),
             }),
-        });
-        app.insert_resource(MirrorTiming {
-            model,
-            frame_period_ns: CameraTiming::SEARCH.frame_period().0,
-            exposure_ns: CameraTiming::SEARCH.exposure().0,
-        });
-        app.insert_resource(RigGeometry {
-            optics: self.renderer.optics,
-            wide: self.renderer.wide.clone(),
-            field: self.renderer.scene.field,
-        });
+        }
+    }
+}
+
+/// The rig's fixed description, the device entities and the systems that
+/// drive the devices (Capture, Acquire), whichever source feeds them.
+pub fn add_rig(app: &mut App, rig: &RigDescription) {
+    app.insert_resource(MirrorTiming {
+        model: rig.mirror.clone(),
+        frame_period_ns: rig.search_timing.frame_period().0,
+        exposure_ns: rig.search_timing.exposure().0,
+    });
+    app.insert_resource(RigGeometry {
+        optics: rig.optics,
+        wide: rig.wide.clone(),
+        field: rig.field,
+    });
+    for device in [Device::Mirror, Device::SearchCamera, Device::WideCamera] {
+        app.world_mut().spawn((
+            device,
+            DeviceState {
+                health: DeviceHealth::default(),
+                position: (device == Device::Mirror).then_some(glam::DVec2::ZERO),
+                last_frame: None,
+            },
+        ));
+    }
+    app.add_systems(StageSchedule, capture_panorama.in_set(StageSet::Capture))
+        .add_systems(StageSchedule, acquire_stage.in_set(StageSet::Acquire))
+        .add_systems(StageSchedule, keep_history.in_set(RecordStep::Score));
+}
+
+/// Per-stage recall against a scene's ground truth.
+pub struct ScoringPlugin {
+    pub scene: Arc<Scene>,
+    pub times: Arc<HostTimes>,
+}
+
+impl Plugin for ScoringPlugin {
+    fn build(&self, app: &mut App) {
         app.insert_resource(GroundTruth {
-            renderer: self.renderer.clone(),
+            scene: self.scene.clone(),
             times: self.times.clone(),
         });
-        for device in [Device::Mirror, Device::SearchCamera, Device::WideCamera] {
-            app.world_mut().spawn((
-                device,
-                DeviceState {
-                    health: DeviceHealth::default(),
-                    position: (device == Device::Mirror).then_some(glam::DVec2::ZERO),
-                    last_frame: None,
-                },
-            ));
-        }
-        app.add_systems(StageSchedule, capture_panorama.in_set(StageSet::Capture))
-            .add_systems(StageSchedule, acquire_stage.in_set(StageSet::Acquire))
-            .add_systems(
-                StageSchedule,
-                (score_stage, keep_history).chain().in_set(StageSet::Record),
-            );
+        app.add_systems(StageSchedule, score_stage.in_set(RecordStep::Score));
     }
+}
+
+/// The steps of the Record set: score the stage, write it, check it.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RecordStep {
+    Score,
+    Write,
+    Check,
 }
 
 /// Takes a panorama at the start and whenever one is due.
@@ -280,10 +324,12 @@ fn acquire_stage(
             Ok(o) => Observation {
                 trigger: o.trigger,
                 frame: o.frame.ok(),
+                pointing: Some(o.mirror),
             },
             Err(_) => Observation {
                 trigger: now,
                 frame: None,
+                pointing: None,
             },
         };
         commands.entity(e).insert(observation);
@@ -305,7 +351,7 @@ fn acquire_stage(
 fn score_stage(truth: Res<GroundTruth>, targets: Query<&Target>, mut log: ResMut<StageLog>) {
     let outputs: Vec<Output> = targets.iter().map(Output::from).collect();
     let (_, recall) = HostTimes::time(&truth.times.scoring_ns, || {
-        eval::recall(&truth.renderer.scene, &outputs)
+        eval::recall(&truth.scene, &outputs)
     });
     if let Some(row) = log.rows.last_mut() {
         row.recall = Some(recall);
@@ -351,10 +397,16 @@ impl RunSetup {
     /// A run of `config` on the paper's simulated rig looking at `scene`,
     /// with the built-in detector and segmenter and no device faults.
     pub fn simulated(scene: Scene, config: SearchConfig) -> Self {
+        RunSetup::on(Arc::new(default_renderer(scene)), config)
+    }
+
+    /// As [`RunSetup::simulated`], on a renderer already built (painting a
+    /// scene's world is the costly part of a renderer).
+    pub fn on(renderer: Arc<SceneRenderer>, config: SearchConfig) -> Self {
         RunSetup {
             config,
-            labels: labels_for(&scene),
-            renderer: Arc::new(default_renderer(scene)),
+            labels: labels_for(&renderer.scene),
+            renderer,
             faults: SimFaults::default(),
             detector: "builtin".into(),
             segmenter: "builtin".into(),
@@ -373,15 +425,50 @@ pub struct Search {
 
 /// Builds the world and the schedule; checks the schedule (no ambiguity).
 pub fn build_search(setup: RunSetup) -> Result<Search, String> {
-    setup.config.validate()?;
+    let (renderer, faults, seed) = (setup.renderer, setup.faults, setup.config.seed);
+    let models = Models {
+        config: setup.config,
+        detector: setup.detector,
+        segmenter: setup.segmenter,
+        labels: setup.labels,
+        registry: setup.registry,
+        recorder: setup.recorder,
+    };
+    build_with(models, |app, times| {
+        app.add_plugins(SimSourcePlugin {
+            renderer,
+            faults,
+            seed,
+            times: times.clone(),
+        });
+    })
+}
+
+/// What a search runs with, whatever its source.
+pub struct Models {
+    pub config: SearchConfig,
+    pub detector: String,
+    pub segmenter: String,
+    pub labels: LabelSet,
+    pub registry: ModelRegistry,
+    pub recorder: Option<Recorder>,
+}
+
+/// Builds the world with `add_source` adding the plugin that feeds Capture
+/// and Acquire; checks the schedule (no ambiguity).
+pub fn build_with(
+    models: Models,
+    add_source: impl FnOnce(&mut App, &Arc<HostTimes>),
+) -> Result<Search, String> {
+    models.config.validate()?;
     let times = Arc::new(HostTimes::default());
     let ctx = ModelContext {
-        labels: setup.labels,
+        labels: models.labels,
     };
-    let detector = setup.registry.detector(&setup.detector, &ctx)?;
-    let segmenter = setup.registry.segmenter(&setup.segmenter, &ctx)?;
+    let detector = models.registry.detector(&models.detector, &ctx)?;
+    let segmenter = models.registry.segmenter(&models.segmenter, &ctx)?;
     let mut app = App::empty();
-    app.insert_resource(setup.config.clone());
+    app.insert_resource(models.config.clone());
     app.insert_resource(ActiveDetector(Box::new(TimedDetector {
         inner: detector,
         times: times.clone(),
@@ -390,22 +477,14 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
         inner: segmenter,
         times: times.clone(),
     })));
-    app.insert_resource(setup.registry);
+    app.insert_resource(models.registry);
     app.add_plugins(SearchCorePlugin);
-    app.add_plugins(MethodPlugin(setup.config.method));
-    app.add_plugins(SimSourcePlugin {
-        renderer: setup.renderer,
-        faults: setup.faults,
-        seed: setup.config.seed,
-        times: times.clone(),
-    });
-    if let Some(mut recorder) = setup.recorder {
+    app.add_plugins(MethodPlugin(models.config.method));
+    add_source(&mut app, &times);
+    if let Some(mut recorder) = models.recorder {
         recorder.times = times.clone();
         app.insert_resource(recorder);
-        app.add_systems(
-            StageSchedule,
-            record_stage.in_set(StageSet::Record).after(score_stage),
-        );
+        app.add_systems(StageSchedule, record_stage.in_set(RecordStep::Write));
     }
     app.world_mut()
         .schedule_scope(StageSchedule, |world, schedule| {
@@ -505,6 +584,20 @@ pub fn run_search(
     let start = Instant::now();
     let mut search = build_search(setup)?;
     let setup = start.elapsed().as_secs_f64();
+    drive(&mut search, interrupt.as_deref(), &mut on_stage);
+    let compute = start.elapsed().as_secs_f64();
+    finish_recording(&mut search);
+    let report = make_report(&config, &detector, &renderer, &mut search, compute, setup);
+    Ok((report, search))
+}
+
+/// Runs stages until the run is over or `interrupt` is set, calling
+/// `on_stage` after each.
+pub fn drive(
+    search: &mut Search,
+    interrupt: Option<&AtomicBool>,
+    on_stage: &mut impl FnMut(&StageRow),
+) {
     let mut reported = 0;
     loop {
         let more = search.step();
@@ -513,9 +606,7 @@ pub fn run_search(
             on_stage(row);
         }
         reported = rows.len();
-        let interrupted = interrupt
-            .as_ref()
-            .is_some_and(|f| f.load(Ordering::Relaxed));
+        let interrupted = interrupt.is_some_and(|f| f.load(Ordering::Relaxed));
         if interrupted {
             search.app.world_mut().resource_mut::<Progress>().error =
                 Some("interrupted by a signal".into());
@@ -524,8 +615,10 @@ pub fn run_search(
             break;
         }
     }
-    let compute = start.elapsed().as_secs_f64();
-    // Close the recording whatever happened: what was written stays.
+}
+
+/// Closes the recording whatever happened: what was written stays.
+pub fn finish_recording(search: &mut Search) {
     if let Some(recorder) = search.app.world_mut().remove_resource::<Recorder>()
         && let Err(e) = recorder.finish()
     {
@@ -534,8 +627,6 @@ pub fn run_search(
             progress.error = Some(format!("the recording failed: {e}"));
         }
     }
-    let report = make_report(&config, &detector, &renderer, &mut search, compute, setup);
-    Ok((report, search))
 }
 
 fn make_report(

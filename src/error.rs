@@ -17,6 +17,9 @@ pub enum Error {
     /// A recording that cannot be read or used as asked.
     #[error("recording {}: {message}", .path.display())]
     Recording { path: PathBuf, message: String },
+    /// A replay that does not reproduce its recording.
+    #[error("replay of {}: {message}", .path.display())]
+    Replay { path: PathBuf, message: String },
     #[error("device: {0}")]
     Device(#[from] DeviceError),
 }
@@ -29,7 +32,7 @@ impl Error {
             | Error::SceneFile { .. }
             | Error::Write { .. }
             | Error::Recording { .. } => 2,
-            Error::Device(_) => 1,
+            Error::Device(_) | Error::Replay { .. } => 1,
         }
     }
 }

@@ -13,6 +13,7 @@ pub mod error;
 pub mod eval;
 pub mod recording;
 pub mod registry;
+pub mod replay_cli;
 pub mod run_cli;
 pub mod scene_file;
 pub mod sim;
@@ -31,5 +32,17 @@ pub fn keep_freed_memory() {
     unsafe {
         libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+    }
+}
+
+/// Ends the process without a message when stdout is a closed pipe
+/// (`saccade replay … --dump | head`), as other Unix tools do, instead of
+/// panicking in `println!`.
+pub fn die_quietly_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: restores the default disposition of SIGPIPE before any other
+    // thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }

@@ -5,7 +5,7 @@
 use crate::cli::{SceneSource, write_png};
 use crate::engine::{History, RunReport, RunSetup, run_search};
 use crate::error::{Error, Result};
-use crate::recording::{ImageMode, Recorder, RunDescription};
+use crate::recording::{ImageMode, Recorder};
 use clap::Args;
 use glam::DVec2;
 use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig, Target};
@@ -82,55 +82,26 @@ pub fn run_command(args: RunArgs) -> Result<()> {
         config.priors = load_priors(p)?;
     }
     config.validate().map_err(Error::Usage)?;
-    let recorder = match &args.record {
-        Some(path) => Some(
-            Recorder::create(
-                path,
-                &RunDescription {
-                    config: &config,
-                    detector: &args.detector,
-                    segmenter: &args.segmenter,
-                    scene_toml: Some(crate::scene_file::scene_to_toml(&scene)),
-                    images: args.record_images,
-                },
-            )
-            .map_err(|message| Error::Write {
-                path: path.clone(),
-                message,
-            })?,
-        ),
-        None => None,
-    };
-    let interrupt = Arc::new(AtomicBool::new(false));
-    if recorder.is_some() {
-        // SIGINT/SIGTERM end the run after the stage in progress, so the
-        // recording is finished properly.
-        let flag = interrupt.clone();
-        // Only the first handler of a process can be set; a second run in
-        // one process keeps the first's.
-        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
-    }
-    let setup = RunSetup {
+    let mut setup = RunSetup {
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
-        recorder,
-        interrupt: Some(interrupt),
         ..RunSetup::simulated(scene, config)
     };
     let renderer = setup.renderer.clone();
+    if let Some(path) = &args.record {
+        let recorder = Recorder::for_run(path, &setup, args.record_images).map_err(|message| {
+            Error::Write {
+                path: path.clone(),
+                message,
+            }
+        })?;
+        setup.recorder = Some(recorder);
+        setup.interrupt = Some(interrupt_on_signal());
+    }
     let quiet = args.quiet;
     let (report, mut search) = run_search(setup, |row| {
         if !quiet {
-            eprintln!(
-                "stage {:3}: {:3} gazes, {:3} detections, {:3} targets, recall {}, rig {:.3} s (scheduling ×{:.1})",
-                row.stage,
-                row.particles,
-                row.detections,
-                row.targets,
-                row.recall.map_or("-".into(), |r| format!("{r:.2}")),
-                row.rig_time_s,
-                row.sampled_order_s / row.scheduled_s.max(1e-12),
-            );
+            print_stage(row);
         }
     })
     .map_err(Error::Usage)?;
@@ -160,6 +131,31 @@ pub fn run_command(args: RunArgs) -> Result<()> {
         print_summary(&report);
     }
     Ok(())
+}
+
+/// One progress line on stderr.
+pub fn print_stage(row: &saccade_components::search::StageRow) {
+    eprintln!(
+        "stage {:3}: {:3} gazes, {:3} detections, {:3} targets, recall {}, rig {:.3} s (scheduling ×{:.1})",
+        row.stage,
+        row.particles,
+        row.detections,
+        row.targets,
+        row.recall.map_or("-".into(), |r| format!("{r:.2}")),
+        row.rig_time_s,
+        row.sampled_order_s / row.scheduled_s.max(1e-12),
+    );
+}
+
+/// A flag SIGINT/SIGTERM set, so a recorded run ends after the stage in
+/// progress and its file is finished properly.
+pub fn interrupt_on_signal() -> Arc<AtomicBool> {
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let flag = interrupt.clone();
+    // Only the first handler of a process can be set; a second run in one
+    // process keeps the first's.
+    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
+    interrupt
 }
 
 fn print_summary(r: &RunReport) {

@@ -1,20 +1,14 @@
 //! End-to-end tests of `saccade run --record` and `saccade inspect`.
 
+mod common;
+use common::saccade;
+
 use saccade::recording::inspect;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn saccade(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_saccade"))
-        .args(args)
-        .output()
-        .expect("the saccade binary runs")
-}
+use std::process::Command;
 
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("saccade-recording-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::scratch("recording", name)
 }
 
 fn record(path: &Path, extra: &[&str]) {

@@ -1,13 +1,8 @@
 //! End-to-end tests of `saccade run`.
 
-use std::process::{Command, Output};
-
-fn saccade(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_saccade"))
-        .args(args)
-        .output()
-        .expect("the saccade binary runs")
-}
+mod common;
+use common::saccade;
+use std::process::Output;
 
 fn json(out: &Output) -> serde_json::Value {
     assert!(

@@ -1,19 +1,13 @@
 //! End-to-end tests of `saccade scene`: what a user runs and what they get.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::saccade;
 
-fn saccade(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_saccade"))
-        .args(args)
-        .output()
-        .expect("the saccade binary runs")
-}
+use std::path::{Path, PathBuf};
+use std::process::Output;
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("saccade-scene-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::scratch("scene-cli", name)
 }
 
 fn s(p: &Path) -> &str {

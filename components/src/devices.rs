@@ -177,6 +177,9 @@ pub enum DeviceError {
         at: RigTime,
         ready: RigTime,
     },
+    /// A replayed device asked for something its recording does not hold.
+    #[error("replay: {reason}")]
+    Replay { reason: String },
     #[error("{device}: timed out after {:.3} ms", .waited.as_ms())]
     Timeout {
         device: &'static str,
@@ -193,6 +196,22 @@ pub trait Mirror: Send + Sync {
     /// A target outside the limits is refused, never clamped.
     fn move_to(&mut self, target: Gaze, start: RigTime) -> Result<MirrorMove, DeviceError>;
     fn health(&self) -> DeviceHealth;
+}
+
+/// Refuses a trigger before the camera is ready.
+pub fn check_ready(
+    device: &'static str,
+    trigger: RigTime,
+    ready: RigTime,
+) -> Result<(), DeviceError> {
+    if trigger < ready {
+        return Err(DeviceError::NotReady {
+            device,
+            at: trigger,
+            ready,
+        });
+    }
+    Ok(())
 }
 
 /// The high-speed search camera behind the mirror.

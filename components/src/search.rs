@@ -224,6 +224,8 @@ pub struct Visit {
 pub struct Observation {
     pub trigger: RigTime,
     pub frame: Option<Frame>,
+    /// The mirror's move, or none if the command was refused.
+    pub pointing: Option<crate::MirrorMove>,
 }
 
 /// The detector's output on a particle's frame, in search pixels.

@@ -17,10 +17,11 @@ use foxglove::messages::{
 };
 use mcap::records::MessageHeader;
 use saccade_components::search::{
-    Detections, Observation, Panorama, Particle, RigGeometry, SearchConfig, StageLog, Target, Visit,
+    Detections, Observation, Panorama, Particle, PpmGrid, RigGeometry, SearchConfig, StageLog,
+    Target, Visit,
 };
 use saccade_components::{Frame, GazeBox, RigClock, RigTime};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -46,6 +47,8 @@ pub mod topic {
     pub const DETECTIONS: &str = "/saccade/detections";
     pub const TARGETS: &str = "/saccade/targets";
     pub const STAGE: &str = "/saccade/stage";
+    pub const PANORAMA: &str = "/saccade/panorama";
+    pub const PPM: &str = "/saccade/ppm";
     pub const SEARCH_IMAGE: &str = "/search/image";
     pub const SEARCH_ANNOTATIONS: &str = "/search/annotations";
     pub const WIDE_IMAGE: &str = "/wide/image";
@@ -60,6 +63,10 @@ pub struct RunDescription<'a> {
     /// The scene as a scene file (TOML), where the source is simulated.
     pub scene_toml: Option<String>,
     pub images: ImageMode,
+    /// The rig's optics, calibration, mirror model and camera timing.
+    pub rig: &'a super::RigDescription,
+    /// The label set the detector and segmenter work with.
+    pub labels: crate::vision::palette::LabelSet,
 }
 
 struct Channels {
@@ -68,6 +75,8 @@ struct Channels {
     detections: u16,
     targets: u16,
     stage: u16,
+    panorama: u16,
+    ppm: u16,
     search_image: u16,
     search_annotations: u16,
     wide_image: u16,
@@ -123,6 +132,25 @@ impl Recorder {
         })
     }
 
+    /// Creates `path` for a simulated run as `setup` describes it.
+    pub fn for_run(
+        path: &Path,
+        setup: &crate::engine::RunSetup,
+        images: ImageMode,
+    ) -> Result<Recorder, String> {
+        let rig = super::RigDescription::of(&setup.renderer);
+        let run = RunDescription {
+            config: &setup.config,
+            detector: &setup.detector,
+            segmenter: &setup.segmenter,
+            scene_toml: Some(crate::scene_file::scene_to_toml(&setup.renderer.scene)),
+            images,
+            rig: &rig,
+            labels: setup.labels,
+        };
+        Recorder::create(path, &run)
+    }
+
     /// Writes the summary and closes the file; the first error, if any.
     pub fn finish(&self) -> Result<(), String> {
         if let Some(mut open) = self.open.lock().expect("recorder lock").take() {
@@ -165,6 +193,7 @@ fn add_channels(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Chann
     let detections = json(w, "saccade.Detections", topic::DETECTIONS)?;
     let targets = json(w, "saccade.Targets", topic::TARGETS)?;
     let stage = json(w, "saccade.Stage", topic::STAGE)?;
+    let panorama = json(w, "saccade.Panorama", topic::PANORAMA)?;
     let proto = |w: &mut mcap::Writer<BufWriter<File>>, schema: foxglove::Schema, topic: &str| {
         let id = w.add_schema(&schema.name, &schema.encoding, &schema.data)?;
         w.add_channel(id, topic, "protobuf", &none)
@@ -177,6 +206,8 @@ fn add_channels(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Chann
         detections,
         targets,
         stage,
+        panorama,
+        ppm: proto(w, image.clone(), topic::PPM)?,
         search_image: proto(w, image.clone(), topic::SEARCH_IMAGE)?,
         search_annotations: proto(w, notes.clone(), topic::SEARCH_ANNOTATIONS)?,
         wide_image: proto(w, image, topic::WIDE_IMAGE)?,
@@ -203,6 +234,11 @@ fn run_metadata(run: &RunDescription) -> BTreeMap<String, String> {
         "config".into(),
         serde_json::to_string(run.config).expect("a config serialises"),
     );
+    m.insert(
+        "rig".into(),
+        serde_json::to_string(run.rig).expect("a rig serialises"),
+    );
+    m.insert("labels".into(), super::label_set_name(run.labels).into());
     if let Some(scene) = &run.scene_toml {
         m.insert("scene".into(), scene.clone());
     }
@@ -211,54 +247,205 @@ fn run_metadata(run: &RunDescription) -> BTreeMap<String, String> {
 
 // ----- Messages ------------------------------------------------------------
 
-#[derive(Serialize)]
-struct ParticleRecord {
-    index: u32,
-    gaze: [f64; 2],
-    weight: f64,
-    sigma: [f64; 2],
-    origin: saccade_components::search::Origin,
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct ParticleRecord {
+    pub index: u32,
+    pub gaze: [f64; 2],
+    pub weight: f64,
+    pub sigma: [f64; 2],
+    pub origin: saccade_components::search::Origin,
 }
 
-#[derive(Serialize)]
-struct MirrorRecord {
-    index: u32,
-    order: u32,
-    gaze: [f64; 2],
-    predicted_ns: u64,
-    trigger_ns: u64,
-    /// Sequence number of the frame, or none if it was dropped.
-    frame: Option<u64>,
+/// One mirror command and what the devices did with it.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct MirrorRecord {
+    pub index: u32,
+    pub order: u32,
+    pub gaze: [f64; 2],
+    pub predicted_ns: u64,
+    pub trigger_ns: u64,
+    /// The move, or none if the mirror refused the command.
+    pub moved: Option<MoveRecord>,
+    /// The frame, or none if it was dropped (or never triggered).
+    pub frame: Option<FrameRecord>,
 }
 
-#[derive(Serialize)]
-struct DetectionRecord {
-    index: u32,
-    min: [f64; 2],
-    max: [f64; 2],
-    score: f64,
-    sigma: [f64; 4],
-    class: u32,
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+pub struct MoveRecord {
+    pub from: [f64; 2],
+    pub start_ns: u64,
+    pub settled_ns: u64,
 }
 
-#[derive(Serialize)]
-struct TargetRecord {
-    id: u32,
-    min: [f64; 2],
-    max: [f64; 2],
-    confidence: f64,
-    sigma: [f64; 2],
-    first_seen_ns: u64,
-    last_seen_ns: u64,
-    observations: u32,
-    velocity: [f64; 2],
-    from_panorama: bool,
+/// A frame's header; its pixels are on an image channel at
+/// `exposure_start_ns`.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+pub struct FrameRecord {
+    pub sequence: u64,
+    pub exposure_start_ns: u64,
+    pub exposure_ns: u64,
+    pub gaze: [f64; 2],
+    pub width: u32,
+    pub height: u32,
 }
 
-#[derive(Serialize)]
-struct Stamped<T: Serialize> {
-    stage: u32,
-    items: Vec<T>,
+impl FrameRecord {
+    pub fn of(f: &Frame) -> FrameRecord {
+        FrameRecord {
+            sequence: f.sequence,
+            exposure_start_ns: f.exposure_start.0,
+            exposure_ns: f.exposure.0,
+            gaze: f.gaze.to_array(),
+            width: f.width,
+            height: f.height,
+        }
+    }
+
+    /// The frame with these pixels.
+    pub fn with_pixels(&self, rgb: Vec<u8>) -> Frame {
+        Frame {
+            width: self.width,
+            height: self.height,
+            rgb,
+            exposure_start: RigTime(self.exposure_start_ns),
+            exposure: saccade_components::RigDuration(self.exposure_ns),
+            gaze: self.gaze.into(),
+            sequence: self.sequence,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct DetectionRecord {
+    pub index: u32,
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    pub score: f64,
+    pub sigma: [f64; 4],
+    pub class: u32,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct TargetRecord {
+    pub id: u32,
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    pub confidence: f64,
+    pub sigma: [f64; 2],
+    pub first_seen_ns: u64,
+    pub last_seen_ns: u64,
+    pub observations: u32,
+    pub velocity: [f64; 2],
+    pub from_panorama: bool,
+}
+
+impl TargetRecord {
+    pub fn of(t: &Target) -> TargetRecord {
+        TargetRecord {
+            id: t.id,
+            min: t.bbox.min.to_array(),
+            max: t.bbox.max.to_array(),
+            confidence: t.confidence,
+            sigma: t.sigma.to_array(),
+            first_seen_ns: t.first_seen.0,
+            last_seen_ns: t.last_seen.0,
+            observations: t.observations,
+            velocity: t.velocity.to_array(),
+            from_panorama: t.from_panorama,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct Stamped<T> {
+    pub stage: u32,
+    pub items: Vec<T>,
+}
+
+/// A stage's decisions as the recording holds them, in the order the
+/// channels are written.
+pub struct StageRecords {
+    pub particles: Stamped<ParticleRecord>,
+    pub mirror: Stamped<MirrorRecord>,
+    pub detections: Stamped<DetectionRecord>,
+    pub targets: Stamped<TargetRecord>,
+}
+
+/// The stage's records from its particles (in index order) and the
+/// targets (in id order).
+pub fn stage_records(stage: u32, ps: &[ParticleRow], ts: &[&Target]) -> StageRecords {
+    let particles = ps
+        .iter()
+        .map(|(p, ..)| ParticleRecord {
+            index: p.index,
+            gaze: p.gaze.to_array(),
+            weight: p.weight,
+            sigma: p.sigma.to_array(),
+            origin: p.origin,
+        })
+        .collect();
+    let mirror = ps
+        .iter()
+        .filter_map(|(p, v, o, _)| {
+            let (v, o) = ((*v)?, (*o)?);
+            Some(MirrorRecord {
+                index: p.index,
+                order: v.order,
+                gaze: p.gaze.to_array(),
+                predicted_ns: v.predicted.0,
+                trigger_ns: o.trigger.0,
+                moved: o.pointing.map(|m| MoveRecord {
+                    from: m.from.to_array(),
+                    start_ns: m.start.0,
+                    settled_ns: m.settled.0,
+                }),
+                frame: o.frame.as_ref().map(FrameRecord::of),
+            })
+        })
+        .collect();
+    let mut detections = Vec::new();
+    for (p, _, _, d) in ps {
+        for d in d.map(|d| d.0.as_slice()).unwrap_or(&[]) {
+            detections.push(DetectionRecord {
+                index: p.index,
+                min: d.min.to_array(),
+                max: d.max.to_array(),
+                score: d.score,
+                sigma: d.sigma,
+                class: d.class,
+            });
+        }
+    }
+    let targets = ts.iter().map(|t| TargetRecord::of(t)).collect();
+    StageRecords {
+        particles: Stamped {
+            stage,
+            items: particles,
+        },
+        mirror: Stamped {
+            stage,
+            items: mirror,
+        },
+        detections: Stamped {
+            stage,
+            items: detections,
+        },
+        targets: Stamped {
+            stage,
+            items: targets,
+        },
+    }
+}
+
+/// A stage's particles (index order) with their visits, observations and
+/// detections.
+pub fn stage_particles<'a>(stage: u32, particles: &'a Query<ParticleRow>) -> Vec<ParticleRow<'a>> {
+    let mut ps: Vec<_> = particles
+        .iter()
+        .filter(|(p, ..)| p.stage == stage)
+        .collect();
+    ps.sort_by_key(|(p, ..)| p.index);
+    ps
 }
 
 /// Writes this stage to the recording.
@@ -269,6 +456,7 @@ pub fn record_stage(
     log: Res<StageLog>,
     pano: Res<Panorama>,
     geom: Res<RigGeometry>,
+    grid: Res<PpmGrid>,
     particles: Query<ParticleRow>,
     targets: Query<&Target>,
 ) {
@@ -280,11 +468,7 @@ pub fn record_stage(
         return;
     };
     let stage = row.stage;
-    let mut ps: Vec<_> = particles
-        .iter()
-        .filter(|(p, ..)| p.stage == stage)
-        .collect();
-    ps.sort_by_key(|(p, ..)| p.index);
+    let ps = stage_particles(stage, &particles);
     let mut ts: Vec<&Target> = targets.iter().collect();
     ts.sort_by_key(|t| t.id);
     let result = HostTimes::time(&recorder.times.recording_ns, || {
@@ -296,6 +480,7 @@ pub fn record_stage(
             row,
             &pano,
             &geom,
+            &grid,
             &ps,
             &ts,
         )
@@ -312,7 +497,7 @@ pub fn record_stage(
     }
 }
 
-type ParticleRow<'a> = (
+pub type ParticleRow<'a> = (
     &'a Particle,
     Option<&'a Visit>,
     Option<&'a Observation>,
@@ -328,6 +513,7 @@ fn write_stage(
     row: &saccade_components::search::StageRow,
     pano: &Panorama,
     geom: &RigGeometry,
+    grid: &PpmGrid,
     ps: &[ParticleRow],
     ts: &[&Target],
 ) -> mcap::McapResult<()> {
@@ -336,106 +522,27 @@ fn write_stage(
         && open.last_panorama != Some(frame.sequence)
     {
         open.last_panorama = Some(frame.sequence);
+        let at = frame.exposure_start;
+        let ch = open.channels.panorama;
+        write_json(open, ch, at, &FrameRecord::of(frame))?;
         let ch = open.channels.wide_image;
-        write_proto(open, ch, frame.exposure_start, &raw_image(frame, "wide"))?;
+        write_proto(open, ch, at, &raw_image(frame, "wide"))?;
         let notes = wide_annotations(frame, geom, ps, ts);
         let ch = open.channels.wide_annotations;
-        write_proto(open, ch, frame.exposure_start, &notes)?;
+        write_proto(open, ch, at, &notes)?;
     }
-    let particles = ps
-        .iter()
-        .map(|(p, ..)| ParticleRecord {
-            index: p.index,
-            gaze: p.gaze.to_array(),
-            weight: p.weight,
-            sigma: p.sigma.to_array(),
-            origin: p.origin,
-        })
-        .collect();
-    let ch = open.channels.particles;
-    write_json(
-        open,
-        ch,
-        now,
-        &Stamped {
-            stage,
-            items: particles,
-        },
-    )?;
-    let mirror = ps
-        .iter()
-        .filter_map(|(p, v, o, _)| {
-            let (v, o) = ((*v)?, (*o)?);
-            Some(MirrorRecord {
-                index: p.index,
-                order: v.order,
-                gaze: p.gaze.to_array(),
-                predicted_ns: v.predicted.0,
-                trigger_ns: o.trigger.0,
-                frame: o.frame.as_ref().map(|f| f.sequence),
-            })
-        })
-        .collect();
-    let ch = open.channels.mirror;
-    write_json(
-        open,
-        ch,
-        now,
-        &Stamped {
-            stage,
-            items: mirror,
-        },
-    )?;
-    let mut detections = Vec::new();
-    for (p, _, _, d) in ps {
-        for d in d.map(|d| d.0.as_slice()).unwrap_or(&[]) {
-            detections.push(DetectionRecord {
-                index: p.index,
-                min: d.min.to_array(),
-                max: d.max.to_array(),
-                score: d.score,
-                sigma: d.sigma,
-                class: d.class,
-            });
-        }
+    let records = stage_records(stage, ps, ts);
+    let c = &open.channels;
+    let (cp, cm, cd, ct, cs) = (c.particles, c.mirror, c.detections, c.targets, c.stage);
+    write_json(open, cp, now, &records.particles)?;
+    write_json(open, cm, now, &records.mirror)?;
+    write_json(open, cd, now, &records.detections)?;
+    write_json(open, ct, now, &records.targets)?;
+    write_json(open, cs, now, row)?;
+    if let Some(image) = posterior_image(grid, now) {
+        let ch = open.channels.ppm;
+        write_proto(open, ch, now, &image)?;
     }
-    let ch = open.channels.detections;
-    write_json(
-        open,
-        ch,
-        now,
-        &Stamped {
-            stage,
-            items: detections,
-        },
-    )?;
-    let targets = ts
-        .iter()
-        .map(|t| TargetRecord {
-            id: t.id,
-            min: t.bbox.min.to_array(),
-            max: t.bbox.max.to_array(),
-            confidence: t.confidence,
-            sigma: t.sigma.to_array(),
-            first_seen_ns: t.first_seen.0,
-            last_seen_ns: t.last_seen.0,
-            observations: t.observations,
-            velocity: t.velocity.to_array(),
-            from_panorama: t.from_panorama,
-        })
-        .collect();
-    let ch = open.channels.targets;
-    write_json(
-        open,
-        ch,
-        now,
-        &Stamped {
-            stage,
-            items: targets,
-        },
-    )?;
-    let ch = open.channels.stage;
-    write_json(open, ch, now, row)?;
     // Search frames after the stage's records, in visit order.
     let mut visits: Vec<_> = ps
         .iter()
@@ -469,6 +576,28 @@ fn write_stage(
     }
     // One chunk per stage: a cut file keeps every finished stage.
     open.writer.flush()
+}
+
+/// The probability searching posterior (prior density × what gazes left
+/// unseen) on its square gaze grid, as a 32-bit float image.
+fn posterior_image(grid: &PpmGrid, at: RigTime) -> Option<RawImage> {
+    let n = grid.cov_cols * grid.cov_rows;
+    if n == 0 || grid.cov_prior.len() != n || grid.seen.len() != n {
+        return None;
+    }
+    let mut data = Vec::with_capacity(4 * n);
+    for (p, s) in grid.cov_prior.iter().zip(&grid.seen) {
+        data.extend_from_slice(&((p * s) as f32).to_le_bytes());
+    }
+    Some(RawImage {
+        timestamp: stamp(at),
+        frame_id: "ppm".into(),
+        width: grid.cov_cols as u32,
+        height: grid.cov_rows as u32,
+        encoding: "32FC1".into(),
+        step: 4 * grid.cov_cols as u32,
+        data: data.into(),
+    })
 }
 
 fn header(open: &mut Open, channel_id: u16, at: RigTime) -> MessageHeader {

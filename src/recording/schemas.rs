@@ -10,6 +10,7 @@ pub fn json_schema(name: &str) -> String {
         "saccade.Detections" => DETECTION,
         "saccade.Targets" => TARGET,
         "saccade.Stage" => return stamp(name, STAGE),
+        "saccade.Panorama" => return stamp(name, FRAME),
         _ => panic!("no schema named {name}"),
     };
     stamp(
@@ -23,10 +24,19 @@ pub fn json_schema(name: &str) -> String {
 /// Adds the dialect, the title and the shared definitions to an object schema.
 fn stamp(name: &str, body: &str) -> String {
     format!(
-        r##"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"{name}","$defs":{{"pair":{PAIR}}},{}"##,
+        r##"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"{name}","$defs":{{"pair":{PAIR},"frame":{FRAME}}},{}"##,
         &body[1..]
     )
 }
+
+const FRAME: &str = concat!(
+    r##"{"type":"object","required":["sequence","exposure_start_ns","exposure_ns","gaze","width","height"],"properties":{"##,
+    r##""sequence":{"type":"integer","description":"the camera's frame counter"},"##,
+    r##""exposure_start_ns":{"type":"integer","description":"start of the exposure, rig ns; the image message's log time"},"##,
+    r##""exposure_ns":{"type":"integer"},"##,
+    r##""gaze":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2,"description":"search frames: the mirror's gaze at the start of the exposure; panoramas: the optical axis, degrees"},"##,
+    r##""width":{"type":"integer"},"height":{"type":"integer"}}}"##
+);
 
 const PAIR: &str = r##"{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2}"##;
 
@@ -45,7 +55,11 @@ const MIRROR: &str = concat!(
     r##""gaze":{"$ref":"#/$defs/pair"},"##,
     r##""predicted_ns":{"type":"integer","description":"trigger time the mirror model predicted, rig ns"},"##,
     r##""trigger_ns":{"type":"integer","description":"trigger time on the rig clock, ns"},"##,
-    r##""frame":{"type":["integer","null"],"description":"search camera frame sequence, null if dropped"}}}"##
+    r##""moved":{"oneOf":[{"type":"null","description":"the mirror refused the command"},{"type":"object","required":["from","start_ns","settled_ns"],"properties":{"##,
+    r##""from":{"$ref":"#/$defs/pair","description":"where the move started, degrees"},"##,
+    r##""start_ns":{"type":"integer"},"settled_ns":{"type":"integer","description":"when the mirror was still, rig ns"}}}]},"##,
+    r##""frame":{"oneOf":[{"type":"null","description":"the frame was dropped"},"##,
+    r##"{"$ref":"#/$defs/frame","description":"the frame's header; its pixels are on /search/image at exposure_start_ns"}]}}}"##
 );
 
 const DETECTION: &str = concat!(
@@ -88,11 +102,12 @@ mod tests {
             "saccade.Detections",
             "saccade.Targets",
             "saccade.Stage",
+            "saccade.Panorama",
         ] {
             let v: serde_json::Value =
                 serde_json::from_str(&json_schema(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(v["title"], name);
-            assert!(v["$defs"]["pair"].is_object());
+            assert!(v["$defs"]["pair"].is_object() && v["$defs"]["frame"].is_object());
         }
     }
 }

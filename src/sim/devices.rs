@@ -146,14 +146,7 @@ impl SearchCamera for SimSearchCamera {
     }
 
     fn capture(&mut self, trigger: RigTime, pointing: &MirrorMove) -> Result<Frame, DeviceError> {
-        let ready = self.ready_at();
-        if trigger < ready {
-            return Err(DeviceError::NotReady {
-                device: "search camera",
-                at: trigger,
-                ready,
-            });
-        }
+        saccade_components::devices::check_ready("search camera", trigger, self.ready_at())?;
         self.last_trigger = Some(trigger);
         let sequence = self.sequence;
         self.sequence += 1;

@@ -1,0 +1,163 @@
+//! `saccade replay`: re-runs a recording, checks it with `--verify`, and
+//! dumps one stage's world with `--until STAGE --dump`.
+
+use crate::error::{Error, Result};
+use crate::recording::record::{Stamped, TargetRecord};
+use crate::recording::replay::{Recording, ReplayOptions, ReplayReport, replay};
+use clap::Args;
+use saccade_components::search::{Particle, Target};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// A recording made by `saccade run --record`.
+    pub file: PathBuf,
+    /// Compare every decision with the recording, bit for bit; exit 1 at
+    /// the first difference.
+    #[arg(long)]
+    pub verify: bool,
+    /// Stop after this stage.
+    #[arg(long, value_name = "STAGE")]
+    pub until: Option<u32>,
+    /// Print the world's particles and targets where the replay stops.
+    #[arg(long)]
+    pub dump: bool,
+    /// Ignore the scene the recording holds: no scoring, no re-rendering of
+    /// frames the recording did not keep.
+    #[arg(long)]
+    pub without_scene: bool,
+    /// Print one JSON object instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress lines on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn replay_command(args: ReplayArgs) -> Result<()> {
+    let fail = |message: String| Error::Recording {
+        path: args.file.clone(),
+        message,
+    };
+    let bytes = std::fs::read(&args.file).map_err(|e| fail(format!("cannot read it: {e}")))?;
+    let recording = Arc::new(Recording::read(&bytes).map_err(fail)?);
+    drop(bytes);
+    if !args.quiet && !recording.complete {
+        eprintln!(
+            "note: the file is incomplete ({}); replaying the {} complete stages it holds",
+            recording
+                .stopped
+                .as_deref()
+                .unwrap_or("no summary or footer"),
+            recording.complete_stages()
+        );
+    }
+    let options = ReplayOptions {
+        verify: args.verify,
+        until: args.until,
+        without_scene: args.without_scene,
+    };
+    let quiet = args.quiet;
+    let (report, mut search) = replay(recording, &options, |row| {
+        if !quiet {
+            crate::run_cli::print_stage(row);
+        }
+    })
+    .map_err(fail)?;
+    if args.dump {
+        print_dump(&mut search, args.json, &report);
+    } else if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&report).expect("a report serialises")
+        );
+    } else {
+        print_summary(&report);
+    }
+    let failed = |message: String| Error::Replay {
+        path: args.file.clone(),
+        message,
+    };
+    if let Some(d) = report.difference {
+        return Err(failed(format!("verification failed at {d}")));
+    }
+    if let Some(d) = report.diverged {
+        return Err(failed(format!("the replay left the recording: {d}")));
+    }
+    Ok(())
+}
+
+fn print_summary(r: &ReplayReport) {
+    println!(
+        "method      {} (search seed {}, recorded by saccade {})",
+        r.method, r.seed, r.recorded_version
+    );
+    println!(
+        "replayed    {} of {} recorded stages, {} gazes, {} output targets",
+        r.stages, r.recorded_stages, r.gazes, r.targets_output
+    );
+    if let Some(recall) = r.recall {
+        println!("recall      {recall:.3}");
+    }
+    println!(
+        "speed       {:.3} s of rig time in {:.3} s (×{:.1})",
+        r.rig_time_s, r.compute_time_s, r.speedup
+    );
+    if r.verified {
+        println!(
+            "verified    {} stages match the recording bit for bit",
+            r.verified_stages
+        );
+    }
+    if let Some(e) = &r.ended {
+        println!("stopped     {e}");
+    }
+}
+
+/// The world's particles (last stage, draw order) and targets (id order).
+fn print_dump(search: &mut crate::engine::Search, json: bool, r: &ReplayReport) {
+    let stage = r.stages.saturating_sub(1);
+    let particles: Vec<Particle> = search.particles();
+    let targets: Vec<Target> = search.targets();
+    if json {
+        let dump = serde_json::json!({
+            "stage": stage,
+            "particles": particles.iter().map(|p| serde_json::json!({
+                "index": p.index,
+                "gaze": p.gaze.to_array(),
+                "weight": p.weight,
+                "sigma": p.sigma.to_array(),
+                "origin": p.origin,
+            })).collect::<Vec<_>>(),
+            "targets": Stamped { stage, items: targets.iter().map(TargetRecord::of).collect() },
+        });
+        println!("{dump}");
+        return;
+    }
+    println!(
+        "stage {stage}: {} particles, {} targets",
+        particles.len(),
+        targets.len()
+    );
+    println!("particle  gaze h°     gaze v°      weight        σ h°    σ v°  origin");
+    for p in &particles {
+        println!(
+            "{:8}  {:9.4}  {:9.4}  {:10.4e}  {:7.4} {:7.4}  {:?}",
+            p.index, p.gaze.x, p.gaze.y, p.weight, p.sigma.x, p.sigma.y, p.origin
+        );
+    }
+    println!("target  min h°     min v°     max h°     max v°     conf    seen");
+    for t in &targets {
+        println!(
+            "{:6}  {:9.4}  {:9.4}  {:9.4}  {:9.4}  {:6.3}  {}×",
+            t.id,
+            t.bbox.min.x,
+            t.bbox.min.y,
+            t.bbox.max.x,
+            t.bbox.max.y,
+            t.confidence,
+            t.observations
+        );
+    }
+}
