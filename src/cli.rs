@@ -142,12 +142,34 @@ pub fn parse_gaze(s: &str) -> std::result::Result<DVec2, String> {
     Ok(DVec2::new(num(h)?, num(v)?))
 }
 
+/// Runs the command line with the built-in models only.
 pub fn run(cli: Cli) -> Result<()> {
+    run_with(cli, crate::registry::ModelRegistry::default())
+}
+
+/// Runs the command line with `registry`'s models (`--detector NAME`).
+pub fn run_with(cli: Cli, registry: crate::registry::ModelRegistry) -> Result<()> {
     match cli.command {
         Command::Scene(args) => scene_command(args),
-        Command::Run(args) => crate::run_cli::run_command(args),
+        Command::Run(args) => crate::run_cli::run_command(args, registry),
         Command::Inspect(args) => inspect_command(args),
-        Command::Replay(args) => crate::replay_cli::replay_command(args),
+        Command::Replay(args) => crate::replay_cli::replay_command(args, registry),
+    }
+}
+
+/// The whole `saccade` program with `registry`'s models: what a plugin's
+/// own binary calls from `main`
+/// (`saccade::cli::main_with(ModelRegistry::with_plugins(MyPlugin))`).
+pub fn main_with(registry: crate::registry::ModelRegistry) -> std::process::ExitCode {
+    crate::keep_freed_memory();
+    crate::die_quietly_on_closed_pipe();
+    let cli = <Cli as clap::Parser>::parse();
+    match run_with(cli, registry) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::from(e.exit_code())
+        }
     }
 }
 

@@ -391,6 +391,8 @@ pub struct RunSetup {
     pub recorder: Option<Recorder>,
     /// Set (by a signal handler) to end the run after the current stage.
     pub interrupt: Option<Arc<AtomicBool>>,
+    /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
+    pub onnxruntime: Option<std::path::PathBuf>,
 }
 
 impl RunSetup {
@@ -413,6 +415,7 @@ impl RunSetup {
             registry: ModelRegistry::default(),
             recorder: None,
             interrupt: None,
+            onnxruntime: None,
         }
     }
 }
@@ -433,6 +436,7 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
         labels: setup.labels,
         registry: setup.registry,
         recorder: setup.recorder,
+        onnxruntime: setup.onnxruntime,
     };
     build_with(models, |app, times| {
         app.add_plugins(SimSourcePlugin {
@@ -452,6 +456,8 @@ pub struct Models {
     pub labels: LabelSet,
     pub registry: ModelRegistry,
     pub recorder: Option<Recorder>,
+    /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
+    pub onnxruntime: Option<std::path::PathBuf>,
 }
 
 /// Builds the world with `add_source` adding the plugin that feeds Capture
@@ -464,6 +470,7 @@ pub fn build_with(
     let times = Arc::new(HostTimes::default());
     let ctx = ModelContext {
         labels: models.labels,
+        onnxruntime: models.onnxruntime.clone(),
     };
     let detector = models.registry.detector(&models.detector, &ctx)?;
     let segmenter = models.registry.segmenter(&models.segmenter, &ctx)?;

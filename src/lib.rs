@@ -11,6 +11,7 @@ pub mod cli;
 pub mod engine;
 pub mod error;
 pub mod eval;
+pub mod onnx;
 pub mod recording;
 pub mod registry;
 pub mod replay_cli;

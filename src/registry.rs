@@ -1,22 +1,50 @@
 //! Detectors and segmenters by name, so plugins slot in beside the
 //! built-in ones: `--detector NAME[:ARGS]`, `--segmenter NAME[:ARGS]`.
+//!
+//! A plugin is a bevy [`Plugin`] whose `build` registers factories with
+//! [`RegisterModels`]; a program that wants it builds its registry with
+//! [`ModelRegistry::with_plugins`] and hands it to
+//! [`crate::cli::main_with`]. `plugins/example-detector` is a complete one.
 
 use crate::vision::palette::LabelSet;
 use crate::vision::{BuiltinDetector, BuiltinSegmenter};
+use bevy_app::{App, Plugin, Plugins};
 use bevy_ecs::resource::Resource;
 use saccade_components::detect::Detector;
 use saccade_components::segment::Segmenter;
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 /// What a factory knows about the run it builds for.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct ModelContext {
     pub labels: LabelSet,
+    /// `--onnxruntime`: where ONNX Runtime is, if the user said.
+    pub onnxruntime: Option<std::path::PathBuf>,
 }
 
-pub type DetectorFactory = fn(args: &str, ctx: &ModelContext) -> Result<Box<dyn Detector>, String>;
-pub type SegmenterFactory =
-    fn(args: &str, ctx: &ModelContext) -> Result<Box<dyn Segmenter>, String>;
+/// Builds a detector from the `ARGS` of `NAME[:ARGS]`.
+pub trait DetectorFn:
+    Fn(&str, &ModelContext) -> Result<Box<dyn Detector>, String> + Send + Sync + 'static
+{
+}
+impl<F> DetectorFn for F where
+    F: Fn(&str, &ModelContext) -> Result<Box<dyn Detector>, String> + Send + Sync + 'static
+{
+}
+
+/// Builds a segmenter from the `ARGS` of `NAME[:ARGS]`.
+pub trait SegmenterFn:
+    Fn(&str, &ModelContext) -> Result<Box<dyn Segmenter>, String> + Send + Sync + 'static
+{
+}
+impl<F> SegmenterFn for F where
+    F: Fn(&str, &ModelContext) -> Result<Box<dyn Segmenter>, String> + Send + Sync + 'static
+{
+}
+
+pub type DetectorFactory = Arc<dyn DetectorFn>;
+pub type SegmenterFactory = Arc<dyn SegmenterFn>;
 
 /// The registered models, in name order.
 #[derive(Resource, Clone)]
@@ -34,6 +62,13 @@ impl Default for ModelRegistry {
         r.register_detector("builtin", |_, ctx| {
             Ok(Box::new(BuiltinDetector::new(ctx.labels)))
         });
+        r.register_detector("onnx", |args, ctx| {
+            let spec = crate::onnx::OnnxSpec::parse(args)?;
+            Ok(Box::new(crate::onnx::OnnxDetector::load(
+                &spec,
+                ctx.onnxruntime.as_deref(),
+            )?))
+        });
         r.register_segmenter("builtin", |_, ctx| {
             Ok(Box::new(BuiltinSegmenter::new(ctx.labels)))
         });
@@ -42,12 +77,24 @@ impl Default for ModelRegistry {
 }
 
 impl ModelRegistry {
-    pub fn register_detector(&mut self, name: &str, factory: DetectorFactory) {
-        self.detectors.insert(name.to_owned(), factory);
+    /// The built-in models and those `plugins` register.
+    pub fn with_plugins<M>(plugins: impl Plugins<M>) -> ModelRegistry {
+        let mut app = App::empty();
+        app.insert_resource(ModelRegistry::default());
+        app.add_plugins(plugins);
+        app.world_mut()
+            .remove_resource::<ModelRegistry>()
+            .expect("the registry was inserted above")
     }
 
-    pub fn register_segmenter(&mut self, name: &str, factory: SegmenterFactory) {
-        self.segmenters.insert(name.to_owned(), factory);
+    /// Registers (or replaces) the detector `name`.
+    pub fn register_detector(&mut self, name: &str, factory: impl DetectorFn) {
+        self.detectors.insert(name.to_owned(), Arc::new(factory));
+    }
+
+    /// Registers (or replaces) the segmenter `name`.
+    pub fn register_segmenter(&mut self, name: &str, factory: impl SegmenterFn) {
+        self.segmenters.insert(name.to_owned(), Arc::new(factory));
     }
 
     pub fn detector_names(&self) -> Vec<&str> {
@@ -74,4 +121,34 @@ impl ModelRegistry {
         })?;
         f(args, ctx)
     }
+}
+
+/// Registration from a plugin's `build`: `app.register_detector(…)`.
+pub trait RegisterModels {
+    fn register_detector(&mut self, name: &str, factory: impl DetectorFn) -> &mut Self;
+
+    fn register_segmenter(&mut self, name: &str, factory: impl SegmenterFn) -> &mut Self;
+}
+
+impl RegisterModels for App {
+    fn register_detector(&mut self, name: &str, factory: impl DetectorFn) -> &mut Self {
+        self.world_mut()
+            .get_resource_or_insert_with(ModelRegistry::default)
+            .register_detector(name, factory);
+        self
+    }
+
+    fn register_segmenter(&mut self, name: &str, factory: impl SegmenterFn) -> &mut Self {
+        self.world_mut()
+            .get_resource_or_insert_with(ModelRegistry::default)
+            .register_segmenter(name, factory);
+        self
+    }
+}
+
+/// A plugin that registers nothing, for programs without plugins.
+pub struct NoPlugins;
+
+impl Plugin for NoPlugins {
+    fn build(&self, _: &mut App) {}
 }

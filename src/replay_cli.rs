@@ -27,6 +27,9 @@ pub struct ReplayArgs {
     /// frames the recording did not keep.
     #[arg(long)]
     pub without_scene: bool,
+    /// Where ONNX Runtime is, for a run recorded with an ONNX model.
+    #[arg(long, value_name = "PATH")]
+    pub onnxruntime: Option<PathBuf>,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -35,7 +38,7 @@ pub struct ReplayArgs {
     pub quiet: bool,
 }
 
-pub fn replay_command(args: ReplayArgs) -> Result<()> {
+pub fn replay_command(args: ReplayArgs, registry: crate::registry::ModelRegistry) -> Result<()> {
     let fail = |message: String| Error::Recording {
         path: args.file.clone(),
         message,
@@ -57,6 +60,8 @@ pub fn replay_command(args: ReplayArgs) -> Result<()> {
         verify: args.verify,
         until: args.until,
         without_scene: args.without_scene,
+        onnxruntime: args.onnxruntime.clone(),
+        registry,
     };
     let quiet = args.quiet;
     let (report, mut search) = replay(recording, &options, |row| {

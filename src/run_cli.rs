@@ -30,6 +30,11 @@ pub struct RunArgs {
     /// Detector, by registered name.
     #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
     pub detector: String,
+    /// Where ONNX Runtime is (libonnxruntime.so, or the folder of the
+    /// `onnxruntime` wheel); else $SACCADE_ONNXRUNTIME, else the wheel
+    /// python3 imports.
+    #[arg(long, value_name = "PATH")]
+    pub onnxruntime: Option<PathBuf>,
     /// Panorama segmenter, by registered name.
     #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
     pub segmenter: String,
@@ -70,7 +75,7 @@ fn load_priors(path: &Path) -> Result<Priors> {
     Ok(all)
 }
 
-pub fn run_command(args: RunArgs) -> Result<()> {
+pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> Result<()> {
     let scene = args.source.load()?;
     let mut config = SearchConfig {
         method: args.method,
@@ -85,6 +90,8 @@ pub fn run_command(args: RunArgs) -> Result<()> {
     let mut setup = RunSetup {
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
+        onnxruntime: args.onnxruntime.clone(),
+        registry,
         ..RunSetup::simulated(scene, config)
     };
     let renderer = setup.renderer.clone();

@@ -777,12 +777,16 @@ fn first_difference(a: &Value, b: &Value, path: String) -> Option<(String, Strin
 // ----- Running a replay --------------------------------------------------
 
 /// How to replay.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Default)]
 pub struct ReplayOptions {
     pub verify: bool,
     pub until: Option<u32>,
     /// Ignore the recorded scene: no scoring, no re-rendering.
     pub without_scene: bool,
+    /// Where ONNX Runtime is, for a run recorded with an ONNX model.
+    pub onnxruntime: Option<std::path::PathBuf>,
+    /// The models the recorded run may name.
+    pub registry: crate::registry::ModelRegistry,
 }
 
 /// What a replay did.
@@ -837,8 +841,9 @@ pub fn replay(
         detector: run.detector.clone(),
         segmenter: run.segmenter.clone(),
         labels: run.labels,
-        registry: crate::registry::ModelRegistry::default(),
+        registry: options.registry.clone(),
         recorder: None,
+        onnxruntime: options.onnxruntime.clone(),
     };
     let mut search = crate::engine::build_with(models, |app, times| {
         app.add_plugins(ReplaySourcePlugin {

@@ -1,0 +1,480 @@
+//! The ONNX detector: `--detector onnx:model=FILE.onnx[,layout=…][,class=K]
+//! [,score=S][,iou=I][,threads=N]`.
+//!
+//! A stage's frames go to the model as one batch (one at a time where the
+//! model's batch dimension is fixed at 1), letterboxed into its input and
+//! scaled to [0, 1] RGB, channels first, as ultralytics and super-gradients
+//! exports expect. One intra-op thread by default, so runs are deterministic.
+
+use super::decode::{self, Candidate, Keep, Layout, Letterbox};
+use super::runtime;
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::{Tensor, TensorElementType, ValueType};
+use saccade_components::Frame;
+use saccade_components::detect::{DetectError, Detection, Detector};
+use std::path::{Path, PathBuf};
+
+/// What `onnx:ARGS` asks for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OnnxSpec {
+    pub model: PathBuf,
+    pub layout: Option<Layout>,
+    pub keep: Keep,
+    pub threads: usize,
+}
+
+impl OnnxSpec {
+    /// Parses `key=value` pairs separated by commas.
+    pub fn parse(args: &str) -> Result<OnnxSpec, String> {
+        let mut spec = OnnxSpec {
+            model: PathBuf::new(),
+            layout: None,
+            keep: Keep {
+                class: 0,
+                min_score: 0.25,
+                nms_iou: 0.5,
+            },
+            threads: 1,
+        };
+        let usage = "use onnx:model=FILE.onnx[,layout=yolov8|yolo-nas|yolo-nas-flat|gaussian][,class=K][,score=S][,iou=I][,threads=N]";
+        for pair in args.split(',').filter(|p| !p.is_empty()) {
+            let (k, v) = pair
+                .split_once('=')
+                .ok_or_else(|| format!("onnx detector: `{pair}` is not key=value; {usage}"))?;
+            let number = |what: &str| format!("onnx detector: {k}={v} is not {what}; {usage}");
+            match k {
+                "model" => spec.model = PathBuf::from(v),
+                "layout" => {
+                    spec.layout =
+                        Some(Layout::named(v).ok_or_else(|| {
+                            format!("onnx detector: unknown layout `{v}`; {usage}")
+                        })?)
+                }
+                "class" => spec.keep.class = v.parse().map_err(|_| number("a class index"))?,
+                "score" => {
+                    spec.keep.min_score = v
+                        .parse()
+                        .ok()
+                        .filter(|s: &f64| (0.0..=1.0).contains(s))
+                        .ok_or_else(|| number("a score in [0, 1]"))?
+                }
+                "iou" => {
+                    spec.keep.nms_iou = v
+                        .parse()
+                        .ok()
+                        .filter(|s: &f64| (0.0..=1.0).contains(s))
+                        .ok_or_else(|| number("an IoU in [0, 1]"))?
+                }
+                "threads" => {
+                    spec.threads = v
+                        .parse()
+                        .ok()
+                        .filter(|n: &usize| *n >= 1)
+                        .ok_or_else(|| number("a thread count ≥ 1"))?
+                }
+                _ => return Err(format!("onnx detector: unknown argument `{k}`; {usage}")),
+            }
+        }
+        if spec.model.as_os_str().is_empty() {
+            return Err(format!("onnx detector: no model given; {usage}"));
+        }
+        Ok(spec)
+    }
+}
+
+/// A detector running an ONNX model through ONNX Runtime.
+pub struct OnnxDetector {
+    name: String,
+    session: Session,
+    input: String,
+    /// Input width and height, and whether the batch size is fixed at 1.
+    size: (u32, u32),
+    single: bool,
+    layout: Layout,
+    keep: Keep,
+}
+
+fn describe(v: &ValueType) -> String {
+    match v {
+        ValueType::Tensor { ty, shape, .. } => format!("{:?} {ty}", &shape[..]),
+        other => format!("{other:?}"),
+    }
+}
+
+/// A tensor's element type and shape (-1 where dynamic).
+type TensorShape = (TensorElementType, Vec<i64>);
+
+fn tensor_shape(v: &ValueType) -> Option<TensorShape> {
+    match v {
+        ValueType::Tensor { ty, shape, .. } => Some((*ty, shape.to_vec())),
+        _ => None,
+    }
+}
+
+/// The ONNX IR version a model file declares (field 1 of ModelProto, which
+/// exporters write first), if it can be read.
+pub fn ir_version(bytes: &[u8]) -> Option<u64> {
+    if bytes.first() != Some(&0x08) {
+        return None;
+    }
+    let mut v = 0u64;
+    for (i, b) in bytes[1..].iter().take(10).enumerate() {
+        v |= ((b & 0x7f) as u64) << (7 * i);
+        if b & 0x80 == 0 {
+            return Some(v);
+        }
+    }
+    None
+}
+
+/// The highest IR version ONNX Runtime 1.31 reads.
+pub const MAX_IR: u64 = 13;
+
+impl OnnxDetector {
+    pub fn load(spec: &OnnxSpec, runtime_flag: Option<&Path>) -> Result<OnnxDetector, String> {
+        let path = &spec.model;
+        let at = |m: String| format!("onnx model {}: {m}", path.display());
+        let bytes = std::fs::read(path).map_err(|e| at(format!("cannot read it: {e}")))?;
+        if let Some(ir) = ir_version(&bytes).filter(|&v| v > MAX_IR) {
+            return Err(at(format!(
+                "it is ONNX IR version {ir}, and ONNX Runtime 1.31 reads IR ≤ {MAX_IR}; \
+                 save it again with `model.ir_version = 9` (opset ≤ 21)"
+            )));
+        }
+        let env = runtime::environment(runtime_flag)?;
+        let opt = |e: ort::Error<ort::session::builder::SessionBuilder>| at(e.to_string());
+        let builder = Session::builder(&env).map_err(|e| at(e.to_string()))?;
+        let builder = builder.with_intra_threads(spec.threads).map_err(opt)?;
+        let builder = builder.with_inter_threads(1).map_err(opt)?;
+        let builder = builder.with_deterministic_compute(true).map_err(opt)?;
+        let mut builder = builder
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(opt)?;
+        let session = builder.commit_from_memory(&bytes).map_err(|e| {
+            at(format!(
+                "ONNX Runtime cannot load it (expected an ONNX model file): {e}"
+            ))
+        })?;
+        let (input, size, single) = check_input(&session).map_err(at)?;
+        let layout = pick_layout(&session, spec.layout).map_err(at)?;
+        Ok(OnnxDetector {
+            name: format!("onnx:{}", path.display()),
+            session,
+            input,
+            size,
+            single,
+            layout,
+            keep: spec.keep,
+        })
+    }
+
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// Runs the model on `frames` (one batch) and decodes each frame.
+    fn run_batch(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, String> {
+        let (w, h) = self.size;
+        let plane = (w * h) as usize;
+        let mut data = vec![0f32; frames.len() * 3 * plane];
+        let mut fits = Vec::with_capacity(frames.len());
+        for (i, f) in frames.iter().enumerate() {
+            let fit = Letterbox::fit(f.width, f.height, w, h);
+            letterbox_into(
+                f,
+                &fit,
+                (w, h),
+                &mut data[i * 3 * plane..(i + 1) * 3 * plane],
+            );
+            fits.push(fit);
+        }
+        let shape = [frames.len() as i64, 3, h as i64, w as i64];
+        let tensor = Tensor::from_array((shape, data)).map_err(|e| e.to_string())?;
+        let outputs = self
+            .session
+            .run(ort::inputs![self.input.as_str() => tensor])
+            .map_err(|e| e.to_string())?;
+        let f32s = |name: &str| {
+            outputs
+                .get(name)
+                .ok_or_else(|| format!("the model gave no output `{name}`"))?
+                .try_extract_tensor::<f32>()
+                .map(|(s, d)| (s.to_vec(), d))
+                .map_err(|e| format!("output `{name}`: {e}"))
+        };
+        let mut per_frame: Vec<Vec<Candidate>> = Vec::with_capacity(frames.len());
+        match self.layout {
+            Layout::YoloV8 => {
+                let name = outputs.keys().next().unwrap_or_default().to_string();
+                let (shape, d) = f32s(&name)?;
+                let (c, a) = (shape[1] as usize, shape[2] as usize);
+                for i in 0..frames.len() {
+                    per_frame.push(decode::decode_yolov8(&d[i * c * a..(i + 1) * c * a], c, a));
+                }
+            }
+            Layout::YoloNasBatch => {
+                let count = outputs["num_predictions"]
+                    .try_extract_tensor::<i64>()
+                    .map_err(|e| format!("output `num_predictions`: {e}"))?
+                    .1;
+                let classes = outputs["pred_classes"]
+                    .try_extract_tensor::<i64>()
+                    .map_err(|e| format!("output `pred_classes`: {e}"))?
+                    .1;
+                let (bs, boxes) = f32s("pred_boxes")?;
+                let (_, scores) = f32s("pred_scores")?;
+                let k = bs[1] as usize;
+                for i in 0..frames.len() {
+                    per_frame.push(decode::decode_yolo_nas(
+                        count[i].max(0) as usize,
+                        &boxes[i * 4 * k..(i + 1) * 4 * k],
+                        &scores[i * k..(i + 1) * k],
+                        &classes[i * k..(i + 1) * k],
+                    ));
+                }
+            }
+            Layout::YoloNasFlat => {
+                let name = outputs.keys().next().unwrap_or_default().to_string();
+                let (_, rows) = f32s(&name)?;
+                for i in 0..frames.len() {
+                    per_frame.push(decode::decode_yolo_nas_flat(rows, i));
+                }
+            }
+            Layout::Gaussian => {
+                let (bs, boxes) = f32s("boxes")?;
+                let (_, scores) = f32s("scores")?;
+                let (_, log_var) = f32s("log_var")?;
+                let a = bs[1] as usize;
+                for i in 0..frames.len() {
+                    per_frame.push(decode::decode_gaussian(
+                        &boxes[i * 4 * a..(i + 1) * 4 * a],
+                        &scores[i * a..(i + 1) * a],
+                        &log_var[i * 4 * a..(i + 1) * 4 * a],
+                    ));
+                }
+            }
+        }
+        Ok(per_frame
+            .into_iter()
+            .zip(frames.iter().zip(&fits))
+            .map(|(c, (f, fit))| decode::finish(c, &self.keep, fit, (f.width, f.height)))
+            .collect())
+    }
+}
+
+/// Checks the model takes `[batch, 3, H, W]` float32; its name, size and
+/// whether the batch is fixed at 1.
+fn check_input(session: &Session) -> Result<(String, (u32, u32), bool), String> {
+    let found = || {
+        session
+            .inputs()
+            .iter()
+            .map(|i| format!("`{}` {}", i.name(), describe(i.dtype())))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let expected = "expected one input [batch, 3, H, W] float32 (RGB, channels first)";
+    let [input] = session.inputs() else {
+        return Err(format!("{expected}, found {}", found()));
+    };
+    let ok = tensor_shape(input.dtype()).filter(|(ty, s)| {
+        *ty == TensorElementType::Float32 && s.len() == 4 && s[1] == 3 && s[2] > 0 && s[3] > 0
+    });
+    let Some((_, s)) = ok else {
+        return Err(format!("{expected}, found {}", found()));
+    };
+    Ok((
+        input.name().to_string(),
+        (s[3] as u32, s[2] as u32),
+        s[0] == 1,
+    ))
+}
+
+/// The layout asked for, checked against the outputs, or the one they show.
+fn pick_layout(session: &Session, asked: Option<Layout>) -> Result<Layout, String> {
+    let outs: Vec<(String, Option<TensorShape>)> = session
+        .outputs()
+        .iter()
+        .map(|o| (o.name().to_string(), tensor_shape(o.dtype())))
+        .collect();
+    let has = |name: &str| outs.iter().any(|(n, _)| n == name);
+    let single = |rank: usize| match outs.as_slice() {
+        [(_, Some((TensorElementType::Float32, s)))] if s.len() == rank => Some(s.clone()),
+        _ => None,
+    };
+    let fits = |l: Layout| match l {
+        Layout::YoloNasBatch | Layout::Gaussian => l.outputs().iter().all(|n| has(n)),
+        Layout::YoloV8 => single(3).is_some_and(|s| s[1] >= 5),
+        Layout::YoloNasFlat => single(2).is_some_and(|s| s[1] == 7),
+    };
+    let found = outs
+        .iter()
+        .map(|(n, t)| match t {
+            Some((ty, s)) => format!("`{n}` {s:?} {ty}"),
+            None => format!("`{n}` (not a tensor)"),
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    match asked {
+        Some(l) if fits(l) => Ok(l),
+        Some(l) => Err(format!(
+            "its outputs ({found}) are not the {} layout ({})",
+            l.name(),
+            layout_help(l)
+        )),
+        None => [
+            Layout::Gaussian,
+            Layout::YoloNasBatch,
+            Layout::YoloNasFlat,
+            Layout::YoloV8,
+        ]
+        .into_iter()
+        .find(|&l| fits(l))
+        .ok_or_else(|| {
+            format!(
+                "unknown output layout: found {found}; expected {}, {}, {} or {}",
+                layout_help(Layout::YoloV8),
+                layout_help(Layout::YoloNasBatch),
+                layout_help(Layout::YoloNasFlat),
+                layout_help(Layout::Gaussian)
+            )
+        }),
+    }
+}
+
+fn layout_help(l: Layout) -> &'static str {
+    match l {
+        Layout::YoloV8 => "YOLOv8/YOLO11 one output [batch, 4 + classes, anchors]",
+        Layout::YoloNasBatch => {
+            "YOLO-NAS `num_predictions`, `pred_boxes`, `pred_scores`, `pred_classes`"
+        }
+        Layout::YoloNasFlat => "YOLO-NAS flat one output [N, 7]",
+        Layout::Gaussian => "saccade's `boxes`, `scores`, `log_var`",
+    }
+}
+
+/// Writes `frame` letterboxed into a `w`×`h` input, RGB in [0, 1], channels
+/// first; padding is grey 114 as in ultralytics. Bilinear sampling.
+pub fn letterbox_into(frame: &Frame, fit: &Letterbox, (w, h): (u32, u32), out: &mut [f32]) {
+    let plane = (w * h) as usize;
+    out.fill(114.0 / 255.0);
+    let (fw, fh) = (frame.width as usize, frame.height as usize);
+    let (x0, y0) = (fit.pad.x as usize, fit.pad.y as usize);
+    let identity = fit.scale == 1.0 && fit.size == (frame.width, frame.height);
+    for y in 0..fit.size.1 as usize {
+        for x in 0..fit.size.0 as usize {
+            let rgb = if identity {
+                let i = 3 * (y * fw + x);
+                [frame.rgb[i], frame.rgb[i + 1], frame.rgb[i + 2]].map(|v| v as f32)
+            } else {
+                let sx = ((x as f64 + 0.5) / fit.scale - 0.5).clamp(0.0, (fw - 1) as f64);
+                let sy = ((y as f64 + 0.5) / fit.scale - 0.5).clamp(0.0, (fh - 1) as f64);
+                bilinear(frame, sx, sy)
+            };
+            let o = (y0 + y) * w as usize + x0 + x;
+            for (c, v) in rgb.iter().enumerate() {
+                out[c * plane + o] = v / 255.0;
+            }
+        }
+    }
+}
+
+fn bilinear(f: &Frame, x: f64, y: f64) -> [f32; 3] {
+    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    let (x1, y1) = ((x0 + 1).min(f.width - 1), (y0 + 1).min(f.height - 1));
+    let (tx, ty) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+    let p = |x, y| f.pixel(x, y).map(|v| v as f32);
+    let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
+    std::array::from_fn(|k| {
+        let top = a[k] + (b[k] - a[k]) * tx;
+        let bottom = c[k] + (d[k] - c[k]) * tx;
+        top + (bottom - top) * ty
+    })
+}
+
+impl Detector for OnnxDetector {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
+        let name = self.name.clone();
+        let fail = |message| DetectError {
+            detector: name.clone(),
+            message,
+        };
+        if frames.is_empty() {
+            return Ok(Vec::new());
+        }
+        if !self.single {
+            return self.run_batch(frames).map_err(fail);
+        }
+        let mut all = Vec::with_capacity(frames.len());
+        for f in frames {
+            all.extend(self.run_batch(&[f]).map_err(fail)?);
+        }
+        Ok(all)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arguments_parse_and_bad_ones_say_how_to_write_them() {
+        let s = OnnxSpec::parse("model=m.onnx,layout=yolov8,class=2,score=0.4,iou=0.6,threads=2")
+            .unwrap();
+        assert_eq!(s.model, PathBuf::from("m.onnx"));
+        assert_eq!(s.layout, Some(Layout::YoloV8));
+        assert_eq!(
+            (s.keep.class, s.keep.min_score, s.keep.nms_iou, s.threads),
+            (2, 0.4, 0.6, 2)
+        );
+        for bad in [
+            "",
+            "layout=yolov8",
+            "model=m.onnx,score=2",
+            "model=m.onnx,layout=ssd",
+            "model",
+        ] {
+            let e = OnnxSpec::parse(bad).unwrap_err();
+            assert!(e.contains("use onnx:model=FILE.onnx"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_ir_version_is_read_from_the_first_field() {
+        assert_eq!(ir_version(&[0x08, 0x09, 0x12]), Some(9));
+        assert_eq!(ir_version(&[0x08, 0x0e]), Some(14));
+        assert_eq!(ir_version(&[0x08, 0x81, 0x01]), Some(129));
+        assert_eq!(ir_version(b"this is not"), None);
+    }
+
+    #[test]
+    fn letterboxing_scales_and_pads_with_grey() {
+        let frame = Frame {
+            width: 2,
+            height: 1,
+            rgb: vec![255, 0, 0, 0, 0, 255],
+            exposure_start: saccade_components::RigTime::ZERO,
+            exposure: saccade_components::RigDuration(0),
+            gaze: glam::DVec2::ZERO,
+            sequence: 0,
+        };
+        let fit = Letterbox::fit(2, 1, 4, 4);
+        assert_eq!(
+            (fit.scale, fit.pad, fit.size),
+            (2.0, glam::DVec2::new(0.0, 1.0), (4, 2))
+        );
+        let mut out = vec![0.0; 3 * 16];
+        letterbox_into(&frame, &fit, (4, 4), &mut out);
+        let grey = 114.0 / 255.0;
+        // Row 0 is padding; row 1 starts with the red pixel.
+        assert_eq!(out[0], grey);
+        assert_eq!((out[4], out[16 + 4], out[32 + 4]), (1.0, 0.0, 0.0));
+        // The right end of the row is the blue pixel.
+        assert_eq!((out[7], out[32 + 7]), (0.0, 1.0));
+    }
+}

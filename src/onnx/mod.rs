@@ -1,0 +1,10 @@
+//! The ONNX Runtime backend: detectors users export themselves (YOLOv8 /
+//! YOLO11, YOLO-NAS) and saccade's own uncertainty detector, run through
+//! `ort` with the runtime library loaded at run time.
+
+pub mod decode;
+pub mod detector;
+pub mod runtime;
+
+pub use decode::Layout;
+pub use detector::{OnnxDetector, OnnxSpec};

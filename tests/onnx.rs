@@ -1,0 +1,231 @@
+//! The ONNX backend end to end: each decoder on a model that emits known
+//! tensors, a search with an ONNX detector, and one clear error for each
+//! kind of bad model or missing runtime. ONNX Runtime comes from the
+//! `onnxruntime` wheel the test command installs.
+
+mod common;
+use common::saccade;
+
+use glam::DVec2;
+use saccade::components::detect::Detector;
+use saccade::components::{Frame, RigDuration, RigTime};
+use saccade::onnx::{Layout, OnnxDetector, OnnxSpec};
+use std::path::{Path, PathBuf};
+
+fn model(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/onnx")
+        .join(name)
+}
+
+fn load(args: &str) -> OnnxDetector {
+    let spec = OnnxSpec::parse(args).unwrap();
+    OnnxDetector::load(&spec, None).unwrap_or_else(|e| panic!("{args}: {e}"))
+}
+
+fn frames(n: usize) -> Vec<Frame> {
+    (0..n)
+        .map(|i| Frame {
+            width: 224,
+            height: 224,
+            rgb: vec![(40 * i) as u8; 224 * 224 * 3],
+            exposure_start: RigTime(i as u64),
+            exposure: RigDuration(800_000),
+            gaze: DVec2::ZERO,
+            sequence: i as u64,
+        })
+        .collect()
+}
+
+fn boxes(dets: &[saccade::components::detect::Detection]) -> Vec<([f64; 2], [f64; 2])> {
+    dets.iter()
+        .map(|d| (d.min.to_array(), d.max.to_array()))
+        .collect()
+}
+
+#[test]
+fn yolov8_output_is_letterboxed_back_filtered_and_deduplicated() {
+    let path = model("yolov8.onnx");
+    let mut det = load(&format!("model={},class=2", path.display()));
+    assert_eq!(det.layout(), Layout::YoloV8);
+    let fs = frames(2);
+    let refs: Vec<&Frame> = fs.iter().collect();
+    let out = det.detect(&refs).unwrap();
+    assert_eq!(out.len(), 2, "one list per frame of the batch");
+    for dets in &out {
+        // 448-px input, 224-px frames: coordinates halve.
+        assert_eq!(
+            boxes(dets),
+            vec![
+                ([87.0, 97.0], [137.0, 127.0]),
+                ([180.0, 20.0], [220.0, 40.0])
+            ]
+        );
+        assert!((dets[0].score - 0.9).abs() < 1e-6);
+        // No variance in YOLOv8: the fallback, 5 % + 20 % × (1 − 0.9) of
+        // the 50 × 30 px box = 3.5 and 2.1 px.
+        assert!((dets[0].sigma[0] - 3.5).abs() < 1e-4, "{:?}", dets[0].sigma);
+        assert!((dets[0].sigma[1] - 2.1).abs() < 1e-4, "{:?}", dets[0].sigma);
+    }
+}
+
+#[test]
+fn yolo_nas_batch_and_flat_exports_decode() {
+    let fs = frames(2);
+    let refs: Vec<&Frame> = fs.iter().collect();
+    let mut batch = load(&format!(
+        "model={},class=2",
+        model("yolo_nas_batch.onnx").display()
+    ));
+    assert_eq!(batch.layout(), Layout::YoloNasBatch);
+    let out = batch.detect(&refs).unwrap();
+    for dets in &out {
+        assert_eq!(
+            boxes(dets),
+            vec![
+                ([87.0, 97.0], [137.0, 127.0]),
+                ([180.0, 20.0], [220.0, 40.0])
+            ]
+        );
+    }
+    let mut flat = load(&format!(
+        "model={},class=2",
+        model("yolo_nas_flat.onnx").display()
+    ));
+    assert_eq!(flat.layout(), Layout::YoloNasFlat);
+    let out = flat.detect(&refs).unwrap();
+    assert_eq!(boxes(&out[0]), vec![([87.0, 97.0], [137.0, 127.0])]);
+    assert_eq!(boxes(&out[1]), vec![([180.0, 20.0], [220.0, 40.0])]);
+}
+
+#[test]
+fn the_gaussian_layout_reports_its_own_sigma() {
+    let mut det = load(&format!("model={}", model("gaussian.onnx").display()));
+    assert_eq!(det.layout(), Layout::Gaussian);
+    let fs = frames(3);
+    let refs: Vec<&Frame> = fs.iter().collect();
+    let out = det.detect(&refs).unwrap();
+    assert_eq!(out.len(), 3);
+    for dets in &out {
+        assert_eq!(boxes(dets), vec![([80.0, 90.0], [140.0, 130.0])]);
+        for (s, want) in dets[0].sigma.iter().zip([2.0, 3.0, 1.0, 4.0]) {
+            assert!((s - want).abs() < 1e-5, "{:?}", dets[0].sigma);
+        }
+    }
+}
+
+#[test]
+fn a_search_runs_with_an_onnx_detector_and_repeats_itself() {
+    let arg = format!("onnx:model={},class=2", model("yolov8.onnx").display());
+    let run = || {
+        let out = saccade(&[
+            "run",
+            "--budget",
+            "70",
+            "--detector",
+            &arg,
+            "--json",
+            "--quiet",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.retain(|k, _| !k.ends_with("_time_s"));
+        for row in o["per_stage"].as_array_mut().unwrap() {
+            row.as_object_mut()
+                .unwrap()
+                .retain(|k, _| !k.ends_with("_time_s") || k == "rig_time_s");
+        }
+        v
+    };
+    let a = run();
+    assert_eq!(a["particles_used"], 70);
+    assert!(a["per_stage"][0]["detections"].as_u64().unwrap() > 0);
+    assert_eq!(a, run(), "same seed, same decisions");
+}
+
+/// `saccade run` with `args`; its one error line.
+fn refused(args: &[&str]) -> String {
+    let mut all = vec!["run", "--budget", "10", "--quiet"];
+    all.extend_from_slice(args);
+    let out = saccade(&all);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+fn detector(name: &str) -> String {
+    format!("onnx:model={}", model(name).display())
+}
+
+#[test]
+fn each_bad_model_gets_one_error_naming_what_was_expected_and_found() {
+    let e = refused(&["--detector", &detector("bad_input.onnx")]);
+    assert!(
+        e.contains("expected one input [batch, 3, H, W] float32") && e.contains("[-1, 1, 64, 64]"),
+        "{e}"
+    );
+    let e = refused(&["--detector", &detector("unknown_layout.onnx")]);
+    assert!(
+        e.contains("unknown output layout") && e.contains("[-1, 3, 224]"),
+        "{e}"
+    );
+    let e = refused(&[
+        "--detector",
+        &format!("{},layout=yolo-nas", detector("yolov8.onnx")),
+    ]);
+    assert!(e.contains("not the yolo-nas layout"), "{e}");
+    let e = refused(&["--detector", &detector("ir14.onnx")]);
+    assert!(e.contains("IR version 14") && e.contains("IR ≤ 13"), "{e}");
+    let e = refused(&["--detector", &detector("missing.onnx")]);
+    assert!(
+        e.contains("missing.onnx") && e.contains("cannot read it"),
+        "{e}"
+    );
+    let e = refused(&["--detector", &detector("not_onnx.onnx")]);
+    assert!(
+        e.contains("cannot load it (expected an ONNX model file)"),
+        "{e}"
+    );
+    let e = refused(&["--detector", "onnx"]);
+    assert!(e.contains("no model given"), "{e}");
+}
+
+#[test]
+fn a_missing_runtime_says_how_to_install_it() {
+    let e = refused(&[
+        "--detector",
+        &detector("yolov8.onnx"),
+        "--onnxruntime",
+        "/nonexistent/libonnxruntime.so",
+    ]);
+    assert!(
+        e.contains("--onnxruntime names /nonexistent")
+            && e.contains("pip install onnxruntime==1.31.1"),
+        "{e}"
+    );
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_saccade"))
+        .args([
+            "run",
+            "--budget",
+            "10",
+            "--quiet",
+            "--detector",
+            &detector("yolov8.onnx"),
+        ])
+        .env("SACCADE_ONNXRUNTIME", "/nonexistent/lib")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("SACCADE_ONNXRUNTIME names /nonexistent/lib"),
+        "{err}"
+    );
+}
