@@ -130,6 +130,25 @@ def gaussian():
     save(helper.make_graph(nodes, "gaussian", [images(224)], outs, inits), "gaussian.onnx")
 
 
+def segmenter():
+    # Logits [1, 3, 6, 6] (road, tree, car) for a [1, 3, 60, 72] input: a
+    # 1440 x 1200 panorama fits exactly at scale 0.05. Top half road, bottom
+    # half tree, car wins at output pixel (x 4, y 1).
+    logits = np.zeros((1, 3, 6, 6), np.float32)
+    logits[0, 0, :3, :] = 2.0
+    logits[0, 1, 3:, :] = 2.0
+    logits[0, 2, 1, 4] = 5.0
+    nodes = [
+        helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0),
+        helper.make_node("Mul", ["m", "zero"], ["z"]),
+        helper.make_node("Add", ["z", "logits_const"], ["logits"]),
+    ]
+    inits = [numpy_helper.from_array(np.array(0.0, np.float32), "zero"), numpy_helper.from_array(logits, "logits_const")]
+    inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 60, 72])
+    out = helper.make_tensor_value_info("logits", TensorProto.FLOAT, [1, 3, 6, 6])
+    save(helper.make_graph(nodes, "segmenter", [inp], [out], inits), "segmenter.onnx")
+
+
 def bad_models():
     # One channel, 64 px: not what a detector of RGB frames takes.
     nodes = [helper.make_node("Identity", ["images"], ["output0"])]
@@ -177,6 +196,7 @@ if __name__ == "__main__":
     yolo_nas_batch()
     yolo_nas_flat()
     gaussian()
+    segmenter()
     bad_models()
     bench_conv()
     for name in sorted(os.listdir(OUT)):

@@ -72,6 +72,13 @@ impl Default for ModelRegistry {
         r.register_segmenter("builtin", |_, ctx| {
             Ok(Box::new(BuiltinSegmenter::new(ctx.labels)))
         });
+        r.register_segmenter("onnx", |args, ctx| {
+            let spec = crate::onnx::SegmenterSpec::parse(args)?;
+            Ok(Box::new(crate::onnx::OnnxSegmenter::load(
+                &spec,
+                ctx.onnxruntime.as_deref(),
+            )?))
+        });
         r
     }
 }

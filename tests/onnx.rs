@@ -193,8 +193,8 @@ fn each_bad_model_gets_one_error_naming_what_was_expected_and_found() {
         e.contains("cannot load it (expected an ONNX model file)"),
         "{e}"
     );
-    let e = refused(&["--detector", "onnx"]);
-    assert!(e.contains("no model given"), "{e}");
+    let e = refused(&["--detector", "onnx:model="]);
+    assert!(e.contains("model= names no file"), "{e}");
 }
 
 #[test]
@@ -228,4 +228,80 @@ fn a_missing_runtime_says_how_to_install_it() {
         err.contains("SACCADE_ONNXRUNTIME names /nonexistent/lib"),
         "{err}"
     );
+}
+
+#[test]
+fn an_onnx_segmenter_labels_the_panorama_and_finds_the_car_blob() {
+    use saccade::components::WideCamera;
+    use saccade::components::segment::Segmenter;
+    use saccade::onnx::{OnnxSegmenter, SegmenterSpec};
+    let spec = SegmenterSpec::parse(&format!(
+        "model={},labels=road;tree;car",
+        model("segmenter.onnx").display()
+    ))
+    .unwrap();
+    let mut seg = OnnxSegmenter::load(&spec, None).unwrap();
+    let scene =
+        saccade::sim::generate(saccade::sim::Preset::PaperOutdoor, 0, &Default::default()).unwrap();
+    let r = std::sync::Arc::new(saccade::engine::default_renderer(scene));
+    let mut wide = saccade::sim::SimWideCamera::new(r, saccade::components::CameraTiming::WIDE);
+    let pano = wide.capture(RigTime::ZERO).unwrap();
+    let s = seg.segment(&pano).unwrap();
+    // 1440 × 1200 in 4-px cells; each output pixel covers 240 × 200 px.
+    assert_eq!((s.map.cols, s.map.rows), (360, 300));
+    use saccade::components::Label;
+    assert_eq!(s.map.at(10, 10), Label::Road);
+    assert_eq!(s.map.at(10, 290), Label::Tree);
+    assert_eq!(s.objects.len(), 1);
+    let o = &s.objects[0];
+    assert_eq!(
+        (o.min.to_array(), o.max.to_array()),
+        ([960.0, 200.0], [1200.0, 400.0])
+    );
+    // A search runs with it.
+    let out = saccade(&[
+        "run",
+        "--budget",
+        "70",
+        "--quiet",
+        "--segmenter",
+        &format!(
+            "onnx:model={},labels=road;tree;car",
+            model("segmenter.onnx").display()
+        ),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let e = refused(&[
+        "--segmenter",
+        &format!(
+            "onnx:model={},labels=road;tree",
+            model("segmenter.onnx").display()
+        ),
+    ]);
+    assert!(e.contains("3 channels and labels= names 2"), "{e}");
+}
+
+#[test]
+fn the_shipped_detector_needs_no_argument() {
+    let out = saccade(&[
+        "run",
+        "--budget",
+        "70",
+        "--detector",
+        "onnx",
+        "--json",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["detector"], "onnx");
+    assert!(v["per_stage"][0]["detections"].as_u64().unwrap() > 0);
 }

@@ -15,10 +15,16 @@ use saccade_components::Frame;
 use saccade_components::detect::{DetectError, Detection, Detector};
 use std::path::{Path, PathBuf};
 
+/// saccade's learned detector with an uncertainty head
+/// (`scripts/train_detector.py`), built into the program: what `--detector
+/// onnx` runs when no model is named.
+pub const SHIPPED_MODEL: &[u8] = include_bytes!("../../models/detector.onnx");
+
 /// What `onnx:ARGS` asks for.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OnnxSpec {
-    pub model: PathBuf,
+    /// The model file; none for the shipped detector.
+    pub model: Option<PathBuf>,
     pub layout: Option<Layout>,
     pub keep: Keep,
     pub threads: usize,
@@ -28,7 +34,7 @@ impl OnnxSpec {
     /// Parses `key=value` pairs separated by commas.
     pub fn parse(args: &str) -> Result<OnnxSpec, String> {
         let mut spec = OnnxSpec {
-            model: PathBuf::new(),
+            model: None,
             layout: None,
             keep: Keep {
                 class: 0,
@@ -37,14 +43,14 @@ impl OnnxSpec {
             },
             threads: 1,
         };
-        let usage = "use onnx:model=FILE.onnx[,layout=yolov8|yolo-nas|yolo-nas-flat|gaussian][,class=K][,score=S][,iou=I][,threads=N]";
+        let usage = "use onnx[:model=FILE.onnx][,layout=yolov8|yolo-nas|yolo-nas-flat|gaussian][,class=K][,score=S][,iou=I][,threads=N]";
         for pair in args.split(',').filter(|p| !p.is_empty()) {
             let (k, v) = pair
                 .split_once('=')
                 .ok_or_else(|| format!("onnx detector: `{pair}` is not key=value; {usage}"))?;
             let number = |what: &str| format!("onnx detector: {k}={v} is not {what}; {usage}");
             match k {
-                "model" => spec.model = PathBuf::from(v),
+                "model" => spec.model = Some(PathBuf::from(v)),
                 "layout" => {
                     spec.layout =
                         Some(Layout::named(v).ok_or_else(|| {
@@ -76,8 +82,12 @@ impl OnnxSpec {
                 _ => return Err(format!("onnx detector: unknown argument `{k}`; {usage}")),
             }
         }
-        if spec.model.as_os_str().is_empty() {
-            return Err(format!("onnx detector: no model given; {usage}"));
+        if spec
+            .model
+            .as_ref()
+            .is_some_and(|m| m.as_os_str().is_empty())
+        {
+            return Err(format!("onnx detector: model= names no file; {usage}"));
         }
         Ok(spec)
     }
@@ -133,33 +143,23 @@ pub const MAX_IR: u64 = 13;
 
 impl OnnxDetector {
     pub fn load(spec: &OnnxSpec, runtime_flag: Option<&Path>) -> Result<OnnxDetector, String> {
-        let path = &spec.model;
-        let at = |m: String| format!("onnx model {}: {m}", path.display());
-        let bytes = std::fs::read(path).map_err(|e| at(format!("cannot read it: {e}")))?;
-        if let Some(ir) = ir_version(&bytes).filter(|&v| v > MAX_IR) {
-            return Err(at(format!(
-                "it is ONNX IR version {ir}, and ONNX Runtime 1.31 reads IR ≤ {MAX_IR}; \
-                 save it again with `model.ir_version = 9` (opset ≤ 21)"
-            )));
-        }
+        let shown = spec
+            .model
+            .as_ref()
+            .map_or("(shipped detector)".to_string(), |p| {
+                p.display().to_string()
+            });
+        let at = |m: String| format!("onnx model {shown}: {m}");
+        let bytes = match &spec.model {
+            Some(path) => std::fs::read(path).map_err(|e| at(format!("cannot read it: {e}")))?,
+            None => SHIPPED_MODEL.to_vec(),
+        };
         let env = runtime::environment(runtime_flag)?;
-        let opt = |e: ort::Error<ort::session::builder::SessionBuilder>| at(e.to_string());
-        let builder = Session::builder(&env).map_err(|e| at(e.to_string()))?;
-        let builder = builder.with_intra_threads(spec.threads).map_err(opt)?;
-        let builder = builder.with_inter_threads(1).map_err(opt)?;
-        let builder = builder.with_deterministic_compute(true).map_err(opt)?;
-        let mut builder = builder
-            .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(opt)?;
-        let session = builder.commit_from_memory(&bytes).map_err(|e| {
-            at(format!(
-                "ONNX Runtime cannot load it (expected an ONNX model file): {e}"
-            ))
-        })?;
-        let (input, size, single) = check_input(&session).map_err(at)?;
+        let (session, input, size, single) =
+            load_session(&env, &bytes, spec.threads).map_err(at)?;
         let layout = pick_layout(&session, spec.layout).map_err(at)?;
         Ok(OnnxDetector {
-            name: format!("onnx:{}", path.display()),
+            name: format!("onnx {shown}"),
             session,
             input,
             size,
@@ -261,6 +261,35 @@ impl OnnxDetector {
             .map(|(c, (f, fit))| decode::finish(c, &self.keep, fit, (f.width, f.height)))
             .collect())
     }
+}
+
+/// A session on `bytes` (IR checked first, one inter-op thread,
+/// deterministic compute) and its checked input: name, size, and whether the
+/// batch is fixed at 1.
+pub fn load_session(
+    env: &ort::environment::Environment,
+    bytes: &[u8],
+    threads: usize,
+) -> Result<(Session, String, (u32, u32), bool), String> {
+    if let Some(ir) = ir_version(bytes).filter(|&v| v > MAX_IR) {
+        return Err(format!(
+            "it is ONNX IR version {ir}, and ONNX Runtime 1.31 reads IR ≤ {MAX_IR}; \
+             save it again with `model.ir_version = 9` (opset ≤ 21)"
+        ));
+    }
+    let opt = |e: ort::Error<ort::session::builder::SessionBuilder>| e.to_string();
+    let builder = Session::builder(env).map_err(|e| e.to_string())?;
+    let builder = builder.with_intra_threads(threads).map_err(opt)?;
+    let builder = builder.with_inter_threads(1).map_err(opt)?;
+    let builder = builder.with_deterministic_compute(true).map_err(opt)?;
+    let mut builder = builder
+        .with_optimization_level(GraphOptimizationLevel::Level3)
+        .map_err(opt)?;
+    let session = builder
+        .commit_from_memory(bytes)
+        .map_err(|e| format!("ONNX Runtime cannot load it (expected an ONNX model file): {e}"))?;
+    let (input, size, single) = check_input(&session)?;
+    Ok((session, input, size, single))
 }
 
 /// Checks the model takes `[batch, 3, H, W]` float32; its name, size and
@@ -426,21 +455,25 @@ mod tests {
     fn arguments_parse_and_bad_ones_say_how_to_write_them() {
         let s = OnnxSpec::parse("model=m.onnx,layout=yolov8,class=2,score=0.4,iou=0.6,threads=2")
             .unwrap();
-        assert_eq!(s.model, PathBuf::from("m.onnx"));
+        assert_eq!(s.model, Some(PathBuf::from("m.onnx")));
         assert_eq!(s.layout, Some(Layout::YoloV8));
         assert_eq!(
             (s.keep.class, s.keep.min_score, s.keep.nms_iou, s.threads),
             (2, 0.4, 0.6, 2)
         );
+        assert_eq!(
+            OnnxSpec::parse("").unwrap().model,
+            None,
+            "the shipped model"
+        );
         for bad in [
-            "",
-            "layout=yolov8",
+            "model=",
             "model=m.onnx,score=2",
             "model=m.onnx,layout=ssd",
             "model",
         ] {
             let e = OnnxSpec::parse(bad).unwrap_err();
-            assert!(e.contains("use onnx:model=FILE.onnx"), "{bad}: {e}");
+            assert!(e.contains("use onnx[:model=FILE.onnx]"), "{bad}: {e}");
         }
     }
 

@@ -1,10 +1,13 @@
 //! The ONNX Runtime backend: detectors users export themselves (YOLOv8 /
 //! YOLO11, YOLO-NAS) and saccade's own uncertainty detector, run through
-//! `ort` with the runtime library loaded at run time.
+//! `ort` with the runtime library loaded at run time, and segmenters that
+//! give per-pixel logits.
 
 pub mod decode;
 pub mod detector;
 pub mod runtime;
+pub mod segmenter;
 
 pub use decode::Layout;
 pub use detector::{OnnxDetector, OnnxSpec};
+pub use segmenter::{OnnxSegmenter, SegmenterSpec};

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Every detector with and without the PPM, in the shape of the paper's
+# Table II: recall and AP at 200 and 400 gazes and host gazes per second,
+# mean over scene seeds 0..N-1 of paper-outdoor. "With PPM" is ppm-ps,
+# "without" the MPF baseline (uniform global sampling).
+# Usage: bash scripts/detector_table.sh [SEEDS=11]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seeds=${1:-11}
+cargo build --release --quiet
+for d in builtin onnx; do
+  for m in ppm-ps mpf; do
+    for b in 200 400; do
+      for s in $(seq 0 $((seeds - 1))); do
+        echo "$d $m $b $(./target/release/saccade run --scene-seed "$s" --method "$m" --budget "$b" --detector "$d" --quiet --json)"
+      done
+    done
+  done
+done | python3 -c '
+import collections, json, sys
+rows = collections.defaultdict(list)
+for line in sys.stdin:
+    d, m, b, js = line.split(" ", 3)
+    rows[(d, m, int(b))].append(json.loads(js))
+mean = lambda v: sum(v) / len(v)
+print("| detector | PPM | recall @200 | AP @200 | recall @400 | AP @400 | host gazes/s @400 | detector ms/frame |")
+print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+for d in ["builtin", "onnx"]:
+    for m, ppm in [("ppm-ps", "yes (ppm-ps)"), ("mpf", "no (mpf)")]:
+        r2, r4 = rows[(d, m, 200)], rows[(d, m, 400)]
+        gps = mean([x["particles_used"] / x["compute_time_s"] for x in r4])
+        ms = 1e3 * mean([x["detector_per_frame_time_s"] for x in r4])
+        print("| %s | %s | %.2f | %.2f | %.2f | %.2f | %.0f | %.2f |" % (
+            d, ppm, mean([x["recall"] for x in r2]), mean([x["ap"] for x in r2]),
+            mean([x["recall"] for x in r4]), mean([x["ap"] for x in r4]), gps, ms))
+'

@@ -1,0 +1,286 @@
+"""Trains saccade's learned detector with an uncertainty head on frames the
+simulator renders, and exports it to ONNX (IR 9, opset 17) in the
+`gaussian` layout the ONNX backend reads: boxes [N, A, 4] (x1, y1, x2, y2,
+input pixels), scores [N, A], log_var [N, A, 4] (log σ² of each edge, px²).
+
+    cargo run --release --example training_data -- /tmp/train 60 1000
+    python3 -m pip install torch==2.15.0 onnx==1.23.0
+    python3 scripts/train_detector.py /tmp/train models/detector.onnx
+
+The net: a 4×4 stride-4 stem, then stride-2 and depthwise-separable 3×3
+convolutions down to a 14×14 grid (16 px cells). Each cell predicts whether
+a target's centre region covers it (focal loss) and the distances from the
+cell centre to the four edges with a log-variance each; the edges are
+learnt by Gaussian negative log-likelihood (Gaussian YOLOv3) plus a GIoU
+term, so σ is large where an edge is hard to place: cut by the frame,
+behind an occluder, faint. Labels are the visible extent of each target,
+not clipped to the frame. CPU only, deterministic (seeded, one thread
+order), a few minutes on two cores.
+"""
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+SIZE = 224
+STRIDE = 16
+GRID = SIZE // STRIDE
+
+
+def conv_bn(cin, cout, k, s, groups=1, dilation=1):
+    pad = dilation * (k - 1) // 2
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, k, s, pad, groups=groups, dilation=dilation, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+def separable(c, dilation=1):
+    return nn.Sequential(conv_bn(c, c, 3, 1, groups=c, dilation=dilation), conv_bn(c, c, 1, 1))
+
+
+class Detector(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.body = nn.Sequential(
+            conv_bn(3, 24, 4, 4),  # 56
+            conv_bn(24, 48, 3, 2),  # 28
+            separable(48),
+            separable(48),
+            conv_bn(48, 64, 3, 2),  # 14
+            separable(64, dilation=2),
+            separable(64, dilation=2),
+            separable(64),
+        )
+        self.head = nn.Conv2d(64, 9, 1)
+        ys, xs = torch.meshgrid(torch.arange(GRID), torch.arange(GRID), indexing="ij")
+        centres = torch.stack([xs, ys], -1).reshape(-1, 2).float() * STRIDE + STRIDE / 2
+        self.register_buffer("centres", centres)
+
+    def raw(self, x):
+        # [N, 9, 14, 14] → [N, A, 9]
+        y = self.head(self.body(x))
+        return y.flatten(2).transpose(1, 2)
+
+    def forward(self, x):
+        r = self.raw(x)
+        dist = torch.exp(r[..., 1:5].clamp(-6, 4)) * STRIDE
+        c = self.centres
+        boxes = torch.stack(
+            [c[:, 0] - dist[..., 0], c[:, 1] - dist[..., 1], c[:, 0] + dist[..., 2], c[:, 1] + dist[..., 3]],
+            -1,
+        )
+        scores = torch.sigmoid(r[..., 0])
+        log_var = r[..., 5:9].clamp(-7, 7) + 2 * math.log(STRIDE)
+        return boxes, scores, log_var
+
+
+def targets_for(boxes):
+    """Per cell: positive?, the box (x1, y1, x2, y2) it is to predict."""
+    pos = np.zeros(GRID * GRID, np.float32)
+    tgt = np.zeros((GRID * GRID, 4), np.float32)
+    area = np.full(GRID * GRID, np.inf, np.float32)
+    for b in boxes:
+        x1, y1, x2, y2 = b
+        w, h = x2 - x1, y2 - y1
+        # The centre of what is in the frame.
+        cx = (max(x1, 0) + min(x2, SIZE)) / 2
+        cy = (max(y1, 0) + min(y2, SIZE)) / 2
+        rx, ry = max(STRIDE * 0.75, 0.25 * w), max(STRIDE * 0.75, 0.25 * h)
+        hit = False
+        for gy in range(GRID):
+            for gx in range(GRID):
+                px, py = gx * STRIDE + STRIDE / 2, gy * STRIDE + STRIDE / 2
+                if abs(px - cx) <= rx and abs(py - cy) <= ry and x1 < px < x2 and y1 < py < y2:
+                    k = gy * GRID + gx
+                    if w * h < area[k]:
+                        pos[k], tgt[k], area[k], hit = 1, b, w * h, True
+        if not hit:
+            gx = min(GRID - 1, max(0, int(cx // STRIDE)))
+            gy = min(GRID - 1, max(0, int(cy // STRIDE)))
+            k = gy * GRID + gx
+            if w * h < area[k]:
+                pos[k], tgt[k], area[k] = 1, b, w * h
+    return pos, tgt
+
+
+def giou(a, b):
+    lo = torch.max(a[..., :2], b[..., :2])
+    hi = torch.min(a[..., 2:], b[..., 2:])
+    inter = (hi - lo).clamp(min=0).prod(-1)
+    area = lambda t: (t[..., 2:] - t[..., :2]).clamp(min=0).prod(-1)
+    union = area(a) + area(b) - inter
+    iou = inter / union.clamp(min=1e-6)
+    elo = torch.min(a[..., :2], b[..., :2])
+    ehi = torch.max(a[..., 2:], b[..., 2:])
+    enclosing = (ehi - elo).prod(-1).clamp(min=1e-6)
+    return iou - (enclosing - union) / enclosing
+
+
+def loss_fn(model, x, pos, tgt):
+    r = model.raw(x)
+    logit = r[..., 0]
+    p = torch.sigmoid(logit)
+    # Focal loss (α 0.25, γ 2), over every cell, per positive.
+    ce = F.binary_cross_entropy_with_logits(logit, pos, reduction="none")
+    pt = p * pos + (1 - p) * (1 - pos)
+    alpha = 0.25 * pos + 0.75 * (1 - pos)
+    n_pos = pos.sum().clamp(min=1)
+    cls = (alpha * (1 - pt) ** 2 * ce).sum() / n_pos
+    m = pos > 0
+    if not m.any():
+        return cls, cls.detach(), torch.zeros(())
+    dist = torch.exp(r[..., 1:5].clamp(-6, 4)) * STRIDE
+    c = model.centres.expand(x.shape[0], -1, -1)
+    pred = torch.stack(
+        [c[..., 0] - dist[..., 0], c[..., 1] - dist[..., 1], c[..., 0] + dist[..., 2], c[..., 1] + dist[..., 3]],
+        -1,
+    )[m]
+    gt = tgt[m]
+    s = r[..., 5:9].clamp(-7, 7)[m]
+    e = (pred - gt) / STRIDE
+    nll = (0.5 * torch.exp(-s) * e.detach() ** 2 + 0.5 * s).sum(-1).mean()
+    nll_mean = (0.5 * torch.exp(-s.detach()) * e**2).sum(-1).mean()
+    box = (1 - giou(pred, gt)).mean()
+    return cls + nll + nll_mean + 2 * box, cls.detach(), box.detach()
+
+
+def decode(boxes, scores, thr=0.25, iou_thr=0.5):
+    keep = []
+    order = np.argsort(-scores)
+    for i in order:
+        if scores[i] < thr:
+            break
+        b = boxes[i]
+        if all(iou_np(b, boxes[j]) <= iou_thr for j in keep):
+            keep.append(i)
+    return keep
+
+
+def iou_np(a, b):
+    lo = np.maximum(a[:2], b[:2])
+    hi = np.minimum(a[2:], b[2:])
+    inter = np.prod(np.clip(hi - lo, 0, None))
+    area = lambda t: np.prod(np.clip(t[2:] - t[:2], 0, None))
+    u = area(a) + area(b) - inter
+    return inter / u if u > 0 else 0.0
+
+
+def average_precision(model, images, labels):
+    """AP@0.5 of per-frame detections against the labels clipped to the
+    frame, as the ONNX backend clips boxes."""
+    model.eval()
+    found, n_gt = [], 0
+    with torch.no_grad():
+        for start in range(0, len(images), 64):
+            x = torch.from_numpy(images[start : start + 64]).permute(0, 3, 1, 2).float() / 255
+            boxes, scores, _ = model(x)
+            for k in range(x.shape[0]):
+                b, s = boxes[k].numpy().clip(0, SIZE), scores[k].numpy()
+                gts = [np.clip(np.array(g, np.float32), 0, SIZE) for g in labels[start + k]]
+                n_gt += len(gts)
+                used = set()
+                for i in decode(b, s, thr=0.05):
+                    best, bj = 0.0, -1
+                    for j, g in enumerate(gts):
+                        v = iou_np(b[i], g)
+                        if j not in used and v > best:
+                            best, bj = v, j
+                    ok = best >= 0.5
+                    if ok:
+                        used.add(bj)
+                    found.append((s[i], ok))
+    found.sort(key=lambda t: -t[0])
+    tp = np.cumsum([ok for _, ok in found])
+    fp = np.cumsum([not ok for _, ok in found])
+    recall = tp / max(n_gt, 1)
+    precision = tp / np.maximum(tp + fp, 1)
+    ap = 0.0
+    for r in np.linspace(0, 1, 101):
+        p = precision[recall >= r]
+        ap += (p.max() if len(p) else 0) / 101
+    model.train()
+    return ap, (recall[-1] if len(recall) else 0.0)
+
+
+def main(data, out, epochs=14):
+    torch.manual_seed(0)
+    np.random.seed(0)
+    torch.set_num_threads(2)
+    labels = json.load(open(f"{data}/labels.json"))
+    images = np.fromfile(f"{data}/images.u8", np.uint8).reshape(len(labels), SIZE, SIZE, 3)
+    n_val = len(labels) // 10
+    tr_img, va_img = images[:-n_val], images[-n_val:]
+    tr_lab, va_lab = labels[:-n_val], labels[-n_val:]
+    pos_all, tgt_all = zip(*(targets_for(b) for b in tr_lab))
+    pos_all, tgt_all = np.stack(pos_all), np.stack(tgt_all)
+    model = Detector()
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=1e-4)
+    steps = epochs * (len(tr_img) // 32)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=steps, pct_start=0.15)
+    t0 = time.time()
+    for epoch in range(epochs):
+        order = np.random.permutation(len(tr_img))
+        totals = np.zeros(3)
+        for start in range(0, len(order) - 31, 32):
+            idx = order[start : start + 32]
+            x = torch.from_numpy(tr_img[idx]).permute(0, 3, 1, 2).float() / 255
+            pos = torch.from_numpy(pos_all[idx])
+            tgt = torch.from_numpy(tgt_all[idx])
+            if np.random.rand() < 0.5:
+                # Mirror left-right: boxes' x edges swap.
+                x = x.flip(3)
+                t = tgt.clone()
+                t[..., 0], t[..., 2] = SIZE - tgt[..., 2], SIZE - tgt[..., 0]
+                tgt = t.reshape(-1, GRID, GRID, 4).flip(2).reshape(-1, GRID * GRID, 4)
+                pos = pos.reshape(-1, GRID, GRID).flip(2).reshape(-1, GRID * GRID)
+            # Brightness and contrast jitter.
+            x = ((x - 0.5) * (0.8 + 0.4 * torch.rand(x.shape[0], 1, 1, 1)) + 0.5 + 0.1 * (torch.rand(x.shape[0], 1, 1, 1) - 0.5)).clamp(0, 1)
+            loss, cls, box = loss_fn(model, x, pos, tgt)
+            opt.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+            opt.step()
+            sched.step()
+            totals += [loss.item(), cls.item(), box.item()]
+        n = len(order) // 32
+        ap, rec = average_precision(model, va_img, va_lab)
+        print(
+            f"epoch {epoch}: loss {totals[0] / n:.3f} (focal {totals[1] / n:.3f}, 1-GIoU {totals[2] / n:.3f}), "
+            f"held-out frames AP@0.5 {ap:.3f}, recall {rec:.3f}, {time.time() - t0:.0f} s",
+            flush=True,
+        )
+    export(model, out)
+    ap, rec = average_precision(model, va_img, va_lab)
+    print(f"final: held-out frames ({n_val}) AP@0.5 {ap:.3f}, recall {rec:.3f}; wrote {out}")
+
+
+def export(model, out):
+    import onnx
+
+    model.eval()
+    x = torch.zeros(1, 3, SIZE, SIZE)
+    torch.onnx.export(
+        model,
+        (x,),
+        out,
+        input_names=["images"],
+        output_names=["boxes", "scores", "log_var"],
+        dynamic_axes={"images": {0: "batch"}, "boxes": {0: "batch"}, "scores": {0: "batch"}, "log_var": {0: "batch"}},
+        opset_version=17,
+        dynamo=False,
+    )
+    m = onnx.load(out)
+    m.ir_version = 9
+    onnx.save(m, out)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2], int(sys.argv[3]) if len(sys.argv) > 3 else 14)
