@@ -13,6 +13,11 @@ fn main() {
         let seeds = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(11);
         return hits(seeds);
     }
+    if args.get(1).map(String::as_str) == Some("fp") {
+        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
+        let seeds = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(6);
+        return false_positives(&detector, seeds);
+    }
     if args.get(1).map(String::as_str) == Some("frames") {
         let seed = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
         return frames(seed, args.get(3).map(std::path::Path::new));
@@ -83,6 +88,71 @@ fn main() {
     }
     for ((kind, why), n) in tally {
         println!("{kind:<8} {why:<16} {n}");
+    }
+}
+
+/// What AP counts against: the output targets in confidence order, each a
+/// hit (first match of a truth), a duplicate of a truth already matched, a
+/// poor box or spurious. `diagnose fp DETECTOR SEEDS`.
+fn false_positives(detector: &str, seeds: u64) {
+    let mut tally = std::collections::BTreeMap::new();
+    for seed in 0..seeds {
+        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+        let setup = RunSetup {
+            detector: detector.into(),
+            ..RunSetup::simulated(scene, SearchConfig::default())
+        };
+        let r = setup.renderer.clone();
+        let (_, mut search) = run_search(setup, |_| {}).expect("a run");
+        let mut outs = search.targets();
+        outs.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+        let mut matched = vec![false; r.scene.targets.len()];
+        for o in &outs {
+            let t = o.last_seen.as_secs_f64();
+            let (best, k) = r
+                .scene
+                .targets
+                .iter()
+                .enumerate()
+                .map(|(k, gt)| {
+                    (
+                        visible_box(&r.scene, gt, t).map_or(0.0, |b| b.iou(&o.bbox)),
+                        k,
+                    )
+                })
+                .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+            let kind = if best >= 0.5 && !matched[k] {
+                matched[k] = true;
+                "hit"
+            } else if best >= 0.5 {
+                "duplicate"
+            } else if best > 0.1 {
+                "poor box"
+            } else {
+                "spurious"
+            };
+            let band = if o.confidence >= 0.9 {
+                "conf ≥ 0.9"
+            } else if o.confidence >= 0.5 {
+                "conf 0.5–0.9"
+            } else {
+                "conf < 0.5"
+            };
+            if kind == "spurious" && o.confidence >= 0.9 {
+                let size = o.bbox.max - o.bbox.min;
+                println!(
+                    "seed {seed} spurious target {} conf {:.2} observations {} size {:.2}×{:.2}° best IoU {best:.2} with truth {}",
+                    o.id, o.confidence, o.observations, size.x, size.y, r.scene.targets[k].id
+                );
+            }
+            *tally.entry((kind, band, o.from_panorama)).or_insert(0) += 1;
+        }
+    }
+    for ((kind, band, pano), n) in tally {
+        println!(
+            "{kind:<10} {band:<13} {} {n}",
+            if pano { "panorama" } else { "search  " }
+        );
     }
 }
 

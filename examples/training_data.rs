@@ -2,7 +2,8 @@
 //! (`scripts/train_detector.py`): search frames around each target of many
 //! generated scenes and at random gazes, with the visible extent of every
 //! target in them as the label (in search pixels, not clipped to the frame,
-//! so a cut edge is learnt as uncertain). Scene seeds start at 1000, away
+//! so a cut edge is learnt as uncertain), and frames on the scenes'
+//! car-coloured distractors as hard negatives. Scene seeds start at 1000, away
 //! from the seeds the reports are measured on (0–10).
 //!
 //! `cargo run --release --example training_data -- OUT_DIR SCENES [FIRST_SEED]`
@@ -48,6 +49,17 @@ fn main() {
                     rng.random_range(-0.8..0.8) * half_deg.y,
                 );
                 gazes.push((centre + jitter, t));
+            }
+        }
+        // Car-coloured distractors are the hard negatives.
+        for d in &r.scene.distractors {
+            let centre = d.shape.bounds().centre();
+            for _ in 0..4 {
+                let jitter = DVec2::new(
+                    rng.random_range(-0.6..0.6) * half_deg.x,
+                    rng.random_range(-0.6..0.6) * half_deg.y,
+                );
+                gazes.push((centre + jitter, rng.random_range(0.0..1.5)));
             }
         }
         for _ in 0..12 {

@@ -3,9 +3,9 @@ simulator renders, and exports it to ONNX (IR 9, opset 17) in the
 `gaussian` layout the ONNX backend reads: boxes [N, A, 4] (x1, y1, x2, y2,
 input pixels), scores [N, A], log_var [N, A, 4] (log σ² of each edge, px²).
 
-    cargo run --release --example training_data -- /tmp/train 60 1000
+    cargo run --release --example training_data -- /tmp/train 70 1000
     python3 -m pip install torch==2.15.0 onnx==1.23.0
-    python3 scripts/train_detector.py /tmp/train models/detector.onnx
+    python3 scripts/train_detector.py /tmp/train models/detector.onnx 12
 
 The net: a 4×4 stride-4 stem, then stride-2 and depthwise-separable 3×3
 convolutions down to a 14×14 grid (16 px cells). Each cell predicts whether
@@ -14,8 +14,9 @@ cell centre to the four edges with a log-variance each; the edges are
 learnt by Gaussian negative log-likelihood (Gaussian YOLOv3) plus a GIoU
 term, so σ is large where an edge is hard to place: cut by the frame,
 behind an occluder, faint. Labels are the visible extent of each target,
-not clipped to the frame. CPU only, deterministic (seeded, one thread
-order), a few minutes on two cores.
+not clipped to the frame. CPU only and seeded (two threads may still
+reorder float sums), about 15 minutes on two cores; the last 10 % of the
+frames are held out and scored (AP@0.5, recall) after every epoch.
 """
 
 import json

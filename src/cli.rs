@@ -37,6 +37,10 @@ pub enum Command {
     /// search, everything above Acquire recomputes; `--verify` compares
     /// every decision with the recording bit for bit.
     Replay(crate::replay_cli::ReplayArgs),
+    /// Reproduce the paper's experiments: recall against gazes and rig
+    /// time, Table I, Table II, deviation; writes results.json, CSV files
+    /// and report.md.
+    Bench(crate::bench::BenchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -154,6 +158,7 @@ pub fn run_with(cli: Cli, registry: crate::registry::ModelRegistry) -> Result<()
         Command::Run(args) => crate::run_cli::run_command(args, registry),
         Command::Inspect(args) => inspect_command(args),
         Command::Replay(args) => crate::replay_cli::replay_command(args, registry),
+        Command::Bench(args) => crate::bench::bench_command(args),
     }
 }
 

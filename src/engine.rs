@@ -573,6 +573,8 @@ pub struct RunReport {
     pub framework_overhead_per_gaze_time_s: f64,
     pub detector_per_frame_time_s: f64,
     pub mean_deviation_px: Option<f64>,
+    /// Each found target's refined-centre offset from the truth, px.
+    pub deviations: Vec<eval::Deviation>,
     /// Rig time of the stages in sampled order over the scheduled order.
     pub steer_saving: f64,
     pub error: Option<String>,
@@ -719,6 +721,7 @@ fn make_report(
             &outputs,
             renderer.optics.alpha_deg_per_px,
         ),
+        deviations: eval::deviations(scene, &outputs, renderer.optics.alpha_deg_per_px),
         steer_saving: if scheduled > 0.0 {
             sampled / scheduled
         } else {

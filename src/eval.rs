@@ -135,18 +135,39 @@ pub fn average_precision(scene: &Scene, outputs: &[Output]) -> f64 {
 /// Mean distance (search pixels) of found targets' true (visible) centres from their
 /// refined centres: how far off-centre the camera would be gazing at them.
 pub fn mean_deviation_px(scene: &Scene, outputs: &[Output], alpha: f64) -> Option<f64> {
+    let devs = deviations(scene, outputs, alpha);
+    (!devs.is_empty())
+        .then(|| devs.iter().map(|d| d.offset_px.length()).sum::<f64>() / devs.len() as f64)
+}
+
+/// One found target's deviation: where its refined box centre is from the
+/// truth's, in search pixels (the offset of the target from the frame
+/// centre when the camera gazes at the refined coordinates).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Deviation {
+    pub target: u32,
+    pub offset_px: glam::DVec2,
+    pub moving: bool,
+}
+
+/// The deviation of every found target (best-matching output, IoU ≥ 0.5).
+pub fn deviations(scene: &Scene, outputs: &[Output], alpha: f64) -> Vec<Deviation> {
     let truths = truth_table(scene, outputs, TruthBox::Visible);
     let ious = iou_table(&truths, outputs);
     let mut devs = Vec::new();
-    for k in 0..scene.targets.len() {
+    for (k, target) in scene.targets.iter().enumerate() {
         let best = (0..outputs.len())
             .filter(|&i| ious[k][i] >= 0.5)
             .max_by(|&a, &b| ious[k][a].total_cmp(&ious[k][b]).then(b.cmp(&a)));
         if let Some((i, truth)) = best.and_then(|i| truths[k][i].map(|b| (i, b))) {
-            devs.push((truth.centre() - outputs[i].bbox.centre()).length() / alpha);
+            devs.push(Deviation {
+                target: target.id,
+                offset_px: (outputs[i].bbox.centre() - truth.centre()) / alpha,
+                moving: target.motion.is_moving(),
+            });
         }
     }
-    (!devs.is_empty()).then(|| devs.iter().sum::<f64>() / devs.len() as f64)
+    devs
 }
 
 #[cfg(test)]

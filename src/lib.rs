@@ -7,6 +7,7 @@
 pub use saccade_components as components;
 pub use saccade_systems as systems;
 
+pub mod bench;
 pub mod cli;
 pub mod engine;
 pub mod error;

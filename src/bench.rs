@@ -1,0 +1,523 @@
+//! `saccade bench --suite paper`: the paper's section IV in one command —
+//! recall against gazes and rig time for every method, recall against the
+//! share of high-probability regions (Table I), every detector with and
+//! without the PPM (Table II), and the deviation of found targets from the
+//! frame centre — written as `results.json`, CSV files and `report.md`.
+//!
+//! Runs go to a pool of threads, one run per thread at a time; each run is
+//! deterministic on its own and results are kept in job order, so the
+//! output does not depend on the number of threads. Recall at a budget is
+//! read off a run's per-stage log: the recall after the last stage that
+//! fits within the budget (runs of one method differ only in where they
+//! stop, so one run of the largest budget gives every smaller one).
+
+use crate::engine::{RunReport, RunSetup, run_search};
+use crate::error::{Error, Result};
+use crate::registry::ModelRegistry;
+use crate::sim::{Knobs, Preset, generate};
+use clap::Args;
+use saccade_components::search::{Method, SearchConfig};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Which experiments: `paper` (section IV).
+    #[arg(long, default_value = "paper", value_parser = ["paper"])]
+    pub suite: String,
+    /// Scene seeds 0..N of each experiment.
+    #[arg(long, default_value_t = 11, value_name = "N")]
+    pub seeds: u64,
+    /// Where to write results.json, the CSV files and report.md.
+    #[arg(long, default_value = "bench", value_name = "DIR")]
+    pub out: PathBuf,
+    /// Two seeds, budgets to 400, one seed per Table I row: for CI.
+    #[arg(long)]
+    pub quick: bool,
+    /// Threads (default: the machine's cores).
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
+    /// Detectors for Table II, by registered name.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "builtin,onnx",
+        value_name = "NAME,…"
+    )]
+    pub detectors: Vec<String>,
+    /// Where ONNX Runtime is, for ONNX detectors.
+    #[arg(long, value_name = "PATH")]
+    pub onnxruntime: Option<PathBuf>,
+}
+
+/// The paper's Table I shares of high-probability regions.
+pub const HIGH_PROB: [f64; 5] = [0.27, 0.35, 0.41, 0.49, 0.63];
+
+/// One run to make.
+#[derive(Clone, Debug, Serialize)]
+pub struct Job {
+    pub experiment: &'static str,
+    pub method: String,
+    pub detector: String,
+    pub scene_seed: u64,
+    pub budget: u32,
+    pub high_prob: Option<f64>,
+}
+
+/// A finished run.
+#[derive(Clone, Debug, Serialize)]
+pub struct Outcome {
+    pub job: Job,
+    pub report: Option<RunReport>,
+    pub error: Option<String>,
+}
+
+/// Everything the suite measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct Results {
+    pub seeds: u64,
+    pub budgets: Vec<u32>,
+    pub rig_times_s: Vec<f64>,
+    pub runs: Vec<Outcome>,
+}
+
+/// The experiments' jobs.
+pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32>) {
+    let budgets: Vec<u32> = if quick {
+        vec![100, 200, 300, 400]
+    } else {
+        vec![100, 200, 300, 400, 600, 800]
+    };
+    let top = *budgets.last().expect("budgets");
+    let mut jobs = Vec::new();
+    let job = |experiment, method: Method, detector: &str, seed, budget, high_prob| Job {
+        experiment,
+        method: method.name().into(),
+        detector: detector.into(),
+        scene_seed: seed,
+        budget,
+        high_prob,
+    };
+    for method in Method::ALL {
+        for seed in 0..seeds {
+            jobs.push(job("recall", method, "builtin", seed, top, None));
+        }
+    }
+    let table_seeds = if quick { 1 } else { seeds };
+    for p in HIGH_PROB {
+        for method in [Method::PpmPs, Method::Rpm, Method::Mpf] {
+            for seed in 0..table_seeds {
+                jobs.push(job("high-prob", method, "builtin", seed, 400, Some(p)));
+            }
+        }
+    }
+    for d in detectors {
+        for method in [Method::PpmPs, Method::Mpf] {
+            for seed in 0..seeds {
+                jobs.push(job("detectors", method, d, seed, 400, None));
+            }
+        }
+    }
+    (jobs, budgets)
+}
+
+fn run_job(job: &Job, onnxruntime: &Option<PathBuf>) -> Outcome {
+    let knobs = Knobs {
+        high_prob: job.high_prob,
+        ..Default::default()
+    };
+    let result = generate(Preset::PaperOutdoor, job.scene_seed, &knobs).and_then(|scene| {
+        let config = SearchConfig {
+            method: Method::from_name(&job.method).expect("a planned method"),
+            budget: job.budget,
+            ..Default::default()
+        };
+        let setup = RunSetup {
+            detector: job.detector.clone(),
+            onnxruntime: onnxruntime.clone(),
+            registry: ModelRegistry::default(),
+            ..RunSetup::simulated(scene, config)
+        };
+        run_search(setup, |_| {}).map(|(r, _)| r)
+    });
+    match result {
+        Ok(report) => Outcome {
+            job: job.clone(),
+            report: Some(report),
+            error: None,
+        },
+        Err(e) => Outcome {
+            job: job.clone(),
+            report: None,
+            error: Some(e),
+        },
+    }
+}
+
+/// Runs `jobs` on `threads` threads; outcomes in job order.
+pub fn run_all(
+    jobs: &[Job],
+    threads: usize,
+    onnxruntime: &Option<PathBuf>,
+    progress: bool,
+) -> Vec<Outcome> {
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<Outcome>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(job) = jobs.get(i) else { break };
+                    let outcome = run_job(job, onnxruntime);
+                    *slots[i].lock().expect("slot") = Some(outcome);
+                    let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    if progress {
+                        progress_bar(n, jobs.len());
+                    }
+                }
+            });
+        }
+    });
+    if progress {
+        eprintln!();
+    }
+    slots
+        .into_iter()
+        .map(|m| m.into_inner().expect("slot").expect("every job ran"))
+        .collect()
+}
+
+fn progress_bar(done: usize, total: usize) {
+    let width = 40;
+    let filled = done * width / total.max(1);
+    eprint!(
+        "\r[{}{}] {done}/{total} runs",
+        "#".repeat(filled),
+        "-".repeat(width - filled)
+    );
+}
+
+/// Recall after the last stage within `budget` gazes.
+pub fn recall_at_budget(r: &RunReport, budget: u32) -> f64 {
+    let mut used = 0;
+    let mut recall = 0.0;
+    for row in &r.per_stage {
+        used += row.particles;
+        if used > budget {
+            break;
+        }
+        recall = row.recall.unwrap_or(recall);
+    }
+    recall
+}
+
+/// Recall after the last stage that ended by rig time `t` seconds.
+pub fn recall_at_rig_time(r: &RunReport, t: f64) -> f64 {
+    r.per_stage
+        .iter()
+        .take_while(|row| row.rig_time_s <= t)
+        .filter_map(|row| row.recall)
+        .last()
+        .unwrap_or(0.0)
+}
+
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64;
+    (m, var.sqrt())
+}
+
+fn reports<'a>(
+    runs: &'a [Outcome],
+    pick: impl Fn(&Job) -> bool + 'a,
+) -> impl Iterator<Item = &'a RunReport> + 'a {
+    runs.iter()
+        .filter(move |o| pick(&o.job))
+        .filter_map(|o| o.report.as_ref())
+}
+
+/// One recall curve of every method: a Markdown table (mean ± sd at each
+/// point) appended to `md`, and its CSV.
+fn recall_curve(
+    runs: &[Outcome],
+    md: &mut String,
+    title: &str,
+    column: &str,
+    points: &[(String, f64)],
+    at: impl Fn(&RunReport, f64) -> f64,
+) -> String {
+    let mut csv = format!("method,{column},recall_mean,recall_sd\n");
+    let names: Vec<&str> = points.iter().map(|(n, _)| n.as_str()).collect();
+    let _ = writeln!(
+        md,
+        "\n## {title}\n\n| method | {} |\n| --- |{}",
+        names.join(" | "),
+        " --- |".repeat(points.len())
+    );
+    for m in Method::ALL {
+        let rs: Vec<&RunReport> =
+            reports(runs, |j| j.experiment == "recall" && j.method == m.name()).collect();
+        let mut cells = Vec::new();
+        for (_, x) in points {
+            let v: Vec<f64> = rs.iter().map(|r| at(r, *x)).collect();
+            let (mean, sd) = mean_sd(&v);
+            let _ = writeln!(csv, "{},{x},{mean:.4},{sd:.4}", m.name());
+            cells.push(format!("{mean:.2} ± {sd:.2}"));
+        }
+        let _ = writeln!(md, "| {} | {} |", m.name(), cells.join(" | "));
+    }
+    csv
+}
+
+/// Writes results.json, the CSV files and report.md into `dir`.
+pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(
+        dir.join("results.json"),
+        serde_json::to_string_pretty(results).expect("results serialise"),
+    )?;
+    let runs = &results.runs;
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# saccade bench --suite paper\n\npaper-outdoor, scene seeds 0..{}, search seed 0, built-in detector unless said. \
+         Mean ± sd over seeds.",
+        results.seeds
+    );
+    // 1. Recall against gazes and against rig time.
+    let budgets: Vec<(String, f64)> = results
+        .budgets
+        .iter()
+        .map(|&b| (format!("@{b}"), b as f64))
+        .collect();
+    let csv = recall_curve(
+        runs,
+        &mut md,
+        "Recall against gazes",
+        "budget",
+        &budgets,
+        |r, b| recall_at_budget(r, b as u32),
+    );
+    std::fs::write(dir.join("recall_vs_gazes.csv"), csv)?;
+    let times: Vec<(String, f64)> = results
+        .rig_times_s
+        .iter()
+        .map(|&t| (format!("{t} s"), t))
+        .collect();
+    let csv = recall_curve(
+        runs,
+        &mut md,
+        "Recall against rig time",
+        "rig_time_s",
+        &times,
+        recall_at_rig_time,
+    );
+    std::fs::write(dir.join("recall_vs_rig_time.csv"), csv)?;
+    // 2. Table I.
+    let mut csv = String::from("high_prob,method,recall_mean,recall_sd\n");
+    let _ = writeln!(
+        md,
+        "\n## Recall @400 against the share of high-probability regions (Table I)\n"
+    );
+    let _ = writeln!(
+        md,
+        "| share | ppm-ps | rpm | mpf |\n| --- | --- | --- | --- |"
+    );
+    for p in HIGH_PROB {
+        let mut cells = Vec::new();
+        for m in [Method::PpmPs, Method::Rpm, Method::Mpf] {
+            let v: Vec<f64> = reports(runs, |j| {
+                j.experiment == "high-prob" && j.method == m.name() && j.high_prob == Some(p)
+            })
+            .map(|r| r.recall)
+            .collect();
+            let (mean, sd) = mean_sd(&v);
+            let _ = writeln!(csv, "{p},{},{mean:.4},{sd:.4}", m.name());
+            cells.push(format!("{mean:.2} ± {sd:.2}"));
+        }
+        let _ = writeln!(md, "| {:.0} % | {} |", p * 100.0, cells.join(" | "));
+    }
+    std::fs::write(dir.join("recall_vs_high_prob.csv"), csv)?;
+    // 3. Table II.
+    let mut csv = String::from("detector,method,recall,ap,host_gazes_per_s,rig_gazes_per_s,runs\n");
+    let _ = writeln!(
+        md,
+        "\n## Detectors with and without the PPM, 400 gazes (Table II)\n"
+    );
+    let _ = writeln!(
+        md,
+        "| detector | PPM | recall | AP | host gazes/s | rig gazes/s |\n| --- | --- | --- | --- | --- | --- |"
+    );
+    let mut detectors: Vec<&str> = Vec::new();
+    for o in runs.iter().filter(|o| o.job.experiment == "detectors") {
+        if !detectors.contains(&o.job.detector.as_str()) {
+            detectors.push(&o.job.detector);
+        }
+    }
+    for d in detectors {
+        for (m, ppm) in [(Method::PpmPs, "yes (ppm-ps)"), (Method::Mpf, "no (mpf)")] {
+            let pick =
+                |j: &Job| j.experiment == "detectors" && j.detector == d && j.method == m.name();
+            let rs: Vec<&RunReport> = reports(runs, pick).collect();
+            if rs.is_empty() {
+                let why = runs
+                    .iter()
+                    .find(|o| pick(&o.job))
+                    .and_then(|o| o.error.clone())
+                    .unwrap_or_default();
+                let _ = writeln!(md, "| {d} | {ppm} | not run: {why} | | | |");
+                continue;
+            }
+            let f = |g: &dyn Fn(&RunReport) -> f64| {
+                mean_sd(&rs.iter().map(|r| g(r)).collect::<Vec<_>>()).0
+            };
+            let (recall, ap) = (f(&|r| r.recall), f(&|r| r.ap));
+            let host = f(&|r| r.particles_used as f64 / r.compute_time_s.max(1e-9));
+            let rig = f(&|r| r.particles_used as f64 / r.rig_time_s.max(1e-9));
+            let _ = writeln!(
+                csv,
+                "{d},{},{recall:.4},{ap:.4},{host:.1},{rig:.1},{}",
+                m.name(),
+                rs.len()
+            );
+            let _ = writeln!(
+                md,
+                "| {d} | {ppm} | {recall:.2} | {ap:.2} | {host:.0} | {rig:.0} |"
+            );
+        }
+    }
+    std::fs::write(dir.join("detectors.csv"), csv)?;
+    // 4. Deviation.
+    let mut csv = String::from("method,scene_seed,target,moving,dx_px,dy_px\n");
+    let _ = writeln!(
+        md,
+        "\n## Deviation of found targets from the frame centre, px\n"
+    );
+    let _ = writeln!(
+        md,
+        "| method | targets | mean \\|offset\\| | static | moving |\n| --- | --- | --- | --- | --- |"
+    );
+    for m in [Method::PpmPs, Method::Ppm] {
+        let mut all = Vec::new();
+        for o in runs
+            .iter()
+            .filter(|o| o.job.experiment == "recall" && o.job.method == m.name())
+        {
+            for d in o.report.iter().flat_map(|r| &r.deviations) {
+                let _ = writeln!(
+                    csv,
+                    "{},{},{},{},{:.3},{:.3}",
+                    m.name(),
+                    o.job.scene_seed,
+                    d.target,
+                    d.moving,
+                    d.offset_px.x,
+                    d.offset_px.y
+                );
+                all.push(*d);
+            }
+        }
+        let len = |ds: &[&crate::eval::Deviation]| {
+            mean_sd(&ds.iter().map(|d| d.offset_px.length()).collect::<Vec<_>>()).0
+        };
+        let every: Vec<_> = all.iter().collect();
+        let still: Vec<_> = all.iter().filter(|d| !d.moving).collect();
+        let moving: Vec<_> = all.iter().filter(|d| d.moving).collect();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.1} | {:.1} | {:.1} |",
+            m.name(),
+            all.len(),
+            len(&every),
+            len(&still),
+            len(&moving)
+        );
+    }
+    std::fs::write(dir.join("deviation.csv"), csv)?;
+    let failed: Vec<&Outcome> = runs.iter().filter(|o| o.error.is_some()).collect();
+    if !failed.is_empty() {
+        let _ = writeln!(md, "\n{} runs did not run; see results.json.", failed.len());
+    }
+    std::fs::write(dir.join("report.md"), md)
+}
+
+pub fn bench_command(args: BenchArgs) -> Result<()> {
+    if args.seeds == 0 {
+        return Err(Error::Usage("--seeds must be at least 1".into()));
+    }
+    let seeds = if args.quick {
+        args.seeds.min(2)
+    } else {
+        args.seeds
+    };
+    let (jobs, budgets) = plan(seeds, args.quick, &args.detectors);
+    let threads = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let start = std::time::Instant::now();
+    let runs = run_all(&jobs, threads, &args.onnxruntime, true);
+    let results = Results {
+        seeds,
+        budgets,
+        rig_times_s: vec![0.25, 0.5, 1.0, 1.5, 2.0, 2.5],
+        runs,
+    };
+    write_outputs(&results, &args.out).map_err(|e| Error::Write {
+        path: args.out.clone(),
+        message: e.to_string(),
+    })?;
+    eprintln!(
+        "{} runs in {:.0} s on {threads} threads; wrote {}",
+        jobs.len(),
+        start.elapsed().as_secs_f64(),
+        args.out.join("report.md").display()
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use saccade_components::search::StageRow;
+
+    fn report(rows: &[(u32, f64, f64)]) -> RunReport {
+        let scene = generate(Preset::PaperIndoor, 0, &Knobs::default()).unwrap();
+        let setup = RunSetup::simulated(
+            scene,
+            SearchConfig {
+                budget: 10,
+                ..Default::default()
+            },
+        );
+        let (mut r, _) = run_search(setup, |_| {}).unwrap();
+        r.per_stage = rows
+            .iter()
+            .map(|&(particles, recall, rig)| StageRow {
+                particles,
+                recall: Some(recall),
+                rig_time_s: rig,
+                ..Default::default()
+            })
+            .collect();
+        r
+    }
+
+    #[test]
+    fn recall_at_a_budget_is_the_last_stage_within_it() {
+        let r = report(&[(64, 0.2, 0.2), (40, 0.4, 0.35), (40, 0.5, 0.5)]);
+        assert_eq!(recall_at_budget(&r, 50), 0.0);
+        assert_eq!(recall_at_budget(&r, 64), 0.2);
+        assert_eq!(recall_at_budget(&r, 143), 0.4);
+        assert_eq!(recall_at_budget(&r, 144), 0.5);
+        assert_eq!(recall_at_rig_time(&r, 0.1), 0.0);
+        assert_eq!(recall_at_rig_time(&r, 0.4), 0.4);
+    }
+}

@@ -1,0 +1,78 @@
+//! `saccade bench --suite paper --quick`: every table and file is there,
+//! numbers are in range, and raster's recall never falls as its budget grows.
+//! Structural checks only: the figures themselves are reported, not tested.
+
+mod common;
+use common::saccade;
+
+#[test]
+fn the_quick_paper_suite_writes_every_table_and_file() {
+    let out = common::scratch("bench", "quick");
+    let o = saccade(&[
+        "bench",
+        "--suite",
+        "paper",
+        "--quick",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "results.json",
+        "report.md",
+        "recall_vs_gazes.csv",
+        "recall_vs_rig_time.csv",
+        "recall_vs_high_prob.csv",
+        "detectors.csv",
+        "deviation.csv",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for section in [
+        "## Recall against gazes",
+        "## Recall against rig time",
+        "(Table I)",
+        "(Table II)",
+        "## Deviation",
+    ] {
+        assert!(md.contains(section), "report.md lacks {section}");
+    }
+    for m in ["ppm-ps", "ppm", "rpm", "mpf", "raster"] {
+        assert!(md.contains(&format!("| {m} |")), "report.md lacks {m}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
+    let runs = v["runs"].as_array().unwrap();
+    assert!(!runs.is_empty());
+    for run in runs {
+        let Some(r) = run["report"].as_object() else {
+            panic!("a run failed: {}", run["error"]);
+        };
+        for key in ["recall", "recall_full", "ap", "panorama_recall"] {
+            let x = r[key].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&x), "{key} = {x}");
+        }
+        if run["job"]["method"] == "raster" {
+            let mut last = 0.0;
+            for row in r["per_stage"].as_array().unwrap() {
+                let recall = row["recall"].as_f64().unwrap();
+                assert!(recall >= last, "raster recall fell: {last} → {recall}");
+                last = recall;
+            }
+        }
+    }
+    // Every CSV mean is within [0, 1] where it is a recall.
+    let csv = std::fs::read_to_string(out.join("recall_vs_gazes.csv")).unwrap();
+    for line in csv.lines().skip(1) {
+        let mean: f64 = line.split(',').nth(2).unwrap().parse().unwrap();
+        assert!((0.0..=1.0).contains(&mean), "{line}");
+    }
+}
+
+#[test]
+fn zero_seeds_is_refused() {
+    let o = saccade(&["bench", "--seeds", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--seeds must be at least 1"));
+}
