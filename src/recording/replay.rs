@@ -195,10 +195,21 @@ impl Recording {
             return Err(not_ours(&profile));
         };
         let run = run_meta(&meta)?;
-        let panoramas = frame_heads
-            .into_iter()
-            .filter_map(|(at, head)| Some((at, head.with_pixels(wide_pixels.remove(&at)?))))
-            .collect();
+        let mut panoramas = BTreeMap::new();
+        for (at, head) in frame_heads {
+            let Some(rgb) = wide_pixels.remove(&at) else {
+                continue;
+            };
+            if rgb.len() != 3 * head.width as usize * head.height as usize {
+                return Err(format!(
+                    "the panorama at {at} ns has {} bytes of pixels, and its header says {}×{} rgb8",
+                    rgb.len(),
+                    head.width,
+                    head.height
+                ));
+            }
+            panoramas.insert(at, head.with_pixels(rgb));
+        }
         let by_trigger = commands
             .iter()
             .filter(|(_, c)| c.moved.is_some())
@@ -437,6 +448,15 @@ impl SearchCamera for ReplayCamera {
         };
         self.health.frames += 1;
         if let Some(rgb) = rec.search_pixels.get(&head.exposure_start_ns) {
+            if rgb.len() != 3 * head.width as usize * head.height as usize {
+                return Err(self.state.halt(Halt::Missing(format!(
+                    "stage {stage}, particle {index}: the recorded frame has {} bytes of pixels, \
+                     and its header says {}×{} rgb8",
+                    rgb.len(),
+                    head.width,
+                    head.height
+                ))));
+            }
             return Ok(head.with_pixels(rgb.clone()));
         }
         match self.state.renderer() {
