@@ -253,8 +253,9 @@ fn recall_curve(
     column: &str,
     points: &[(String, f64)],
     at: impl Fn(&RunReport, f64) -> f64,
-) -> String {
+) -> (String, Vec<crate::plot::Series>) {
     let mut csv = format!("method,{column},recall_mean,recall_sd\n");
+    let mut series = Vec::new();
     let names: Vec<&str> = points.iter().map(|(n, _)| n.as_str()).collect();
     let _ = writeln!(
         md,
@@ -262,19 +263,59 @@ fn recall_curve(
         names.join(" | "),
         " --- |".repeat(points.len())
     );
-    for m in Method::ALL {
+    for (i, m) in Method::ALL.into_iter().enumerate() {
         let rs: Vec<&RunReport> =
             reports(runs, |j| j.experiment == "recall" && j.method == m.name()).collect();
         let mut cells = Vec::new();
+        let mut line = Vec::new();
         for (_, x) in points {
             let v: Vec<f64> = rs.iter().map(|r| at(r, *x)).collect();
             let (mean, sd) = mean_sd(&v);
             let _ = writeln!(csv, "{},{x},{mean:.4},{sd:.4}", m.name());
             cells.push(format!("{mean:.2} ± {sd:.2}"));
+            line.push((*x, mean, sd));
         }
         let _ = writeln!(md, "| {} | {} |", m.name(), cells.join(" | "));
+        series.push(crate::plot::Series {
+            name: m.name().into(),
+            colour: crate::plot::PALETTE[i],
+            points: line,
+            scatter: false,
+        });
     }
-    csv
+    (csv, series)
+}
+
+/// Writes `chart` to `dir/name` and links it from the report.
+fn write_chart(
+    dir: &std::path::Path,
+    name: &str,
+    chart: &crate::plot::Chart,
+    md: &mut String,
+) -> std::io::Result<()> {
+    crate::plot::draw(chart)
+        .save(dir.join(name))
+        .map_err(std::io::Error::other)?;
+    let _ = writeln!(md, "\n![{}]({name})", chart.title);
+    Ok(())
+}
+
+fn chart(
+    title: &str,
+    x: &str,
+    y: &str,
+    xs: (f64, f64),
+    ys: (f64, f64),
+    series: Vec<crate::plot::Series>,
+) -> crate::plot::Chart {
+    crate::plot::Chart {
+        title: title.into(),
+        x_label: x.into(),
+        y_label: y.into(),
+        x_range: xs,
+        y_range: ys,
+        series,
+    }
 }
 
 /// Writes results.json, the CSV files and report.md into `dir`.
@@ -298,7 +339,7 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         .iter()
         .map(|&b| (format!("@{b}"), b as f64))
         .collect();
-    let csv = recall_curve(
+    let (csv, series) = recall_curve(
         runs,
         &mut md,
         "Recall against gazes",
@@ -307,12 +348,22 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         |r, b| recall_at_budget(r, b as u32),
     );
     std::fs::write(dir.join("recall_vs_gazes.csv"), csv)?;
+    let top = budgets.last().map_or(800.0, |b| b.1);
+    let c = chart(
+        "Recall against gazes (mean ± sd)",
+        "gazes",
+        "recall",
+        (0.0, top),
+        (0.0, 1.0),
+        series,
+    );
+    write_chart(dir, "recall_vs_gazes.png", &c, &mut md)?;
     let times: Vec<(String, f64)> = results
         .rig_times_s
         .iter()
         .map(|&t| (format!("{t} s"), t))
         .collect();
-    let csv = recall_curve(
+    let (csv, series) = recall_curve(
         runs,
         &mut md,
         "Recall against rig time",
@@ -321,8 +372,20 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         recall_at_rig_time,
     );
     std::fs::write(dir.join("recall_vs_rig_time.csv"), csv)?;
+    let top = times.last().map_or(2.5, |t| t.1);
+    let c = chart(
+        "Recall against rig time (mean ± sd)",
+        "rig time, s",
+        "recall",
+        (0.0, top),
+        (0.0, 1.0),
+        series,
+    );
+    write_chart(dir, "recall_vs_rig_time.png", &c, &mut md)?;
     // 2. Table I.
     let mut csv = String::from("high_prob,method,recall_mean,recall_sd\n");
+    let table_methods = [Method::PpmPs, Method::Rpm, Method::Mpf];
+    let mut lines: Vec<Vec<(f64, f64, f64)>> = vec![Vec::new(); table_methods.len()];
     let _ = writeln!(
         md,
         "\n## Recall @400 against the share of high-probability regions (Table I)\n"
@@ -333,7 +396,7 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
     );
     for p in HIGH_PROB {
         let mut cells = Vec::new();
-        for m in [Method::PpmPs, Method::Rpm, Method::Mpf] {
+        for (i, m) in table_methods.into_iter().enumerate() {
             let v: Vec<f64> = reports(runs, |j| {
                 j.experiment == "high-prob" && j.method == m.name() && j.high_prob == Some(p)
             })
@@ -342,10 +405,30 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
             let (mean, sd) = mean_sd(&v);
             let _ = writeln!(csv, "{p},{},{mean:.4},{sd:.4}", m.name());
             cells.push(format!("{mean:.2} ± {sd:.2}"));
+            lines[i].push((p * 100.0, mean, sd));
         }
         let _ = writeln!(md, "| {:.0} % | {} |", p * 100.0, cells.join(" | "));
     }
     std::fs::write(dir.join("recall_vs_high_prob.csv"), csv)?;
+    let series = table_methods
+        .iter()
+        .zip(lines)
+        .map(|(m, points)| crate::plot::Series {
+            name: m.name().into(),
+            colour: crate::plot::PALETTE[Method::ALL.iter().position(|x| x == m).unwrap_or(0)],
+            points,
+            scatter: false,
+        })
+        .collect();
+    let c = chart(
+        "Recall @400 against the share of high-probability regions",
+        "high-probability regions, % of the field",
+        "recall",
+        (20.0, 70.0),
+        (0.0, 1.0),
+        series,
+    );
+    write_chart(dir, "recall_vs_high_prob.png", &c, &mut md)?;
     // 3. Table II.
     let mut csv = String::from("detector,method,recall,ap,host_gazes_per_s,rig_gazes_per_s,runs\n");
     let _ = writeln!(
@@ -397,6 +480,7 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
     std::fs::write(dir.join("detectors.csv"), csv)?;
     // 4. Deviation.
     let mut csv = String::from("method,scene_seed,target,moving,dx_px,dy_px\n");
+    let mut scatter = Vec::new();
     let _ = writeln!(
         md,
         "\n## Deviation of found targets from the frame centre, px\n"
@@ -428,6 +512,18 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         let len = |ds: &[&crate::eval::Deviation]| {
             mean_sd(&ds.iter().map(|d| d.offset_px.length()).collect::<Vec<_>>()).0
         };
+        for (moving, name) in [(false, "static"), (true, "moving")] {
+            scatter.push(crate::plot::Series {
+                name: format!("{} {name}", m.name()),
+                colour: crate::plot::PALETTE[2 * (m == Method::Ppm) as usize + moving as usize],
+                points: all
+                    .iter()
+                    .filter(|d| d.moving == moving)
+                    .map(|d| (d.offset_px.x, d.offset_px.y, 0.0))
+                    .collect(),
+                scatter: true,
+            });
+        }
         let every: Vec<_> = all.iter().collect();
         let still: Vec<_> = all.iter().filter(|d| !d.moving).collect();
         let moving: Vec<_> = all.iter().filter(|d| d.moving).collect();
@@ -442,6 +538,15 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         );
     }
     std::fs::write(dir.join("deviation.csv"), csv)?;
+    let c = chart(
+        "Found targets' offset from the frame centre, px",
+        "x offset, px",
+        "y offset, px",
+        (-15.0, 15.0),
+        (-15.0, 15.0),
+        scatter,
+    );
+    write_chart(dir, "deviation.png", &c, &mut md)?;
     let failed: Vec<&Outcome> = runs.iter().filter(|o| o.error.is_some()).collect();
     if !failed.is_empty() {
         let _ = writeln!(md, "\n{} runs did not run; see results.json.", failed.len());

@@ -13,6 +13,7 @@ pub mod engine;
 pub mod error;
 pub mod eval;
 pub mod onnx;
+pub mod plot;
 pub mod recording;
 pub mod registry;
 pub mod replay_cli;

@@ -25,10 +25,22 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
         "recall_vs_high_prob.csv",
         "detectors.csv",
         "deviation.csv",
+        "recall_vs_gazes.png",
+        "recall_vs_rig_time.png",
+        "recall_vs_high_prob.png",
+        "deviation.png",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    for png in ["recall_vs_gazes.png", "deviation.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG"), "{png} is a PNG");
+    }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("![Recall against gazes"),
+        "report.md links its plots"
+    );
     for section in [
         "## Recall against gazes",
         "## Recall against rig time",
