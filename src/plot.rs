@@ -186,7 +186,13 @@ pub fn draw(chart: &Chart) -> RgbImage {
             continue;
         }
         // The ±1 sd band, column by column between points.
-        for w in s.points.windows(2) {
+        let finite: Vec<(f64, f64, f64)> = s
+            .points
+            .iter()
+            .filter(|p| p.1.is_finite())
+            .map(|&(x, m, sd)| (x, m, if sd.is_finite() { sd } else { 0.0 }))
+            .collect();
+        for w in finite.windows(2) {
             let (a, b) = (w[0], w[1]);
             let (xa, xb) = (sx(a.0).round() as i64, sx(b.0).round() as i64);
             for x in xa..=xb {

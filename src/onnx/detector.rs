@@ -203,13 +203,33 @@ impl OnnxDetector {
                 .map(|(s, d)| (s.to_vec(), d))
                 .map_err(|e| format!("output `{name}`: {e}"))
         };
-        let mut per_frame: Vec<Vec<Candidate>> = Vec::with_capacity(frames.len());
+        let n = frames.len();
+        // Every length the decoders slice by, checked against the batch.
+        let dim = |shape: &[i64], k: usize, name: &str| -> Result<usize, String> {
+            shape
+                .get(k)
+                .and_then(|&d| usize::try_from(d).ok())
+                .ok_or_else(|| {
+                    format!("output `{name}` has shape {shape:?}, with no dimension {k}")
+                })
+        };
+        let enough = |len: usize, want: usize, name: &str| {
+            if len < want {
+                Err(format!(
+                    "output `{name}` holds {len} values, and a batch of {n} needs {want}"
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        let mut per_frame: Vec<Vec<Candidate>> = Vec::with_capacity(n);
         match self.layout {
             Layout::YoloV8 => {
                 let name = outputs.keys().next().unwrap_or_default().to_string();
                 let (shape, d) = f32s(&name)?;
-                let (c, a) = (shape[1] as usize, shape[2] as usize);
-                for i in 0..frames.len() {
+                let (c, a) = (dim(&shape, 1, &name)?, dim(&shape, 2, &name)?);
+                enough(d.len(), n * c * a, &name)?;
+                for i in 0..n {
                     per_frame.push(decode::decode_yolov8(&d[i * c * a..(i + 1) * c * a], c, a));
                 }
             }
@@ -224,8 +244,12 @@ impl OnnxDetector {
                     .1;
                 let (bs, boxes) = f32s("pred_boxes")?;
                 let (_, scores) = f32s("pred_scores")?;
-                let k = bs[1] as usize;
-                for i in 0..frames.len() {
+                let k = dim(&bs, 1, "pred_boxes")?;
+                enough(count.len(), n, "num_predictions")?;
+                enough(boxes.len(), n * 4 * k, "pred_boxes")?;
+                enough(scores.len(), n * k, "pred_scores")?;
+                enough(classes.len(), n * k, "pred_classes")?;
+                for i in 0..n {
                     per_frame.push(decode::decode_yolo_nas(
                         count[i].max(0) as usize,
                         &boxes[i * 4 * k..(i + 1) * 4 * k],
@@ -237,7 +261,7 @@ impl OnnxDetector {
             Layout::YoloNasFlat => {
                 let name = outputs.keys().next().unwrap_or_default().to_string();
                 let (_, rows) = f32s(&name)?;
-                for i in 0..frames.len() {
+                for i in 0..n {
                     per_frame.push(decode::decode_yolo_nas_flat(rows, i));
                 }
             }
@@ -245,8 +269,11 @@ impl OnnxDetector {
                 let (bs, boxes) = f32s("boxes")?;
                 let (_, scores) = f32s("scores")?;
                 let (_, log_var) = f32s("log_var")?;
-                let a = bs[1] as usize;
-                for i in 0..frames.len() {
+                let a = dim(&bs, 1, "boxes")?;
+                enough(boxes.len(), n * 4 * a, "boxes")?;
+                enough(scores.len(), n * a, "scores")?;
+                enough(log_var.len(), n * 4 * a, "log_var")?;
+                for i in 0..n {
                     per_frame.push(decode::decode_gaussian(
                         &boxes[i * 4 * a..(i + 1) * 4 * a],
                         &scores[i * a..(i + 1) * a],
@@ -303,16 +330,27 @@ fn check_input(session: &Session) -> Result<(String, (u32, u32), bool), String> 
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let expected = "expected one input [batch, 3, H, W] float32 (RGB, channels first)";
+    let expected =
+        "expected one input [batch, 3, H, W] float32 (RGB, channels first, H and W at most 8192)";
     let [input] = session.inputs() else {
         return Err(format!("{expected}, found {}", found()));
     };
     let ok = tensor_shape(input.dtype()).filter(|(ty, s)| {
-        *ty == TensorElementType::Float32 && s.len() == 4 && s[1] == 3 && s[2] > 0 && s[3] > 0
+        *ty == TensorElementType::Float32
+            && s.len() == 4
+            && s[1] == 3
+            && (1..=8192).contains(&s[2])
+            && (1..=8192).contains(&s[3])
     });
     let Some((_, s)) = ok else {
         return Err(format!("{expected}, found {}", found()));
     };
+    if s[0] > 1 {
+        return Err(format!(
+            "its batch is fixed at {}; export it with a dynamic batch (or 1)",
+            s[0]
+        ));
+    }
     Ok((
         input.name().to_string(),
         (s[3] as u32, s[2] as u32),

@@ -151,7 +151,18 @@ impl OnnxSegmenter {
         let (shape, logits) = outputs[0]
             .try_extract_tensor::<f32>()
             .map_err(|e| e.to_string())?;
-        let (c, oh, ow) = (shape[1] as usize, shape[2] as usize, shape[3] as usize);
+        let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
+        let [_, c, oh, ow] = dims[..] else {
+            return Err(format!(
+                "the output has shape {shape:?}; expected [1, C, h, w]"
+            ));
+        };
+        if c == 0 || oh == 0 || ow == 0 || logits.len() < c * oh * ow {
+            return Err(format!(
+                "the output has shape {shape:?} and {} values; expected [1, C, h, w] with none of them 0",
+                logits.len()
+            ));
+        }
         Ok(label_cells(
             logits,
             (c, oh, ow),

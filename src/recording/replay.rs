@@ -200,7 +200,7 @@ impl Recording {
             let Some(rgb) = wide_pixels.remove(&at) else {
                 continue;
             };
-            if rgb.len() != 3 * head.width as usize * head.height as usize {
+            if Some(rgb.len()) != rgb8_len(&head) {
                 return Err(format!(
                     "the panorama at {at} ns has {} bytes of pixels, and its header says {}×{} rgb8",
                     rgb.len(),
@@ -245,6 +245,15 @@ impl Recording {
             })
             .transpose()
     }
+}
+
+/// The bytes of an rgb8 frame of `head`'s size; none for an empty or
+/// impossible size.
+fn rgb8_len(head: &FrameRecord) -> Option<usize> {
+    let (w, h) = (head.width as usize, head.height as usize);
+    (w > 0 && h > 0)
+        .then(|| w.checked_mul(h)?.checked_mul(3))
+        .flatten()
 }
 
 fn run_meta(m: &BTreeMap<String, String>) -> Result<RunMeta, String> {
@@ -448,7 +457,7 @@ impl SearchCamera for ReplayCamera {
         };
         self.health.frames += 1;
         if let Some(rgb) = rec.search_pixels.get(&head.exposure_start_ns) {
-            if rgb.len() != 3 * head.width as usize * head.height as usize {
+            if Some(rgb.len()) != rgb8_len(&head) {
                 return Err(self.state.halt(Halt::Missing(format!(
                     "stage {stage}, particle {index}: the recorded frame has {} bytes of pixels, \
                      and its header says {}×{} rgb8",
