@@ -14,7 +14,7 @@ python3 -m pip install --quiet --disable-pip-version-check \
 cargo build --release --workspace --all-targets
 log=$(mktemp)
 status=0
-cargo test --release --workspace 2>&1 | tee "$log" || status=$?
+cargo test --release --workspace --no-fail-fast 2>&1 | tee "$log" || status=$?
 # A recording read back by the official Python reader, every message decoded.
 rec=$(mktemp --suffix=.mcap)
 if ./target/release/saccade run --budget 120 --quiet --record "$rec" >/dev/null &&

@@ -25,8 +25,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// Which experiments: `paper` (section IV).
-    #[arg(long, default_value = "paper", value_parser = ["paper"])]
+    /// Which experiments: `paper` (section IV) or `speed` (host time per
+    /// stage and set, gazes per second, a stage's cost from 10² to 10⁵
+    /// particles).
+    #[arg(long, default_value = "paper", value_parser = ["paper", "speed"])]
     pub suite: String,
     /// Scene seeds 0..N of each experiment.
     #[arg(long, default_value_t = 11, value_name = "N")]
@@ -51,6 +53,10 @@ pub struct BenchArgs {
     /// Where ONNX Runtime is, for ONNX detectors.
     #[arg(long, value_name = "PATH")]
     pub onnxruntime: Option<PathBuf>,
+    /// The largest stage of the speed suite's scaling runs (each particle
+    /// holds a 150 KB frame until the next stage).
+    #[arg(long, default_value_t = 100_000, value_name = "N")]
+    pub max_particles: u32,
 }
 
 /// The paper's Table I shares of high-probability regions.
@@ -202,10 +208,11 @@ fn progress_bar(done: usize, total: usize) {
     );
 }
 
-/// Recall after the last stage within `budget` gazes.
+/// Recall after the last stage within `budget` gazes; before any gaze,
+/// what the panorama alone found.
 pub fn recall_at_budget(r: &RunReport, budget: u32) -> f64 {
     let mut used = 0;
-    let mut recall = 0.0;
+    let mut recall = r.panorama_recall;
     for row in &r.per_stage {
         used += row.particles;
         if used > budget {
@@ -216,14 +223,15 @@ pub fn recall_at_budget(r: &RunReport, budget: u32) -> f64 {
     recall
 }
 
-/// Recall after the last stage that ended by rig time `t` seconds.
+/// Recall after the last stage that ended by rig time `t` seconds (the
+/// panorama's before the first).
 pub fn recall_at_rig_time(r: &RunReport, t: f64) -> f64 {
     r.per_stage
         .iter()
         .take_while(|row| row.rig_time_s <= t)
         .filter_map(|row| row.recall)
         .last()
-        .unwrap_or(0.0)
+        .unwrap_or(r.panorama_recall)
 }
 
 fn mean_sd(v: &[f64]) -> (f64, f64) {
@@ -252,6 +260,7 @@ fn recall_curve(
     title: &str,
     column: &str,
     points: &[(String, f64)],
+    plotted: &[f64],
     at: impl Fn(&RunReport, f64) -> f64,
 ) -> (String, Vec<crate::plot::Series>) {
     let mut csv = format!("method,{column},recall_mean,recall_sd\n");
@@ -269,10 +278,12 @@ fn recall_curve(
         let mut cells = Vec::new();
         let mut line = Vec::new();
         for (_, x) in points {
-            let v: Vec<f64> = rs.iter().map(|r| at(r, *x)).collect();
-            let (mean, sd) = mean_sd(&v);
-            let _ = writeln!(csv, "{},{x},{mean:.4},{sd:.4}", m.name());
+            let (mean, sd) = mean_sd(&rs.iter().map(|r| at(r, *x)).collect::<Vec<_>>());
             cells.push(format!("{mean:.2} ± {sd:.2}"));
+        }
+        for x in plotted {
+            let (mean, sd) = mean_sd(&rs.iter().map(|r| at(r, *x)).collect::<Vec<_>>());
+            let _ = writeln!(csv, "{},{x},{mean:.4},{sd:.4}", m.name());
             line.push((*x, mean, sd));
         }
         let _ = writeln!(md, "| {} | {} |", m.name(), cells.join(" | "));
@@ -314,6 +325,7 @@ fn chart(
         y_label: y.into(),
         x_range: xs,
         y_range: ys,
+        log_axes: false,
         series,
     }
 }
@@ -339,16 +351,18 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         .iter()
         .map(|&b| (format!("@{b}"), b as f64))
         .collect();
+    let top = budgets.last().map_or(800.0, |b| b.1);
+    let every_25: Vec<f64> = (0..=(top as u32) / 25).map(|k| k as f64 * 25.0).collect();
     let (csv, series) = recall_curve(
         runs,
         &mut md,
         "Recall against gazes",
         "budget",
         &budgets,
+        &every_25,
         |r, b| recall_at_budget(r, b as u32),
     );
     std::fs::write(dir.join("recall_vs_gazes.csv"), csv)?;
-    let top = budgets.last().map_or(800.0, |b| b.1);
     let c = chart(
         "Recall against gazes (mean ± sd)",
         "gazes",
@@ -363,16 +377,20 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         .iter()
         .map(|&t| (format!("{t} s"), t))
         .collect();
+    let top = times.last().map_or(2.5, |t| t.1);
+    let every_50ms: Vec<f64> = (0..=(top * 20.0).round() as u32)
+        .map(|k| k as f64 * 0.05)
+        .collect();
     let (csv, series) = recall_curve(
         runs,
         &mut md,
         "Recall against rig time",
         "rig_time_s",
         &times,
+        &every_50ms,
         recall_at_rig_time,
     );
     std::fs::write(dir.join("recall_vs_rig_time.csv"), csv)?;
-    let top = times.last().map_or(2.5, |t| t.1);
     let c = chart(
         "Recall against rig time (mean ± sd)",
         "rig time, s",
@@ -479,15 +497,18 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
     }
     std::fs::write(dir.join("detectors.csv"), csv)?;
     // 4. Deviation.
-    let mut csv = String::from("method,scene_seed,target,moving,dx_px,dy_px\n");
+    let mut csv = String::from(
+        "method,scene_seed,target,moving,dx_px,dy_px,sigma_before_x_px,sigma_before_y_px,sigma_after_x_px,sigma_after_y_px\n",
+    );
     let mut scatter = Vec::new();
+    let mut sigmas = Vec::new();
     let _ = writeln!(
         md,
         "\n## Deviation of found targets from the frame centre, px\n"
     );
     let _ = writeln!(
         md,
-        "| method | targets | mean \\|offset\\| | static | moving |\n| --- | --- | --- | --- | --- |"
+        "| method | targets | mean \\|offset\\| | static | moving | σ when first found | σ after the search |\n| --- | --- | --- | --- | --- | --- | --- |"
     );
     for m in [Method::PpmPs, Method::Ppm] {
         let mut all = Vec::new();
@@ -498,13 +519,17 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
             for d in o.report.iter().flat_map(|r| &r.deviations) {
                 let _ = writeln!(
                     csv,
-                    "{},{},{},{},{:.3},{:.3}",
+                    "{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
                     m.name(),
                     o.job.scene_seed,
                     d.target,
                     d.moving,
                     d.offset_px.x,
-                    d.offset_px.y
+                    d.offset_px.y,
+                    d.sigma_before_px.x,
+                    d.sigma_before_px.y,
+                    d.sigma_after_px.x,
+                    d.sigma_after_px.y
                 );
                 all.push(*d);
             }
@@ -527,15 +552,44 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         let every: Vec<_> = all.iter().collect();
         let still: Vec<_> = all.iter().filter(|d| !d.moving).collect();
         let moving: Vec<_> = all.iter().filter(|d| d.moving).collect();
+        // A target's σ as one number: the mean of its two axes.
+        let sigma = |v: glam::DVec2| 0.5 * (v.x + v.y);
+        let known: Vec<_> = all
+            .iter()
+            .filter(|d| d.sigma_before_px != glam::DVec2::ZERO)
+            .collect();
+        let before = mean_sd(
+            &known
+                .iter()
+                .map(|d| sigma(d.sigma_before_px))
+                .collect::<Vec<_>>(),
+        )
+        .0;
+        let after = mean_sd(
+            &known
+                .iter()
+                .map(|d| sigma(d.sigma_after_px))
+                .collect::<Vec<_>>(),
+        )
+        .0;
         let _ = writeln!(
             md,
-            "| {} | {} | {:.1} | {:.1} | {:.1} |",
+            "| {} | {} | {:.1} | {:.1} | {:.1} | {before:.1} | {after:.1} |",
             m.name(),
             all.len(),
             len(&every),
             len(&still),
             len(&moving)
         );
+        sigmas.push(crate::plot::Series {
+            name: m.name().into(),
+            colour: crate::plot::PALETTE[Method::ALL.iter().position(|x| *x == m).unwrap_or(0)],
+            points: known
+                .iter()
+                .map(|d| (sigma(d.sigma_before_px), sigma(d.sigma_after_px), 0.0))
+                .collect(),
+            scatter: true,
+        });
     }
     std::fs::write(dir.join("deviation.csv"), csv)?;
     let c = chart(
@@ -547,6 +601,27 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         scatter,
     );
     write_chart(dir, "deviation.png", &c, &mut md)?;
+    let _ = writeln!(
+        md,
+        "\nσ: a found target's centre uncertainty, px (mean of the two axes), when it was first \
+         found (the detector's own, or the panorama's) and after the search; points below the \
+         diagonal were narrowed."
+    );
+    sigmas.push(crate::plot::Series {
+        name: "no change".into(),
+        colour: crate::plot::PALETTE[7],
+        points: vec![(0.0, 0.0, 0.0), (30.0, 30.0, 0.0)],
+        scatter: false,
+    });
+    let c = chart(
+        "Found targets' σ before and after the search, px",
+        "σ when first found, px",
+        "σ after the search, px",
+        (0.0, 30.0),
+        (0.0, 30.0),
+        sigmas,
+    );
+    write_chart(dir, "sigma.png", &c, &mut md)?;
     let failed: Vec<&Outcome> = runs.iter().filter(|o| o.error.is_some()).collect();
     if !failed.is_empty() {
         let _ = writeln!(md, "\n{} runs did not run; see results.json.", failed.len());
@@ -557,6 +632,21 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
 pub fn bench_command(args: BenchArgs) -> Result<()> {
     if args.seeds == 0 {
         return Err(Error::Usage("--seeds must be at least 1".into()));
+    }
+    if args.suite == "speed" {
+        if args.max_particles < 100 {
+            return Err(Error::Usage(
+                "--max-particles must be at least 100 (the scaling runs start there)".into(),
+            ));
+        }
+        return crate::speed::speed_command(
+            args.seeds,
+            args.quick,
+            &args.detectors,
+            &args.onnxruntime,
+            args.max_particles,
+            &args.out,
+        );
     }
     let seeds = if args.quick {
         args.seeds.min(2)
@@ -603,6 +693,7 @@ mod tests {
             },
         );
         let (mut r, _) = run_search(setup, |_| {}).unwrap();
+        r.panorama_recall = 0.1;
         r.per_stage = rows
             .iter()
             .map(|&(particles, recall, rig)| StageRow {
@@ -618,11 +709,12 @@ mod tests {
     #[test]
     fn recall_at_a_budget_is_the_last_stage_within_it() {
         let r = report(&[(64, 0.2, 0.2), (40, 0.4, 0.35), (40, 0.5, 0.5)]);
-        assert_eq!(recall_at_budget(&r, 50), 0.0);
+        assert_eq!(recall_at_budget(&r, 0), 0.1, "the panorama's");
+        assert_eq!(recall_at_budget(&r, 50), 0.1);
         assert_eq!(recall_at_budget(&r, 64), 0.2);
         assert_eq!(recall_at_budget(&r, 143), 0.4);
         assert_eq!(recall_at_budget(&r, 144), 0.5);
-        assert_eq!(recall_at_rig_time(&r, 0.1), 0.0);
+        assert_eq!(recall_at_rig_time(&r, 0.1), 0.1);
         assert_eq!(recall_at_rig_time(&r, 0.4), 0.4);
     }
 }

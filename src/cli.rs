@@ -41,6 +41,11 @@ pub enum Command {
     /// time, Table I, Table II, deviation; writes results.json, CSV files
     /// and report.md.
     Bench(crate::bench::BenchArgs),
+    /// Emulate a device so the rig runs without hardware.
+    #[command(subcommand)]
+    Emulate(crate::emulate_cli::EmulateCommand),
+    /// List the serial ports a mirror controller may be on.
+    Devices,
 }
 
 #[derive(Args, Debug)]
@@ -159,6 +164,8 @@ pub fn run_with(cli: Cli, registry: crate::registry::ModelRegistry) -> Result<()
         Command::Inspect(args) => inspect_command(args),
         Command::Replay(args) => crate::replay_cli::replay_command(args, registry),
         Command::Bench(args) => crate::bench::bench_command(args),
+        Command::Emulate(cmd) => crate::emulate_cli::emulate_command(cmd),
+        Command::Devices => crate::devices_cli::devices_command(),
     }
 }
 

@@ -12,7 +12,10 @@ use crate::registry::{ModelContext, ModelRegistry};
 use crate::sim::{
     SceneRenderer, SimFaults, SimMirror, SimSearchCamera, SimWideCamera, acquire_gaze,
 };
-use crate::timing::{HostTimes, TimedCamera, TimedDetector, TimedSegmenter, TimedWide};
+use crate::timing::{
+    HostTimes, SetClock, SetTimes, TimedCamera, TimedDetector, TimedSegmenter, TimedWide,
+    open_set_clock, stamp_set,
+};
 use crate::vision::palette::LabelSet;
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
@@ -64,13 +67,35 @@ impl Plugin for SearchCorePlugin {
             .init_resource::<StageLog>()
             .init_resource::<Associations>()
             .init_resource::<History>()
-            .init_resource::<RigClock>();
+            .init_resource::<RigClock>()
+            .init_resource::<SetClock>();
+        add_set_clock(app);
         app.add_systems(StageSchedule, sample_stage.in_set(StageSet::Sample))
             .add_systems(StageSchedule, steer_stage.in_set(StageSet::Steer))
             .add_systems(StageSchedule, detect_stage.in_set(StageSet::Detect))
             .add_systems(StageSchedule, refine_stage.in_set(StageSet::Refine))
             .add_systems(StageSchedule, reweight_stage.in_set(StageSet::Reweight));
     }
+}
+
+/// Stamps around every set, for the host time each set takes.
+fn add_set_clock(app: &mut App) {
+    let o = StageSet::ORDER;
+    app.add_systems(
+        StageSchedule,
+        (
+            open_set_clock.before(o[0]),
+            stamp_set::<0>.after(o[0]).before(o[1]),
+            stamp_set::<1>.after(o[1]).before(o[2]),
+            stamp_set::<2>.after(o[2]).before(o[3]),
+            stamp_set::<3>.after(o[3]).before(o[4]),
+            stamp_set::<4>.after(o[4]).before(o[5]),
+            stamp_set::<5>.after(o[5]).before(o[6]),
+            stamp_set::<6>.after(o[6]).before(o[7]),
+            stamp_set::<7>.after(o[7]).before(o[8]),
+            stamp_set::<8>.after(o[8]),
+        ),
+    );
 }
 
 /// A search method: its sampling and merging policies, and the map if it
@@ -170,17 +195,26 @@ pub struct GroundTruth {
     pub times: Arc<HostTimes>,
 }
 
-/// The simulated source: the rig's devices rendered from a scene.
+/// The simulated source: the rig's devices rendered from a scene. A real
+/// mirror (or its emulator) can stand in for the simulated one; the
+/// cameras then render what that mirror's moves point them at.
 pub struct SimSourcePlugin {
     pub renderer: Arc<SceneRenderer>,
     pub faults: SimFaults,
     pub seed: u64,
     pub times: Arc<HostTimes>,
+    /// Taken once, when the plugin is built.
+    pub mirror: std::sync::Mutex<Option<Box<dyn Mirror>>>,
 }
 
 impl Plugin for SimSourcePlugin {
     fn build(&self, app: &mut App) {
-        let rig = RigDescription::of(&self.renderer);
+        let mut rig = RigDescription::of(&self.renderer);
+        let real = self.mirror.lock().ok().and_then(|mut m| m.take());
+        if let Some(m) = &real {
+            // The controller's own ramp and limits, as its HELLO reported.
+            rig.mirror = m.model().clone();
+        }
         let camera = SimSearchCamera::new(
             self.renderer.clone(),
             rig.search_timing,
@@ -188,7 +222,10 @@ impl Plugin for SimSourcePlugin {
             self.seed,
         );
         let wide = SimWideCamera::new(self.renderer.clone(), rig.wide_timing);
-        let mirror = SimMirror::new(rig.mirror.clone(), &self.faults, self.seed);
+        let mirror: Box<dyn Mirror> = match real {
+            Some(m) => m,
+            None => Box::new(SimMirror::new(rig.mirror.clone(), &self.faults, self.seed)),
+        };
         app.insert_resource(Rig::timed(mirror, camera, wide, &self.times));
         add_rig(app, &rig);
         app.add_plugins(ScoringPlugin {
@@ -201,13 +238,13 @@ impl Plugin for SimSourcePlugin {
 impl Rig {
     /// The devices, with the cameras' time booked in `times`.
     pub fn timed(
-        mirror: impl Mirror + 'static,
+        mirror: Box<dyn Mirror>,
         camera: impl SearchCamera + 'static,
         wide: impl WideCamera + 'static,
         times: &Arc<HostTimes>,
     ) -> Rig {
         Rig {
-            mirror: Box::new(mirror),
+            mirror,
             camera: Box::new(TimedCamera {
                 inner: camera,
                 times: times.clone(),
@@ -317,19 +354,44 @@ fn acquire_stage(
     ps.sort_by_key(|(_, _, v)| v.order);
     let mut now = clock.now();
     let rig = &mut *rig;
+    let mut stopped = false;
     for (e, p, _) in ps {
+        if stopped {
+            // A device went down earlier in the stage: nothing was gazed at.
+            commands.entity(e).insert(Observation {
+                trigger: now,
+                frame: None,
+                pointing: None,
+                down: None,
+            });
+            continue;
+        }
         let outcome = acquire_gaze(rig.mirror.as_mut(), rig.camera.as_mut(), &mut now, p.gaze);
         progress.gazes_used += 1;
+        let failed = match &outcome {
+            Err(e) => Some(e),
+            Ok(o) => o.frame.as_ref().err(),
+        };
+        let down = failed.filter(|e| e.is_down()).map(|e| e.to_string());
+        if let Some(e) = &down {
+            progress.error = Some(format!(
+                "{e}; the run stops (the device did not answer its retries)"
+            ));
+            progress.done = true;
+            stopped = true;
+        }
         let observation = match outcome {
             Ok(o) => Observation {
                 trigger: o.trigger,
                 frame: o.frame.ok(),
                 pointing: Some(o.mirror),
+                down,
             },
             Err(_) => Observation {
                 trigger: now,
                 frame: None,
                 pointing: None,
+                down,
             },
         };
         commands.entity(e).insert(observation);
@@ -393,6 +455,8 @@ pub struct RunSetup {
     pub interrupt: Option<Arc<AtomicBool>>,
     /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
     pub onnxruntime: Option<std::path::PathBuf>,
+    /// A mirror to drive instead of the simulated one (`--mirror`).
+    pub mirror: Option<Box<dyn Mirror>>,
 }
 
 impl RunSetup {
@@ -416,6 +480,7 @@ impl RunSetup {
             recorder: None,
             interrupt: None,
             onnxruntime: None,
+            mirror: None,
         }
     }
 }
@@ -429,6 +494,7 @@ pub struct Search {
 /// Builds the world and the schedule; checks the schedule (no ambiguity).
 pub fn build_search(setup: RunSetup) -> Result<Search, String> {
     let (renderer, faults, seed) = (setup.renderer, setup.faults, setup.config.seed);
+    let mirror = setup.mirror;
     let models = Models {
         config: setup.config,
         detector: setup.detector,
@@ -444,6 +510,7 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
             faults,
             seed,
             times: times.clone(),
+            mirror: std::sync::Mutex::new(mirror),
         });
     })
 }
@@ -575,6 +642,9 @@ pub struct RunReport {
     pub mean_deviation_px: Option<f64>,
     /// Each found target's refined-centre offset from the truth, px.
     pub deviations: Vec<eval::Deviation>,
+    /// Host seconds in each system set: the whole run and each stage.
+    pub set_time_s: SetTimes,
+    pub per_stage_set_time_s: Vec<SetTimes>,
     /// Rig time of the stages in sampled order over the scheduled order.
     pub steer_saving: f64,
     pub error: Option<String>,
@@ -638,6 +708,24 @@ pub fn finish_recording(search: &mut Search) {
     }
 }
 
+/// The set clock's rows of the updates that ran a stage, and their sum.
+fn set_times(search: &Search, stages: usize) -> (SetTimes, Vec<SetTimes>) {
+    let clock = search.app.world().resource::<SetClock>();
+    let rows: Vec<SetTimes> = clock
+        .updates
+        .iter()
+        .take(stages)
+        .map(SetTimes::from_ns)
+        .collect();
+    let mut total = [0.0; 9];
+    for r in &rows {
+        for (t, v) in total.iter_mut().zip(r.to_array()) {
+            *t += v;
+        }
+    }
+    (SetTimes::from_array(total), rows)
+}
+
 fn make_report(
     config: &SearchConfig,
     detector: &str,
@@ -656,14 +744,11 @@ fn make_report(
     let pano_outputs: Vec<Output> = log
         .panorama_targets
         .iter()
-        .map(|(_, b, c)| Output {
-            bbox: *b,
-            confidence: *c,
-            time: RigTime::ZERO,
-        })
+        .map(|(_, b, c)| Output::new(*b, *c, RigTime::ZERO))
         .collect();
     let (_, panorama_recall) = eval::recall(scene, &pano_outputs);
     let progress = search.progress().clone();
+    let (set_time_s, per_stage_set_time_s) = set_times(search, log.rows.len());
     let times = &search.times;
     let detector_s = HostTimes::secs(&times.detector_ns);
     let segmenter_s = HostTimes::secs(&times.segmenter_ns);
@@ -722,6 +807,8 @@ fn make_report(
             renderer.optics.alpha_deg_per_px,
         ),
         deviations: eval::deviations(scene, &outputs, renderer.optics.alpha_deg_per_px),
+        set_time_s,
+        per_stage_set_time_s,
         steer_saving: if scheduled > 0.0 {
             sampled / scheduled
         } else {

@@ -9,6 +9,7 @@
 //! matched at most once (VOC, all-point interpolation).
 
 use crate::sim::visible_box;
+use glam::DVec2;
 use saccade_components::search::Target;
 use saccade_components::{GazeBox, RigTime, Scene};
 
@@ -18,6 +19,22 @@ pub struct Output {
     pub bbox: GazeBox,
     pub confidence: f64,
     pub time: RigTime,
+    /// Centre σ (degrees per axis) when first found and at the end.
+    pub first_sigma: DVec2,
+    pub sigma: DVec2,
+}
+
+impl Output {
+    /// An output with no σ known (panorama objects, hand-made tests).
+    pub fn new(bbox: GazeBox, confidence: f64, time: RigTime) -> Output {
+        Output {
+            bbox,
+            confidence,
+            time,
+            first_sigma: DVec2::ZERO,
+            sigma: DVec2::ZERO,
+        }
+    }
 }
 
 impl From<&Target> for Output {
@@ -26,6 +43,8 @@ impl From<&Target> for Output {
             bbox: t.bbox,
             confidence: t.confidence,
             time: t.last_seen,
+            first_sigma: t.first_sigma,
+            sigma: t.sigma,
         }
     }
 }
@@ -146,8 +165,12 @@ pub fn mean_deviation_px(scene: &Scene, outputs: &[Output], alpha: f64) -> Optio
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Deviation {
     pub target: u32,
-    pub offset_px: glam::DVec2,
+    pub offset_px: DVec2,
     pub moving: bool,
+    /// The matched output's centre σ, search px per axis, when first found
+    /// (the detector's own, before voting) and after the search.
+    pub sigma_before_px: DVec2,
+    pub sigma_after_px: DVec2,
 }
 
 /// The deviation of every found target (best-matching output, IoU ≥ 0.5).
@@ -164,6 +187,8 @@ pub fn deviations(scene: &Scene, outputs: &[Output], alpha: f64) -> Vec<Deviatio
                 target: target.id,
                 offset_px: (outputs[i].bbox.centre() - truth.centre()) / alpha,
                 moving: target.motion.is_moving(),
+                sigma_before_px: outputs[i].first_sigma / alpha,
+                sigma_after_px: outputs[i].sigma / alpha,
             });
         }
     }
@@ -173,7 +198,6 @@ pub fn deviations(scene: &Scene, outputs: &[Output], alpha: f64) -> Vec<Deviatio
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::DVec2;
     use saccade_components::{FieldOfRegard, Label, Motion, Rgb, SizeClass, TargetClass};
 
     fn scene(n: usize) -> Scene {
@@ -203,21 +227,17 @@ mod tests {
     }
 
     fn exact(s: &Scene, k: usize, confidence: f64) -> Output {
-        Output {
-            bbox: s.targets[k].gaze_box_at(0.0),
-            confidence,
-            time: RigTime::ZERO,
-        }
+        Output::new(s.targets[k].gaze_box_at(0.0), confidence, RigTime::ZERO)
     }
 
     #[test]
     fn recall_and_ap_by_hand() {
         let s = scene(2);
-        let miss = Output {
-            bbox: GazeBox::new(DVec2::splat(10.0), DVec2::splat(11.0)),
-            confidence: 0.9,
-            time: RigTime::ZERO,
-        };
+        let miss = Output::new(
+            GazeBox::new(DVec2::splat(10.0), DVec2::splat(11.0)),
+            0.9,
+            RigTime::ZERO,
+        );
         // Ranked: false (0.9), true (0.8): points (0, 0), (0.5, 0.5) → AP 0.25.
         let outputs = [miss, exact(&s, 0, 0.8)];
         assert_eq!(recall(&s, &outputs), (1, 0.5));
@@ -244,11 +264,7 @@ mod tests {
         });
         let full = s.targets[0].gaze_box_at(0.0);
         let rear = GazeBox::new(full.min, DVec2::new(0.0, full.max.y));
-        let seen = [Output {
-            bbox: rear,
-            confidence: 0.9,
-            time: RigTime::ZERO,
-        }];
+        let seen = [Output::new(rear, 0.9, RigTime::ZERO)];
         // IoU with the visible half is 1, with the whole outline 0.5 − ε.
         assert_eq!(recall(&s, &seen), (1, 1.0));
         let shrunk = [Output {
@@ -260,6 +276,22 @@ mod tests {
             recall_against(&s, &[exact(&s, 0, 0.9)], TruthBox::Full),
             (1, 1.0)
         );
+    }
+
+    #[test]
+    fn a_deviation_carries_sigma_before_and_after_in_search_pixels() {
+        let s = scene(1);
+        let mut out = exact(&s, 0, 0.9);
+        out.bbox =
+            GazeBox::from_centre_size(out.bbox.centre() + DVec2::new(0.016, 0.0), out.bbox.size());
+        out.first_sigma = DVec2::new(0.04, 0.08);
+        out.sigma = DVec2::new(0.008, 0.016);
+        let d = deviations(&s, &[out], 0.008);
+        assert_eq!(d.len(), 1);
+        // 0.016° / 0.008°/px = 2 px; σ 0.04° = 5 px, 0.008° = 1 px.
+        assert!((d[0].offset_px - DVec2::new(2.0, 0.0)).length() < 1e-9);
+        assert!((d[0].sigma_before_px - DVec2::new(5.0, 10.0)).length() < 1e-9);
+        assert!((d[0].sigma_after_px - DVec2::new(1.0, 2.0)).length() < 1e-9);
     }
 
     #[test]

@@ -9,6 +9,9 @@ pub use saccade_systems as systems;
 
 pub mod bench;
 pub mod cli;
+pub mod devices;
+pub mod devices_cli;
+pub mod emulate_cli;
 pub mod engine;
 pub mod error;
 pub mod eval;
@@ -20,6 +23,7 @@ pub mod replay_cli;
 pub mod run_cli;
 pub mod scene_file;
 pub mod sim;
+pub mod speed;
 pub mod timing;
 pub mod vision;
 

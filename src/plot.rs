@@ -23,6 +23,8 @@ pub struct Chart {
     pub y_label: String,
     pub x_range: (f64, f64),
     pub y_range: (f64, f64),
+    /// Both axes in decades (log10), ticks at powers of ten.
+    pub log_axes: bool,
     pub series: Vec<Series>,
 }
 
@@ -135,8 +137,21 @@ pub fn ticks(lo: f64, hi: f64) -> Vec<f64> {
     (first..=last).map(|k| k as f64 * step).collect()
 }
 
+/// Ticks of a log axis over `lo..hi` (positive): the powers of ten, and
+/// 2 and 5 times them where the range spans less than three decades.
+pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let steps: &[f64] = if b - a < 3 { &[1.0, 2.0, 5.0] } else { &[1.0] };
+    (a..=b)
+        .flat_map(|e| steps.iter().map(move |m| m * 10f64.powi(e)))
+        .filter(|t| *t >= lo * (1.0 - 1e-9) && *t <= hi * (1.0 + 1e-9))
+        .collect()
+}
+
 fn label(v: f64) -> String {
-    if v == v.round() && v.abs() < 1e6 {
+    if v != 0.0 && (v.abs() < 0.01 || v.abs() >= 1e6) {
+        format!("{v:e}")
+    } else if v == v.round() {
         format!("{v:.0}")
     } else {
         let s = format!("{v:.2}");
@@ -153,13 +168,22 @@ pub fn draw(chart: &Chart) -> RgbImage {
     let (x0, x1) = chart.x_range;
     let (y0, y1) = chart.y_range;
     let (pl, pr, pt, pb) = (LEFT, W as f64 - RIGHT, TOP, H as f64 - BOTTOM);
-    let sx = |x: f64| pl + (x - x0) / (x1 - x0).max(1e-12) * (pr - pl);
-    let sy = |y: f64| pb - (y - y0) / (y1 - y0).max(1e-12) * (pb - pt);
-    for t in ticks(y0, y1) {
+    let log = chart.log_axes;
+    let t = |v: f64| if log { v.max(1e-300).log10() } else { v };
+    let sx = |x: f64| pl + (t(x) - t(x0)) / (t(x1) - t(x0)).max(1e-12) * (pr - pl);
+    let sy = |y: f64| pb - (t(y) - t(y0)) / (t(y1) - t(y0)).max(1e-12) * (pb - pt);
+    let axis_ticks = |lo, hi| {
+        if log {
+            log_ticks(lo, hi)
+        } else {
+            ticks(lo, hi)
+        }
+    };
+    for t in axis_ticks(y0, y1) {
         c.line((pl, sy(t)), (pr, sy(t)), [225, 225, 225], 1.0);
         c.text(&label(t), pl - 8.0, sy(t), 14.0, 1.0);
     }
-    for t in ticks(x0, x1) {
+    for t in axis_ticks(x0, x1) {
         c.line((sx(t), pt), (sx(t), pb), [235, 235, 235], 1.0);
         c.text(&label(t), sx(t), pb + 16.0, 14.0, 0.5);
     }
@@ -192,10 +216,13 @@ pub fn draw(chart: &Chart) -> RgbImage {
             .filter(|p| p.1.is_finite())
             .map(|&(x, m, sd)| (x, m, if sd.is_finite() { sd } else { 0.0 }))
             .collect();
-        for w in finite.windows(2) {
+        let windows = finite.len().saturating_sub(1);
+        for (k, w) in finite.windows(2).enumerate().filter(|_| !log) {
             let (a, b) = (w[0], w[1]);
             let (xa, xb) = (sx(a.0).round() as i64, sx(b.0).round() as i64);
-            for x in xa..=xb {
+            // Each column once: a window stops short of the next one's first.
+            let end = if k + 1 == windows { xb + 1 } else { xb };
+            for x in xa..end {
                 let t = if xb > xa {
                     (x - xa) as f64 / (xb - xa) as f64
                 } else {
@@ -211,8 +238,11 @@ pub fn draw(chart: &Chart) -> RgbImage {
         for w in pts.windows(2) {
             c.line((w[0].0, w[0].1), (w[1].0, w[1].1), s.colour, 2.5);
         }
-        for &(x, y, _) in &pts {
-            c.dot(x, y, 3.5, s.colour, 1.0);
+        // Dense curves (a point every few pixels) read better without dots.
+        if pts.len() <= 16 {
+            for &(x, y, _) in &pts {
+                c.dot(x, y, 3.5, s.colour, 1.0);
+            }
         }
     }
     for (i, s) in chart.series.iter().enumerate() {
@@ -246,6 +276,15 @@ mod tests {
     }
 
     #[test]
+    fn log_ticks_are_decades_or_their_1_2_5_steps() {
+        assert_eq!(
+            log_ticks(100.0, 100_000.0),
+            vec![100.0, 1000.0, 10_000.0, 100_000.0]
+        );
+        assert_eq!(log_ticks(1.0, 10.0), vec![1.0, 2.0, 5.0, 10.0]);
+    }
+
+    #[test]
     fn a_chart_draws_its_series_in_their_colours() {
         let chart = Chart {
             title: "t".into(),
@@ -253,6 +292,7 @@ mod tests {
             y_label: "y".into(),
             x_range: (0.0, 10.0),
             y_range: (0.0, 1.0),
+            log_axes: false,
             series: vec![Series {
                 name: "a".into(),
                 colour: [214, 39, 40],

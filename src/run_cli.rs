@@ -56,6 +56,11 @@ pub struct RunArgs {
     /// Which search frames the recording keeps.
     #[arg(long, value_enum, default_value_t = ImageMode::All, requires = "record")]
     pub record_images: ImageMode,
+    /// Drive a mirror controller instead of the simulated mirror:
+    /// `serial:/dev/ttyUSB0[@921600]` or `tcp:HOST:PORT` (what
+    /// `saccade emulate mirror` prints). The cameras stay simulated.
+    #[arg(long, value_name = "PORT")]
+    pub mirror: Option<String>,
 }
 
 pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
@@ -94,6 +99,9 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
         registry,
         ..RunSetup::simulated(scene, config)
     };
+    if let Some(port) = &args.mirror {
+        setup.mirror = Some(open_mirror(port)?);
+    }
     let renderer = setup.renderer.clone();
     if let Some(path) = &args.record {
         let recorder = Recorder::for_run(path, &setup, args.record_images).map_err(|message| {
@@ -138,6 +146,22 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
         print_summary(&report);
     }
     Ok(())
+}
+
+/// Connects to the mirror controller at `port` (the paper's DAC).
+fn open_mirror(port: &str) -> Result<Box<dyn saccade_components::Mirror>> {
+    use crate::devices::{LinkPolicy, MirrorPort, SerialMirror};
+    let link = MirrorPort::parse(port)
+        .and_then(|p| p.open())
+        .map_err(Error::Usage)?;
+    let dac = saccade_components::calibration::MirrorDac::default();
+    let mirror = SerialMirror::connect(link, dac, LinkPolicy::default()).map_err(|e| {
+        Error::Usage(format!(
+            "the mirror controller at {port} did not answer HELLO: {e} \
+             (is `saccade emulate mirror` or the controller running there?)"
+        ))
+    })?;
+    Ok(Box::new(mirror))
 }
 
 /// One progress line on stderr.

@@ -134,3 +134,88 @@ impl<C: WideCamera> WideCamera for TimedWide<C> {
         self.inner.health()
     }
 }
+
+/// Host time of each system set, per schedule update: a stamp system runs
+/// before Capture and after each set, and books the time since the last
+/// stamp to the set that just ran (deferred commands applied at the sync
+/// point after a set count towards it).
+#[derive(bevy_ecs::prelude::Resource, Debug, Default)]
+pub struct SetClock {
+    last: Option<Instant>,
+    /// Nanoseconds per set in `StageSet::ORDER`, one row per update.
+    pub updates: Vec<[u64; 9]>,
+}
+
+/// The stamp before Capture: opens an update's row.
+pub fn open_set_clock(mut clock: bevy_ecs::prelude::ResMut<SetClock>) {
+    clock.updates.push([0; 9]);
+    clock.last = Some(Instant::now());
+}
+
+/// The stamp after set `K` of `StageSet::ORDER`.
+pub fn stamp_set<const K: usize>(mut clock: bevy_ecs::prelude::ResMut<SetClock>) {
+    let now = Instant::now();
+    let spent = clock.last.map_or(0, |t| (now - t).as_nanos() as u64);
+    if let Some(row) = clock.updates.last_mut() {
+        row[K] += spent;
+    }
+    clock.last = Some(now);
+}
+
+/// Host seconds of one stage (or a whole run) in each set, named as the
+/// sets are.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SetTimes {
+    pub capture: f64,
+    pub map: f64,
+    pub sample: f64,
+    pub steer: f64,
+    pub acquire: f64,
+    pub detect: f64,
+    pub refine: f64,
+    pub reweight: f64,
+    pub record: f64,
+}
+
+impl SetTimes {
+    pub const NAMES: [&'static str; 9] = [
+        "capture", "map", "sample", "steer", "acquire", "detect", "refine", "reweight", "record",
+    ];
+
+    pub fn from_ns(ns: &[u64; 9]) -> SetTimes {
+        let s = ns.map(|v| v as f64 * 1e-9);
+        SetTimes::from_array(s)
+    }
+
+    pub fn from_array(s: [f64; 9]) -> SetTimes {
+        SetTimes {
+            capture: s[0],
+            map: s[1],
+            sample: s[2],
+            steer: s[3],
+            acquire: s[4],
+            detect: s[5],
+            refine: s[6],
+            reweight: s[7],
+            record: s[8],
+        }
+    }
+
+    pub fn to_array(&self) -> [f64; 9] {
+        [
+            self.capture,
+            self.map,
+            self.sample,
+            self.steer,
+            self.acquire,
+            self.detect,
+            self.refine,
+            self.reweight,
+            self.record,
+        ]
+    }
+
+    pub fn total(&self) -> f64 {
+        self.to_array().iter().sum()
+    }
+}

@@ -29,6 +29,7 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
         "recall_vs_rig_time.png",
         "recall_vs_high_prob.png",
         "deviation.png",
+        "sigma.png",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
@@ -53,6 +54,7 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
     for m in ["ppm-ps", "ppm", "rpm", "mpf", "raster"] {
         assert!(md.contains(&format!("| {m} |")), "report.md lacks {m}");
     }
+    assert!(md.contains("σ after the search"), "report.md lacks σ");
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
     let runs = v["runs"].as_array().unwrap();
@@ -65,6 +67,14 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
             let x = r[key].as_f64().unwrap();
             assert!((0.0..=1.0).contains(&x), "{key} = {x}");
         }
+        // The sets' host time is part of the run's compute time.
+        let sets: f64 = r["set_time_s"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_f64().unwrap())
+            .sum();
+        assert!(sets > 0.0 && sets <= r["compute_time_s"].as_f64().unwrap());
         if run["job"]["method"] == "raster" {
             let mut last = 0.0;
             for row in r["per_stage"].as_array().unwrap() {
@@ -80,6 +90,65 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
         let mean: f64 = line.split(',').nth(2).unwrap().parse().unwrap();
         assert!((0.0..=1.0).contains(&mean), "{line}");
     }
+}
+
+#[test]
+fn the_quick_speed_suite_writes_its_tables_and_plot() {
+    let out = common::scratch("bench", "speed");
+    let o = saccade(&[
+        "bench",
+        "--suite",
+        "speed",
+        "--quick",
+        "--detectors",
+        "builtin",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "speed.json",
+        "speed.md",
+        "stage_cost.csv",
+        "throughput.csv",
+        "scaling.csv",
+        "scaling.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let md = std::fs::read_to_string(out.join("speed.md")).unwrap();
+    for m in ["ppm-ps", "ppm", "rpm", "mpf", "raster", "builtin"] {
+        assert!(md.contains(&format!("| {m} |")), "speed.md lacks {m}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("speed.json")).unwrap()).unwrap();
+    let points = v["scaling"].as_array().unwrap();
+    let counts: Vec<u64> = points
+        .iter()
+        .map(|p| p["particles"].as_u64().unwrap())
+        .collect();
+    assert_eq!(counts, [100, 316, 1000]);
+    for p in points {
+        let f = |k: &str| p[k].as_f64().unwrap();
+        assert!(f("total_s") > 0.0);
+        assert!(f("render_s") + f("detector_s") <= f("total_s"), "{p}");
+        assert!(f("framework_s") >= 0.0);
+    }
+    for t in v["throughput"].as_array().unwrap() {
+        assert!(t["host_gazes_per_s"].as_f64().unwrap() > 0.0);
+        let rig = t["rig_gazes_per_s"].as_f64().unwrap();
+        assert!(
+            rig > 0.0 && rig <= 437.0 + 1e-6,
+            "the rig cannot outrun its camera: {rig}"
+        );
+    }
+}
+
+#[test]
+fn a_scaling_range_below_a_hundred_is_refused() {
+    let o = saccade(&["bench", "--suite", "speed", "--max-particles", "50"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--max-particles"));
 }
 
 #[test]

@@ -14,8 +14,10 @@ fn json(out: &Output) -> serde_json::Value {
 }
 
 /// Wall-clock figures of the host; everything else is decided by the seed.
-const WALL_CLOCK: [&str; 9] = [
+const WALL_CLOCK: [&str; 11] = [
     "compute_time_s",
+    "set_time_s",
+    "per_stage_set_time_s",
     "setup_time_s",
     "recording_time_s",
     "detector_time_s",

@@ -335,3 +335,122 @@ mod tests {
         assert!((fp.size().x - 1.792).abs() < 1e-12);
     }
 }
+
+/// Gaze ↔ DAC code of one mirror axis: the controller's DAC spans
+/// `volts` over `2^bits − 1` codes, and the galvo turns `deg_per_volt`
+/// (mechanical-to-optical gain included) around `zero_deg` at 0 V. The
+/// paper's rig: ±5 V ↔ ±20°, 14 bits.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DacAxis {
+    pub bits: u32,
+    /// DAC output at code 0 and at the top code, volts.
+    pub volts: [f64; 2],
+    pub deg_per_volt: f64,
+    pub zero_deg: f64,
+}
+
+impl Default for DacAxis {
+    fn default() -> Self {
+        DacAxis {
+            bits: 14,
+            volts: [-5.0, 5.0],
+            deg_per_volt: 4.0,
+            zero_deg: 0.0,
+        }
+    }
+}
+
+impl DacAxis {
+    pub fn top_code(&self) -> u32 {
+        (1u32 << self.bits) - 1
+    }
+
+    /// Degrees per DAC code.
+    pub fn resolution_deg(&self) -> f64 {
+        (self.volts[1] - self.volts[0]) * self.deg_per_volt / self.top_code() as f64
+    }
+
+    /// The nearest code to `deg`, or `None` outside the DAC's span.
+    pub fn code(&self, deg: f64) -> Option<u16> {
+        let volts = (deg - self.zero_deg) / self.deg_per_volt;
+        let c = (volts - self.volts[0]) / (self.volts[1] - self.volts[0]) * self.top_code() as f64;
+        let c = c.round();
+        (c >= 0.0 && c <= self.top_code() as f64 && c.is_finite()).then_some(c as u16)
+    }
+
+    /// The gaze a code points at.
+    pub fn degrees(&self, code: u16) -> f64 {
+        let volts =
+            self.volts[0] + (self.volts[1] - self.volts[0]) * code as f64 / self.top_code() as f64;
+        self.zero_deg + volts * self.deg_per_volt
+    }
+
+    pub fn validate(&self, axis: &str) -> Result<(), String> {
+        if !(1..=16).contains(&self.bits) {
+            return Err(format!(
+                "{axis} DAC bits must be 1 to 16, found {}",
+                self.bits
+            ));
+        }
+        if !(self.volts[1] > self.volts[0] && self.deg_per_volt != 0.0) {
+            return Err(format!(
+                "{axis} DAC needs volts [low, high] with low < high and deg_per_volt ≠ 0, found {:?}, {}",
+                self.volts, self.deg_per_volt
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Both axes of the mirror's DAC.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MirrorDac {
+    pub h: DacAxis,
+    pub v: DacAxis,
+}
+
+impl MirrorDac {
+    pub fn codes(&self, g: crate::Gaze) -> Option<[u16; 2]> {
+        Some([self.h.code(g.x)?, self.v.code(g.y)?])
+    }
+
+    pub fn gaze(&self, codes: [u16; 2]) -> crate::Gaze {
+        crate::Gaze::new(self.h.degrees(codes[0]), self.v.degrees(codes[1]))
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.h.validate("horizontal")?;
+        self.v.validate("vertical")
+    }
+}
+
+#[cfg(test)]
+mod dac_tests {
+    use super::*;
+
+    #[test]
+    fn the_papers_dac_maps_plus_minus_20_degrees_onto_14_bits() {
+        let a = DacAxis::default();
+        // −20° → −5 V → code 0; +20° → +5 V → 16383; 0° → 8191.5 → 8192.
+        assert_eq!(a.code(-20.0), Some(0));
+        assert_eq!(a.code(20.0), Some(16383));
+        assert_eq!(a.code(0.0), Some(8192));
+        // 10° → 2.5 V → 7.5 / 10 · 16383 = 12287.25 → 12287.
+        assert_eq!(a.code(10.0), Some(12287));
+        assert_eq!(a.code(20.01), None, "outside the DAC's span");
+        // One code is 40° / 16383 = 0.0024416°.
+        assert!((a.resolution_deg() - 40.0 / 16383.0).abs() < 1e-15);
+        // 12287 → −5 + 10 · 12287 / 16383 V = 2.49985 V → 9.99939°.
+        assert!((a.degrees(12287) - 9.999_389_611_182_323).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_gaze_goes_to_codes_and_back_within_half_a_code() {
+        let dac = MirrorDac::default();
+        let g = crate::Gaze::new(-7.3, 4.21);
+        let back = dac.gaze(dac.codes(g).unwrap());
+        assert!((back - g).abs().max_element() <= 0.5 * dac.h.resolution_deg() + 1e-12);
+    }
+}

@@ -49,6 +49,19 @@ impl MirrorModel {
         RigDuration(ramp) + RigDuration::from_ms(self.settle_ms)
     }
 
+    /// Refuses a target outside the limits (never clamps it).
+    pub fn check_limits(&self, target: Gaze) -> Result<(), DeviceError> {
+        let lim = self.limits;
+        if lim.contains(target) {
+            return Ok(());
+        }
+        Err(DeviceError::OutOfLimits {
+            target,
+            lim_h: lim.h,
+            lim_v: lim.v,
+        })
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         if !(self.step_deg > 0.0 && self.step_ms > 0.0 && self.settle_ms >= 0.0) {
             return Err(format!(
@@ -185,6 +198,29 @@ pub enum DeviceError {
         device: &'static str,
         waited: RigDuration,
     },
+    /// The link to a device is gone (closed, unplugged, unwritable).
+    #[error("{device}: {reason}")]
+    Disconnected {
+        device: &'static str,
+        reason: String,
+    },
+    /// A replayed device that was down at this point of the recording,
+    /// with the recorded error.
+    #[error("{message}")]
+    RecordedDown { message: String },
+}
+
+impl DeviceError {
+    /// A device that stopped answering: retrying at once will not help,
+    /// so the run ends rather than spend its budget on empty gazes.
+    pub fn is_down(&self) -> bool {
+        matches!(
+            self,
+            DeviceError::Timeout { .. }
+                | DeviceError::Disconnected { .. }
+                | DeviceError::RecordedDown { .. }
+        )
+    }
 }
 
 /// A two-axis steering mirror.

@@ -226,6 +226,8 @@ pub struct Observation {
     pub frame: Option<Frame>,
     /// The mirror's move, or none if the command was refused.
     pub pointing: Option<crate::MirrorMove>,
+    /// The error of a device that went down at this gaze, ending the run.
+    pub down: Option<String>,
 }
 
 /// The detector's output on a particle's frame, in search pixels.
@@ -274,6 +276,9 @@ pub struct Target {
     pub confidence: f64,
     /// Uncertainty of the box centre, degrees per axis.
     pub sigma: DVec2,
+    /// `sigma` when the target was first found, before any voting or later
+    /// observation refined it (an evaluation figure; not recorded).
+    pub first_sigma: DVec2,
     pub first_seen: RigTime,
     pub last_seen: RigTime,
     pub observations: u32,

@@ -138,7 +138,10 @@ impl Recorder {
         setup: &crate::engine::RunSetup,
         images: ImageMode,
     ) -> Result<Recorder, String> {
-        let rig = super::RigDescription::of(&setup.renderer);
+        let mut rig = super::RigDescription::of(&setup.renderer);
+        if let Some(m) = &setup.mirror {
+            rig.mirror = m.model().clone();
+        }
         let run = RunDescription {
             config: &setup.config,
             detector: &setup.detector,
@@ -268,11 +271,18 @@ pub struct MirrorRecord {
     pub moved: Option<MoveRecord>,
     /// The frame, or none if it was dropped (or never triggered).
     pub frame: Option<FrameRecord>,
+    /// The error of a mirror that went down at this command, ending the run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub down: Option<String>,
 }
 
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct MoveRecord {
     pub from: [f64; 2],
+    /// Where the mirror went, when that is not the commanded gaze (a real
+    /// controller goes to its DAC's nearest code).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<[f64; 2]>,
     pub start_ns: u64,
     pub settled_ns: u64,
 }
@@ -396,10 +406,12 @@ pub fn stage_records(stage: u32, ps: &[ParticleRow], ts: &[&Target]) -> StageRec
                 trigger_ns: o.trigger.0,
                 moved: o.pointing.map(|m| MoveRecord {
                     from: m.from.to_array(),
+                    to: (m.to != p.gaze).then(|| m.to.to_array()),
                     start_ns: m.start.0,
                     settled_ns: m.settled.0,
                 }),
                 frame: o.frame.as_ref().map(FrameRecord::of),
+                down: o.down.clone(),
             })
         })
         .collect();

@@ -386,6 +386,11 @@ impl Mirror for ReplayMirror {
                 fmt_gaze(rec.gaze)
             ))));
         }
+        if let Some(message) = &rec.down {
+            return Err(DeviceError::RecordedDown {
+                message: message.clone(),
+            });
+        }
         let Some(moved) = rec.moved else {
             self.health.faults += 1;
             return Err(DeviceError::MirrorFault {
@@ -399,10 +404,11 @@ impl Mirror for ReplayMirror {
                 rec.order, rec.index, start.0, moved.start_ns
             ))));
         }
-        self.position = target;
+        let to = moved.to.map_or(target, Gaze::from);
+        self.position = to;
         Ok(MirrorMove {
             from: moved.from.into(),
-            to: target,
+            to,
             start,
             settled: RigTime(moved.settled_ns),
         })
@@ -593,7 +599,7 @@ impl Plugin for ReplaySourcePlugin {
             size: (rig.wide.width, rig.wide.height),
             health: DeviceHealth::default(),
         };
-        app.insert_resource(Rig::timed(mirror, camera, wide, &self.times));
+        app.insert_resource(Rig::timed(Box::new(mirror), camera, wide, &self.times));
         add_rig(app, rig);
         if let Some(scene) = &state.scene {
             app.add_plugins(ScoringPlugin {

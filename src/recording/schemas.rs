@@ -57,9 +57,11 @@ const MIRROR: &str = concat!(
     r##""trigger_ns":{"type":"integer","description":"trigger time on the rig clock, ns"},"##,
     r##""moved":{"oneOf":[{"type":"null","description":"the mirror refused the command"},{"type":"object","required":["from","start_ns","settled_ns"],"properties":{"##,
     r##""from":{"$ref":"#/$defs/pair","description":"where the move started, degrees"},"##,
+    r##""to":{"$ref":"#/$defs/pair","description":"where the mirror went, degrees, when not exactly the commanded gaze (a DAC's nearest code)"},"##,
     r##""start_ns":{"type":"integer"},"settled_ns":{"type":"integer","description":"when the mirror was still, rig ns"}}}]},"##,
     r##""frame":{"oneOf":[{"type":"null","description":"the frame was dropped"},"##,
-    r##"{"$ref":"#/$defs/frame","description":"the frame's header; its pixels are on /search/image at exposure_start_ns"}]}}}"##
+    r##"{"$ref":"#/$defs/frame","description":"the frame's header; its pixels are on /search/image at exposure_start_ns"}]},"##,
+    r##""down":{"type":"string","description":"present when the mirror went down at this command, ending the run: the error"}}}"##
 );
 
 const DETECTION: &str = concat!(

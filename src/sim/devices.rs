@@ -71,14 +71,7 @@ impl Mirror for SimMirror {
 
     fn move_to(&mut self, target: Gaze, start: RigTime) -> Result<MirrorMove, DeviceError> {
         self.health.commands += 1;
-        let lim = self.model.limits;
-        if !lim.contains(target) {
-            return Err(DeviceError::OutOfLimits {
-                target,
-                lim_h: lim.h,
-                lim_v: lim.v,
-            });
-        }
+        self.model.check_limits(target)?;
         if self.fault_rate > 0.0 && self.rng.random::<f64>() < self.fault_rate {
             self.health.faults += 1;
             return Err(DeviceError::MirrorFault {

@@ -5,6 +5,7 @@
 use glam::DVec2;
 use saccade_components::detect::Detection;
 use saccade_components::{Gaze, GazeBox, RigTime, SearchOptics};
+use std::collections::BTreeMap;
 
 /// A detection in gaze space.
 #[derive(Clone, Debug, PartialEq)]
@@ -83,36 +84,80 @@ pub fn variance_vote(
 /// overlaps it at all (`IoU > 0`, the paper's voting set) as its members.
 /// Returns `(m, members)` per kept box, in score order (ties by index).
 pub fn nms_clusters(dets: &[GazeDetection]) -> Vec<(usize, Vec<usize>)> {
-    greedy_groups(dets, |m, i| i.bbox.iou(&m.bbox) > 0.0)
+    greedy_groups(dets, |m| m.bbox, |m, i| i.bbox.iou(&m.bbox) > 0.0)
 }
 
 /// MPF's merging: boxes whose centres lie within `radius` degrees of a
 /// stronger one join it.
 pub fn merge_by_distance(dets: &[GazeDetection], radius: f64) -> Vec<(usize, Vec<usize>)> {
-    greedy_groups(dets, |m, i| {
-        (i.bbox.centre() - m.bbox.centre()).length() <= radius
-    })
+    greedy_groups(
+        dets,
+        |m| GazeBox::from_centre_size(m.bbox.centre(), DVec2::splat(2.0 * radius)),
+        |m, i| (i.bbox.centre() - m.bbox.centre()).length() <= radius,
+    )
 }
 
 /// In score order, each box not yet taken takes the remaining boxes that
-/// `joins` it.
+/// `joins` it. A box can join `m` only if it touches `reach(m)`; boxes are
+/// binned on a grid of the largest box's size, so each `m` looks at the
+/// few bins its reach covers instead of every box (near-linear in the
+/// number of boxes; the groups are the same as an all-pairs scan's).
 fn greedy_groups(
     dets: &[GazeDetection],
+    reach: impl Fn(&GazeDetection) -> GazeBox,
     joins: impl Fn(&GazeDetection, &GazeDetection) -> bool,
 ) -> Vec<(usize, Vec<usize>)> {
     let mut order: Vec<usize> = (0..dets.len()).collect();
     order.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
+    let mut rank = vec![0; dets.len()];
+    for (r, &i) in order.iter().enumerate() {
+        rank[i] = r;
+    }
+    // Bins as large as the largest box or reach: a query covers ≤ 2 × 2.
+    let cell = dets
+        .iter()
+        .map(|d| {
+            d.bbox
+                .size()
+                .max_element()
+                .max(reach(d).size().max_element())
+        })
+        .fold(1e-6, f64::max);
+    let span = |b: &GazeBox| {
+        let lo = (b.min / cell).floor();
+        let hi = (b.max / cell).floor();
+        (lo.x as i64, lo.y as i64, hi.x as i64, hi.y as i64)
+    };
+    let mut bins: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
+    for (i, d) in dets.iter().enumerate() {
+        let (x0, y0, x1, y1) = span(&d.bbox);
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                bins.entry((x, y)).or_default().push(i);
+            }
+        }
+    }
     let mut taken = vec![false; dets.len()];
     let mut out = Vec::new();
     for &m in &order {
         if taken[m] {
             continue;
         }
-        let members: Vec<usize> = order
-            .iter()
-            .copied()
-            .filter(|&i| !taken[i] && (i == m || joins(&dets[m], &dets[i])))
-            .collect();
+        let (x0, y0, x1, y1) = span(&reach(&dets[m]));
+        let mut members: Vec<usize> = Vec::new();
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                if let Some(bin) = bins.get(&(x, y)) {
+                    members.extend(
+                        bin.iter()
+                            .copied()
+                            .filter(|&i| !taken[i] && (i == m || joins(&dets[m], &dets[i]))),
+                    );
+                }
+            }
+        }
+        members.sort_by_key(|&i| rank[i]);
+        members.dedup();
         for &i in &members {
             taken[i] = true;
         }
@@ -167,6 +212,59 @@ mod tests {
         ];
         let c = nms_clusters(&dets);
         assert_eq!(c, vec![(1, vec![1, 0]), (2, vec![2])]);
+    }
+
+    /// The all-pairs greedy grouping the binned one must reproduce.
+    fn all_pairs(
+        dets: &[GazeDetection],
+        joins: impl Fn(&GazeDetection, &GazeDetection) -> bool,
+    ) -> Vec<(usize, Vec<usize>)> {
+        let mut order: Vec<usize> = (0..dets.len()).collect();
+        order.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
+        let mut taken = vec![false; dets.len()];
+        let mut out = Vec::new();
+        for &m in &order {
+            if taken[m] {
+                continue;
+            }
+            let members: Vec<usize> = order
+                .iter()
+                .copied()
+                .filter(|&i| !taken[i] && (i == m || joins(&dets[m], &dets[i])))
+                .collect();
+            for &i in &members {
+                taken[i] = true;
+            }
+            out.push((m, members));
+        }
+        out
+    }
+
+    #[test]
+    fn binned_grouping_matches_the_all_pairs_scan() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..20 {
+            let dets: Vec<GazeDetection> = (0..300)
+                .map(|_| {
+                    let x = rng.random_range(-5.0..5.0);
+                    let y = rng.random_range(-5.0..5.0);
+                    let w = rng.random_range(0.05..0.6);
+                    let mut d = det(x, x + w, rng.random_range(0.2..1.0), 0.01);
+                    d.bbox = GazeBox::new(DVec2::new(x, y), DVec2::new(x + w, y + w * 0.6));
+                    d
+                })
+                .collect();
+            assert_eq!(
+                nms_clusters(&dets),
+                all_pairs(&dets, |m, i| i.bbox.iou(&m.bbox) > 0.0)
+            );
+            assert_eq!(
+                merge_by_distance(&dets, 0.5),
+                all_pairs(&dets, |m, i| (i.bbox.centre() - m.bbox.centre()).length()
+                    <= 0.5)
+            );
+        }
     }
 
     #[test]

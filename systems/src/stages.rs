@@ -25,6 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use saccade_components::search::*;
 use saccade_components::segment::LabelMap;
 use saccade_components::{CameraTiming, Gaze, GazeBox, RigClock, RigTime};
+use std::collections::BTreeMap;
 
 /// The named, chained system sets of one stage.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -318,6 +319,7 @@ pub fn map_panorama(
                 bbox: b,
                 confidence: o.confidence,
                 sigma,
+                first_sigma: sigma,
                 first_seen: now,
                 last_seen: now,
                 observations: 0,
@@ -736,6 +738,8 @@ pub fn detect_stage(
 struct StageObject {
     bbox: GazeBox,
     sigma: DVec2,
+    /// The detector's own σ of the cluster's best detection, before voting.
+    raw_sigma: DVec2,
     score: f64,
     time: RigTime,
     theta: Gaze,
@@ -792,6 +796,7 @@ pub fn refine_stage(
             StageObject {
                 bbox,
                 sigma,
+                raw_sigma: saccade_components::detect::centre_sigma(d.sigma),
                 score: d.score,
                 time: d.time,
                 theta: d.theta,
@@ -832,6 +837,7 @@ pub fn refine_stage(
                     bbox: o.bbox,
                     confidence: o.score,
                     sigma: o.sigma,
+                    first_sigma: o.raw_sigma,
                     first_seen: o.time,
                     last_seen: o.time,
                     observations: 1,
@@ -988,29 +994,25 @@ pub fn reweight_stage(
     ts.sort_by_key(|t| t.id);
     let mut comps: Vec<ProposalComponent> = Vec::new();
     let lookahead = RigTime(clock.now().0 + 60_000_000);
+    // The heaviest particle weight that fed each target (ps is sorted by
+    // index, so each association is found by bisection: O(n log n)).
+    let mut fed: BTreeMap<u32, f64> = BTreeMap::new();
+    for (pi, id) in &assoc.0 {
+        if let Ok(k) = ps.binary_search_by_key(pi, |(p, _, _)| p.index) {
+            let w = fed.entry(*id).or_insert(0.0);
+            *w = w.max(ps[k].0.weight);
+        }
+    }
     for t in &ts {
-        let fed: Vec<f64> = assoc
-            .0
-            .iter()
-            .filter(|(_, id)| *id == t.id)
-            .filter_map(|(pi, _)| {
-                ps.iter()
-                    .find(|(p, _, _)| p.index == *pi)
-                    .map(|(p, _, _)| p.weight)
-            })
-            .collect();
+        let fed = fed.get(&t.id).copied();
         let fresh_panorama = t.observations == 0;
-        if fed.is_empty() && !fresh_panorama && t.velocity.length() < 0.5 {
+        if fed.is_none() && !fresh_panorama && t.velocity.length() < 0.5 {
             continue;
         }
         if (policy.settle && is_settled(t)) || t.confidence < DROP_CONFIDENCE {
             continue;
         }
-        let weight = fed
-            .iter()
-            .copied()
-            .fold(0.0, f64::max)
-            .max(t.confidence * 0.5);
+        let weight = fed.unwrap_or(0.0).max(t.confidence * 0.5);
         let motion = t.velocity.length() * 0.03;
         let sigma = match policy.fixed_sigma {
             Some(s) => DVec2::splat(s),

@@ -1,6 +1,9 @@
 //! Mirror scheduling: visiting a stage's gazes in the order that costs the
 //! least rig time under the ramp-limited mirror model (Chebyshev moves).
-//! Nearest neighbour builds a tour, 2-opt improves it.
+//! Nearest neighbour builds a tour, 2-opt improves it. Both are quadratic
+//! (and the cost matrix is n² in memory), so stages of more than
+//! [`EXACT_LIMIT`] gazes take a Hilbert-curve order improved by 2-opt
+//! within a sliding window instead: O(n log n) time, O(n) memory.
 
 use glam::DVec2;
 use saccade_components::{CameraTiming, MirrorModel, RigDuration, gaze_cost};
@@ -27,10 +30,30 @@ pub fn tour_cost(
     total
 }
 
-/// A visit order of `gazes` from `start`: nearest neighbour, then 2-opt
-/// until no reversal of a segment shortens the open tour. Costs come from
-/// a matrix computed once (node 0 is the start).
+/// The largest stage scheduled with the full cost matrix.
+pub const EXACT_LIMIT: usize = 256;
+
+/// Segment lengths the windowed 2-opt of large stages tries.
+const WINDOW: usize = 24;
+
+/// A visit order of `gazes` from `start` that keeps rig time low.
 pub fn schedule(
+    model: &MirrorModel,
+    timing: &CameraTiming,
+    start: DVec2,
+    gazes: &[DVec2],
+) -> Vec<usize> {
+    if gazes.len() <= EXACT_LIMIT {
+        schedule_exact(model, timing, start, gazes)
+    } else {
+        schedule_large(model, timing, start, gazes)
+    }
+}
+
+/// Nearest neighbour, then 2-opt until no reversal of a segment shortens
+/// the open tour. Costs come from a matrix computed once (node 0 is the
+/// start).
+pub fn schedule_exact(
     model: &MirrorModel,
     timing: &CameraTiming,
     start: DVec2,
@@ -83,6 +106,77 @@ pub fn schedule(
     tour.into_iter().map(|k| k - 1).collect()
 }
 
+/// Hilbert-curve order from whichever end lies nearer `start`, then
+/// 2-opt over segments of at most [`WINDOW`] visits, a few sweeps.
+pub fn schedule_large(
+    model: &MirrorModel,
+    timing: &CameraTiming,
+    start: DVec2,
+    gazes: &[DVec2],
+) -> Vec<usize> {
+    let n = gazes.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let (lo, hi) = gazes
+        .iter()
+        .fold((gazes[0], gazes[0]), |(lo, hi), g| (lo.min(*g), hi.max(*g)));
+    let span = (hi - lo).max_element().max(1e-9);
+    let cells = 1u32 << 16;
+    let key = |g: DVec2| {
+        let q = ((g - lo) / span * (cells - 1) as f64).round();
+        hilbert_index(cells, q.x as u32, q.y as u32)
+    };
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&i| (key(gazes[i]), i));
+    let c = |a: DVec2, b: DVec2| hop_cost(model, timing, a, b);
+    if c(start, gazes[order[n - 1]]) < c(start, gazes[order[0]]) {
+        order.reverse();
+    }
+    let at = |tour: &[usize], k: usize| if k == 0 { start } else { gazes[tour[k - 1]] };
+    for _ in 0..4 {
+        let mut improved = false;
+        for i in 0..n {
+            for j in i + 1..(i + WINDOW).min(n) {
+                let a = at(&order, i);
+                let (b, d) = (gazes[order[i]], gazes[order[j]]);
+                let next = (j + 1 < n).then(|| gazes[order[j + 1]]);
+                let before = c(a, b) + next.map_or(0, |e| c(d, e));
+                let after = c(a, d) + next.map_or(0, |e| c(b, e));
+                if after < before {
+                    order[i..=j].reverse();
+                    improved = true;
+                }
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    order
+}
+
+/// Position of cell `(x, y)` along the Hilbert curve over a `side`×`side`
+/// grid (`side` a power of two).
+pub fn hilbert_index(side: u32, mut x: u32, mut y: u32) -> u64 {
+    let mut d = 0u64;
+    let mut s = side / 2;
+    while s > 0 {
+        let rx = u32::from(x & s > 0);
+        let ry = u32::from(y & s > 0);
+        d += s as u64 * s as u64 * ((3 * rx) ^ ry) as u64;
+        if ry == 0 {
+            if rx == 1 {
+                x = side - 1 - x;
+                y = side - 1 - y;
+            }
+            std::mem::swap(&mut x, &mut y);
+        }
+        s /= 2;
+    }
+    d
+}
+
 /// Predicted trigger offsets (from the stage start) of each visit.
 pub fn predicted_triggers(
     model: &MirrorModel,
@@ -114,21 +208,85 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    #[test]
-    fn scheduling_cuts_a_random_stage_by_more_than_three() {
-        let (m, t) = (MirrorModel::default(), CameraTiming::SEARCH);
-        let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let gazes: Vec<DVec2> = (0..60)
+    fn random_gazes(seed: u64, n: usize) -> Vec<DVec2> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
             .map(|_| DVec2::new(rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)))
-            .collect();
+            .collect()
+    }
+
+    /// The schedule is a permutation and cuts the sampled order's rig time
+    /// at least three times.
+    fn assert_saves_three_times(gazes: &[DVec2]) {
+        let (m, t) = (MirrorModel::default(), CameraTiming::SEARCH);
         let sampled: Vec<usize> = (0..gazes.len()).collect();
-        let order = schedule(&m, &t, DVec2::ZERO, &gazes);
+        let order = schedule(&m, &t, DVec2::ZERO, gazes);
         let mut sorted = order.clone();
         sorted.sort();
         assert_eq!(sorted, sampled, "a permutation");
-        let before = tour_cost(&m, &t, DVec2::ZERO, &gazes, &sampled);
-        let after = tour_cost(&m, &t, DVec2::ZERO, &gazes, &order);
+        let before = tour_cost(&m, &t, DVec2::ZERO, gazes, &sampled);
+        let after = tour_cost(&m, &t, DVec2::ZERO, gazes, &order);
         assert!(before as f64 / after as f64 >= 3.0, "{before} → {after}");
+    }
+
+    #[test]
+    fn scheduling_cuts_a_random_stage_by_more_than_three() {
+        assert_saves_three_times(&random_gazes(9, 60));
+    }
+
+    #[test]
+    fn the_hilbert_curve_visits_a_4x4_grid_in_its_order() {
+        // The order-2 curve as drawn by hand, d = 0..15.
+        let cells = [
+            (0, 0),
+            (1, 0),
+            (1, 1),
+            (0, 1),
+            (0, 2),
+            (0, 3),
+            (1, 3),
+            (1, 2),
+            (2, 2),
+            (2, 3),
+            (3, 3),
+            (3, 2),
+            (3, 1),
+            (2, 1),
+            (2, 0),
+            (3, 0),
+        ];
+        for (d, &(x, y)) in cells.iter().enumerate() {
+            assert_eq!(hilbert_index(4, x, y), d as u64, "cell ({x}, {y})");
+        }
+        // On a larger grid every step is to a neighbouring cell.
+        let mut by_d = vec![(0u32, 0u32); 64];
+        for x in 0..8 {
+            for y in 0..8 {
+                by_d[hilbert_index(8, x, y) as usize] = (x, y);
+            }
+        }
+        for w in by_d.windows(2) {
+            let step = w[0].0.abs_diff(w[1].0) + w[0].1.abs_diff(w[1].1);
+            assert_eq!(step, 1, "{:?} → {:?}", w[0], w[1]);
+        }
+    }
+
+    #[test]
+    fn large_stages_are_scheduled_in_linear_memory_and_still_save_three_times() {
+        assert_saves_three_times(&random_gazes(4, 5000));
+    }
+
+    #[test]
+    fn the_large_scheduler_is_close_to_the_exact_one_at_the_limit() {
+        let (m, t) = (MirrorModel::default(), CameraTiming::SEARCH);
+        let gazes = random_gazes(5, EXACT_LIMIT);
+        let exact = schedule_exact(&m, &t, DVec2::ZERO, &gazes);
+        let large = schedule_large(&m, &t, DVec2::ZERO, &gazes);
+        let (e, l) = (
+            tour_cost(&m, &t, DVec2::ZERO, &gazes, &exact),
+            tour_cost(&m, &t, DVec2::ZERO, &gazes, &large),
+        );
+        assert!((l as f64) < 1.25 * e as f64, "exact {e} ns, large {l} ns");
     }
 
     #[test]

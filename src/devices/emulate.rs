@@ -1,0 +1,109 @@
+//! `saccade emulate mirror`: the emulated controller served over a
+//! pseudo-terminal (a serial port to every program that opens it) or a
+//! TCP socket, until SIGINT or SIGTERM.
+
+use super::controller::Controller;
+use std::io::{self, Read, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+const POLL: Duration = Duration::from_millis(100);
+
+/// Feeds what `link` reads to the controller and writes its replies back,
+/// until `stop` is set or the link closes.
+pub fn serve_link(
+    controller: &mut Controller,
+    link: &mut (impl Read + Write + ?Sized),
+    stop: &AtomicBool,
+) -> io::Result<()> {
+    let mut buf = [0u8; 256];
+    while !stop.load(Ordering::Relaxed) {
+        match link.read(&mut buf) {
+            Ok(0) => return Ok(()),
+            Ok(n) => {
+                let out = controller.feed(&buf[..n]);
+                if !out.is_empty() {
+                    link.write_all(&out)?;
+                    link.flush()?;
+                }
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::TimedOut
+                        | io::ErrorKind::WouldBlock
+                        | io::ErrorKind::Interrupted
+                ) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+/// A pseudo-terminal pair: the controller on the master end; the slave
+/// end's path is what clients open. `ready` gets that path.
+pub fn serve_pty(
+    controller: &mut Controller,
+    stop: &AtomicBool,
+    ready: impl FnOnce(&str),
+) -> Result<(), String> {
+    use serialport::SerialPort;
+    let (mut master, slave) =
+        serialport::TTYPort::pair().map_err(|e| format!("cannot create a pseudo-terminal: {e}"))?;
+    let path = slave.name().ok_or("the pseudo-terminal has no path")?;
+    // Closed, so a client can open the port exclusively; until one does,
+    // the master reads a hang-up (EIO), which the loop below waits out.
+    drop(slave);
+    master
+        .set_timeout(POLL)
+        .map_err(|e| format!("cannot set the pseudo-terminal's timeout: {e}"))?;
+    ready(&path);
+    loop {
+        match serve_link(controller, &mut master, stop) {
+            Ok(()) if stop.load(Ordering::Relaxed) => return Ok(()),
+            // No client on the slave end reads as EOF, a hang-up (serialport
+            // reports it as a broken pipe) or EIO: wait for the next one.
+            Ok(()) => std::thread::sleep(POLL),
+            Err(e) if e.kind() == io::ErrorKind::BrokenPipe || e.raw_os_error() == Some(5) => {
+                std::thread::sleep(POLL / 10)
+            }
+            Err(e) => return Err(format!("pseudo-terminal {path}: {e}")),
+        }
+    }
+}
+
+/// Listens on `addr` and serves one client at a time; `ready` gets the
+/// address bound (with the port chosen when `addr` asks for port 0).
+pub fn serve_tcp(
+    controller: &mut Controller,
+    addr: &str,
+    stop: &AtomicBool,
+    ready: impl FnOnce(&str),
+) -> Result<(), String> {
+    let listener =
+        std::net::TcpListener::bind(addr).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    listener
+        .set_nonblocking(true)
+        .map_err(|e| format!("{addr}: {e}"))?;
+    let bound = listener
+        .local_addr()
+        .map_err(|e| format!("{addr}: {e}"))?
+        .to_string();
+    ready(&bound);
+    while !stop.load(Ordering::Relaxed) {
+        match listener.accept() {
+            Ok((mut stream, _)) => {
+                stream
+                    .set_nonblocking(false)
+                    .and_then(|_| stream.set_read_timeout(Some(POLL)))
+                    .and_then(|_| stream.set_nodelay(true))
+                    .map_err(|e| format!("{bound}: {e}"))?;
+                // A client that drops its connection is not the emulator's error.
+                let _ = serve_link(controller, &mut stream, stop);
+            }
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => std::thread::sleep(POLL / 10),
+            Err(e) => return Err(format!("{bound}: {e}")),
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,12 @@
+//! Real devices: the mirror controller's serial protocol, its host driver
+//! and its emulator. Everything here implements or serves the device
+//! traits of `saccade_components::devices`, so the search does not know
+//! whether a simulated, emulated or real mirror answers.
+
+pub mod controller;
+pub mod emulate;
+pub mod protocol;
+pub mod serial_mirror;
+
+pub use controller::{Controller, ControllerConfig, ControllerFaults};
+pub use serial_mirror::{Link, LinkPolicy, MirrorPort, SerialMirror};
