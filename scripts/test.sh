@@ -11,10 +11,22 @@ python3 -m pip install --quiet --disable-pip-version-check \
   "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" \
   "onnxruntime==1.31.1"
 
-cargo build --release --workspace --all-targets
+# GenICam cameras through Aravis (the `aravis` feature): the library and
+# its tools; the tests run GigE Vision fake cameras on loopback, one per
+# address, so the wide camera gets a second loopback address.
+sudo=""
+[ "$(id -u)" = 0 ] || sudo=sudo
+if ! pkg-config --exists aravis-0.8 2>/dev/null; then
+  $sudo apt-get update -qq
+  $sudo apt-get install -y -qq libaravis-dev aravis-tools-cli libusb-1.0-0-dev pkg-config >/dev/null
+fi
+ip -4 addr show dev lo | grep -q "127.0.0.2/" || $sudo ip addr add 127.0.0.2/8 dev lo
+
+features="--features saccade/aravis"
+cargo build --release --workspace --all-targets $features
 log=$(mktemp)
 status=0
-cargo test --release --workspace --no-fail-fast 2>&1 | tee "$log" || status=$?
+cargo test --release --workspace --no-fail-fast $features 2>&1 | tee "$log" || status=$?
 # A recording read back by the official Python reader, every message decoded.
 rec=$(mktemp --suffix=.mcap)
 if ./target/release/saccade run --budget 120 --quiet --record "$rec" >/dev/null &&

@@ -1,4 +1,5 @@
-//! `saccade devices`: the serial ports a mirror controller may be on.
+//! `saccade devices`: the serial ports a mirror controller may be on, and
+//! the GenICam cameras Aravis sees (with the `aravis` feature).
 
 use crate::error::Result;
 
@@ -22,9 +23,26 @@ pub fn devices_command() -> Result<()> {
         };
         println!("  {}  ({kind})", p.port_name);
     }
-    println!(
-        "an emulated controller: `saccade emulate mirror --pty` prints its port\n\
-         GenICam cameras: not supported by this build yet (the cameras are simulated)"
-    );
+    println!("an emulated controller: `saccade emulate mirror --pty` prints its port");
+    list_cameras();
     Ok(())
+}
+
+#[cfg(feature = "aravis")]
+fn list_cameras() {
+    let cams = crate::devices::genicam::list_cameras();
+    println!("GenICam cameras (for --search-camera/--wide-camera ID):");
+    if cams.is_empty() {
+        println!("  none found (GigE Vision cameras must be on this machine's subnet)");
+    }
+    for [id, vendor, model, protocol, address] in cams {
+        println!("  {id}  {vendor} {model}, {protocol} at {address}");
+    }
+}
+
+#[cfg(not(feature = "aravis"))]
+fn list_cameras() {
+    println!(
+        "GenICam cameras: not in this build; build with `--features aravis` (needs libaravis-dev)"
+    );
 }

@@ -205,23 +205,34 @@ pub struct SimSourcePlugin {
     pub times: Arc<HostTimes>,
     /// Taken once, when the plugin is built.
     pub mirror: std::sync::Mutex<Option<Box<dyn Mirror>>>,
+    pub search_camera: std::sync::Mutex<Option<Box<dyn SearchCamera>>>,
+    pub wide_camera: std::sync::Mutex<Option<Box<dyn WideCamera>>>,
 }
 
 impl Plugin for SimSourcePlugin {
     fn build(&self, app: &mut App) {
-        let mut rig = RigDescription::of(&self.renderer);
-        let real = self.mirror.lock().ok().and_then(|mut m| m.take());
-        if let Some(m) = &real {
-            // The controller's own ramp and limits, as its HELLO reported.
-            rig.mirror = m.model().clone();
-        }
-        let camera = SimSearchCamera::new(
-            self.renderer.clone(),
-            rig.search_timing,
-            &self.faults,
-            self.seed,
+        let real = take(&self.mirror);
+        let search = take(&self.search_camera);
+        let wide = take(&self.wide_camera);
+        let rig = describe_rig(
+            &self.renderer,
+            real.as_deref(),
+            search.as_deref(),
+            wide.as_deref(),
         );
-        let wide = SimWideCamera::new(self.renderer.clone(), rig.wide_timing);
+        let camera: Box<dyn SearchCamera> = match search {
+            Some(c) => c,
+            None => Box::new(SimSearchCamera::new(
+                self.renderer.clone(),
+                rig.search_timing,
+                &self.faults,
+                self.seed,
+            )),
+        };
+        let wide: Box<dyn WideCamera> = match wide {
+            Some(c) => c,
+            None => Box::new(SimWideCamera::new(self.renderer.clone(), rig.wide_timing)),
+        };
         let mirror: Box<dyn Mirror> = match real {
             Some(m) => m,
             None => Box::new(SimMirror::new(rig.mirror.clone(), &self.faults, self.seed)),
@@ -233,6 +244,34 @@ impl Plugin for SimSourcePlugin {
             times: self.times.clone(),
         });
     }
+}
+
+/// The rig as recorded and planned with: the simulated rig's, with the
+/// figures of any real device in its place (a controller's ramp and
+/// limits as its HELLO reported them, a camera's frame rate and exposure
+/// as it accepted them).
+pub fn describe_rig(
+    renderer: &SceneRenderer,
+    mirror: Option<&dyn Mirror>,
+    search: Option<&dyn SearchCamera>,
+    wide: Option<&dyn WideCamera>,
+) -> RigDescription {
+    let mut rig = RigDescription::of(renderer);
+    if let Some(m) = mirror {
+        rig.mirror = m.model().clone();
+    }
+    if let Some(c) = search {
+        rig.search_timing = c.timing();
+    }
+    if let Some(c) = wide {
+        rig.wide_timing = c.timing();
+    }
+    rig
+}
+
+/// What a source plugin's device slot holds, taken out once.
+fn take<T: ?Sized>(slot: &std::sync::Mutex<Option<Box<T>>>) -> Option<Box<T>> {
+    slot.lock().ok().and_then(|mut s| s.take())
 }
 
 impl Rig {
@@ -455,8 +494,11 @@ pub struct RunSetup {
     pub interrupt: Option<Arc<AtomicBool>>,
     /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
     pub onnxruntime: Option<std::path::PathBuf>,
-    /// A mirror to drive instead of the simulated one (`--mirror`).
+    /// Devices to drive instead of the simulated ones (`--mirror`,
+    /// `--search-camera`, `--wide-camera`).
     pub mirror: Option<Box<dyn Mirror>>,
+    pub search_camera: Option<Box<dyn SearchCamera>>,
+    pub wide_camera: Option<Box<dyn WideCamera>>,
 }
 
 impl RunSetup {
@@ -481,6 +523,8 @@ impl RunSetup {
             interrupt: None,
             onnxruntime: None,
             mirror: None,
+            search_camera: None,
+            wide_camera: None,
         }
     }
 }
@@ -494,7 +538,8 @@ pub struct Search {
 /// Builds the world and the schedule; checks the schedule (no ambiguity).
 pub fn build_search(setup: RunSetup) -> Result<Search, String> {
     let (renderer, faults, seed) = (setup.renderer, setup.faults, setup.config.seed);
-    let mirror = setup.mirror;
+    let (mirror, search_camera, wide_camera) =
+        (setup.mirror, setup.search_camera, setup.wide_camera);
     let models = Models {
         config: setup.config,
         detector: setup.detector,
@@ -511,6 +556,8 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
             seed,
             times: times.clone(),
             mirror: std::sync::Mutex::new(mirror),
+            search_camera: std::sync::Mutex::new(search_camera),
+            wide_camera: std::sync::Mutex::new(wide_camera),
         });
     })
 }

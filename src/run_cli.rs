@@ -61,6 +61,14 @@ pub struct RunArgs {
     /// `saccade emulate mirror` prints). The cameras stay simulated.
     #[arg(long, value_name = "PORT")]
     pub mirror: Option<String>,
+    /// A GenICam search camera (name, serial number or IP address) instead
+    /// of the simulated one: 264×224 Mono8 cropped to 224×224, software
+    /// triggered. Needs a build with `--features aravis`.
+    #[arg(long, value_name = "ID")]
+    pub search_camera: Option<String>,
+    /// A GenICam wide camera (1440×1200 Mono8) instead of the simulated one.
+    #[arg(long, value_name = "ID")]
+    pub wide_camera: Option<String>,
 }
 
 pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
@@ -101,6 +109,13 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
     };
     if let Some(port) = &args.mirror {
         setup.mirror = Some(open_mirror(port)?);
+    }
+    if let Some(id) = &args.search_camera {
+        setup.search_camera = Some(open_search_camera(id)?);
+    }
+    if let Some(id) = &args.wide_camera {
+        let axis = setup.renderer.wide.axis_gaze.into();
+        setup.wide_camera = Some(open_wide_camera(id, axis)?);
     }
     let renderer = setup.renderer.clone();
     if let Some(path) = &args.record {
@@ -162,6 +177,46 @@ fn open_mirror(port: &str) -> Result<Box<dyn saccade_components::Mirror>> {
         ))
     })?;
     Ok(Box::new(mirror))
+}
+
+#[cfg(feature = "aravis")]
+fn open_search_camera(id: &str) -> Result<Box<dyn saccade_components::SearchCamera>> {
+    use crate::devices::genicam::{CameraSettings, GenicamCamera};
+    let cam =
+        GenicamCamera::open(CameraSettings::search(id), "search camera").map_err(Error::Usage)?;
+    Ok(Box::new(cam))
+}
+
+#[cfg(feature = "aravis")]
+fn open_wide_camera(
+    id: &str,
+    axis_gaze: glam::DVec2,
+) -> Result<Box<dyn saccade_components::WideCamera>> {
+    use crate::devices::genicam::{CameraSettings, GenicamCamera, GenicamWide};
+    let camera =
+        GenicamCamera::open(CameraSettings::wide(id), "wide camera").map_err(Error::Usage)?;
+    Ok(Box::new(GenicamWide { camera, axis_gaze }))
+}
+
+#[cfg(not(feature = "aravis"))]
+fn no_genicam(id: &str) -> Error {
+    Error::Usage(format!(
+        "camera {id:?}: this saccade was built without GenICam cameras; build it with \
+         `cargo build --release --features aravis` (needs libaravis-dev)"
+    ))
+}
+
+#[cfg(not(feature = "aravis"))]
+fn open_search_camera(id: &str) -> Result<Box<dyn saccade_components::SearchCamera>> {
+    Err(no_genicam(id))
+}
+
+#[cfg(not(feature = "aravis"))]
+fn open_wide_camera(
+    id: &str,
+    _axis_gaze: glam::DVec2,
+) -> Result<Box<dyn saccade_components::WideCamera>> {
+    Err(no_genicam(id))
 }
 
 /// One progress line on stderr.

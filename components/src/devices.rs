@@ -271,6 +271,39 @@ pub trait WideCamera: Send + Sync {
     fn health(&self) -> DeviceHealth;
 }
 
+impl<T: SearchCamera + ?Sized> SearchCamera for Box<T> {
+    fn timing(&self) -> CameraTiming {
+        (**self).timing()
+    }
+    fn size(&self) -> (u32, u32) {
+        (**self).size()
+    }
+    fn ready_at(&self) -> RigTime {
+        (**self).ready_at()
+    }
+    fn capture(&mut self, trigger: RigTime, pointing: &MirrorMove) -> Result<Frame, DeviceError> {
+        (**self).capture(trigger, pointing)
+    }
+    fn health(&self) -> DeviceHealth {
+        (**self).health()
+    }
+}
+
+impl<T: WideCamera + ?Sized> WideCamera for Box<T> {
+    fn timing(&self) -> CameraTiming {
+        (**self).timing()
+    }
+    fn size(&self) -> (u32, u32) {
+        (**self).size()
+    }
+    fn capture(&mut self, at: RigTime) -> Result<Frame, DeviceError> {
+        (**self).capture(at)
+    }
+    fn health(&self) -> DeviceHealth {
+        (**self).health()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,10 +1,14 @@
 //! Real devices: the mirror controller's serial protocol, its host driver
-//! and its emulator. Everything here implements or serves the device
+//! and its emulator; GenICam cameras through Aravis (cargo feature
+//! `aravis`). Everything here implements or serves the device
 //! traits of `saccade_components::devices`, so the search does not know
 //! whether a simulated, emulated or real mirror answers.
 
 pub mod controller;
 pub mod emulate;
+#[cfg(feature = "aravis")]
+pub mod genicam;
+pub mod pixels;
 pub mod protocol;
 pub mod serial_mirror;
 

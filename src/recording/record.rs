@@ -138,10 +138,12 @@ impl Recorder {
         setup: &crate::engine::RunSetup,
         images: ImageMode,
     ) -> Result<Recorder, String> {
-        let mut rig = super::RigDescription::of(&setup.renderer);
-        if let Some(m) = &setup.mirror {
-            rig.mirror = m.model().clone();
-        }
+        let rig = crate::engine::describe_rig(
+            &setup.renderer,
+            setup.mirror.as_deref(),
+            setup.search_camera.as_deref(),
+            setup.wide_camera.as_deref(),
+        );
         let run = RunDescription {
             config: &setup.config,
             detector: &setup.detector,
