@@ -44,8 +44,11 @@ pub enum Command {
     /// Emulate a device so the rig runs without hardware.
     #[command(subcommand)]
     Emulate(crate::emulate_cli::EmulateCommand),
-    /// List the serial ports a mirror controller may be on.
+    /// List the serial ports and GenICam cameras a rig may use.
     Devices,
+    /// Rig files: check one against its devices, or print the default.
+    #[command(subcommand)]
+    Rig(crate::rig_cli::RigCommand),
 }
 
 #[derive(Args, Debug)]
@@ -166,6 +169,7 @@ pub fn run_with(cli: Cli, registry: crate::registry::ModelRegistry) -> Result<()
         Command::Bench(args) => crate::bench::bench_command(args),
         Command::Emulate(cmd) => crate::emulate_cli::emulate_command(cmd),
         Command::Devices => crate::devices_cli::devices_command(),
+        Command::Rig(cmd) => crate::rig_cli::rig_command(cmd),
     }
 }
 

@@ -20,6 +20,8 @@ pub mod plot;
 pub mod recording;
 pub mod registry;
 pub mod replay_cli;
+pub mod rig_cli;
+pub mod rig_file;
 pub mod run_cli;
 pub mod scene_file;
 pub mod sim;

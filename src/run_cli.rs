@@ -6,6 +6,7 @@ use crate::cli::{SceneSource, write_png};
 use crate::engine::{History, RunReport, RunSetup, run_search};
 use crate::error::{Error, Result};
 use crate::recording::{ImageMode, Recorder};
+use crate::rig_file::{CameraEntry, RigFile};
 use clap::Args;
 use glam::DVec2;
 use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig, Target};
@@ -69,6 +70,10 @@ pub struct RunArgs {
     /// A GenICam wide camera (1440×1200 Mono8) instead of the simulated one.
     #[arg(long, value_name = "ID")]
     pub wide_camera: Option<String>,
+    /// Run on the devices and calibration of a rig file (`saccade rig
+    /// default` prints one); `--mirror` and the camera flags override it.
+    #[arg(long, value_name = "rig.toml")]
+    pub rig: Option<PathBuf>,
 }
 
 pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
@@ -100,23 +105,55 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
         config.priors = load_priors(p)?;
     }
     config.validate().map_err(Error::Usage)?;
+    let mut rig = match &args.rig {
+        Some(path) => {
+            let rig = RigFile::load(path).map_err(Error::Usage)?;
+            let problems = rig.problems();
+            if !problems.is_empty() {
+                return Err(Error::Usage(format!(
+                    "rig file {}: {}",
+                    path.display(),
+                    problems.join("; ")
+                )));
+            }
+            rig
+        }
+        None => RigFile::default(),
+    };
+    if let Some(port) = &args.mirror {
+        rig.mirror.port = port.clone();
+    }
+    if let Some(id) = &args.search_camera {
+        rig.search_camera = CameraEntry {
+            id: id.clone(),
+            ..Default::default()
+        };
+    }
+    if let Some(id) = &args.wide_camera {
+        rig.wide_camera = CameraEntry {
+            id: id.clone(),
+            ..Default::default()
+        };
+    }
+    let renderer = std::sync::Arc::new(crate::sim::SceneRenderer::new(
+        scene,
+        rig.wide_calibration.clone(),
+        rig.search_optics,
+    ));
     let mut setup = RunSetup {
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
         onnxruntime: args.onnxruntime.clone(),
         registry,
-        ..RunSetup::simulated(scene, config)
+        ..RunSetup::on(renderer, config)
     };
-    if let Some(port) = &args.mirror {
-        setup.mirror = Some(open_mirror(port)?);
+    let devices = crate::rig_cli::open_rig(&rig).map_err(Error::Usage)?;
+    if !devices.problems.is_empty() {
+        return Err(Error::Usage(devices.problems.join("; ")));
     }
-    if let Some(id) = &args.search_camera {
-        setup.search_camera = Some(open_search_camera(id)?);
-    }
-    if let Some(id) = &args.wide_camera {
-        let axis = setup.renderer.wide.axis_gaze.into();
-        setup.wide_camera = Some(open_wide_camera(id, axis)?);
-    }
+    setup.mirror = devices.mirror;
+    setup.search_camera = devices.search_camera;
+    setup.wide_camera = devices.wide_camera;
     let renderer = setup.renderer.clone();
     if let Some(path) = &args.record {
         let recorder = Recorder::for_run(path, &setup, args.record_images).map_err(|message| {
@@ -161,62 +198,6 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
         print_summary(&report);
     }
     Ok(())
-}
-
-/// Connects to the mirror controller at `port` (the paper's DAC).
-fn open_mirror(port: &str) -> Result<Box<dyn saccade_components::Mirror>> {
-    use crate::devices::{LinkPolicy, MirrorPort, SerialMirror};
-    let link = MirrorPort::parse(port)
-        .and_then(|p| p.open())
-        .map_err(Error::Usage)?;
-    let dac = saccade_components::calibration::MirrorDac::default();
-    let mirror = SerialMirror::connect(link, dac, LinkPolicy::default()).map_err(|e| {
-        Error::Usage(format!(
-            "the mirror controller at {port} did not answer HELLO: {e} \
-             (is `saccade emulate mirror` or the controller running there?)"
-        ))
-    })?;
-    Ok(Box::new(mirror))
-}
-
-#[cfg(feature = "aravis")]
-fn open_search_camera(id: &str) -> Result<Box<dyn saccade_components::SearchCamera>> {
-    use crate::devices::genicam::{CameraSettings, GenicamCamera};
-    let cam =
-        GenicamCamera::open(CameraSettings::search(id), "search camera").map_err(Error::Usage)?;
-    Ok(Box::new(cam))
-}
-
-#[cfg(feature = "aravis")]
-fn open_wide_camera(
-    id: &str,
-    axis_gaze: glam::DVec2,
-) -> Result<Box<dyn saccade_components::WideCamera>> {
-    use crate::devices::genicam::{CameraSettings, GenicamCamera, GenicamWide};
-    let camera =
-        GenicamCamera::open(CameraSettings::wide(id), "wide camera").map_err(Error::Usage)?;
-    Ok(Box::new(GenicamWide { camera, axis_gaze }))
-}
-
-#[cfg(not(feature = "aravis"))]
-fn no_genicam(id: &str) -> Error {
-    Error::Usage(format!(
-        "camera {id:?}: this saccade was built without GenICam cameras; build it with \
-         `cargo build --release --features aravis` (needs libaravis-dev)"
-    ))
-}
-
-#[cfg(not(feature = "aravis"))]
-fn open_search_camera(id: &str) -> Result<Box<dyn saccade_components::SearchCamera>> {
-    Err(no_genicam(id))
-}
-
-#[cfg(not(feature = "aravis"))]
-fn open_wide_camera(
-    id: &str,
-    _axis_gaze: glam::DVec2,
-) -> Result<Box<dyn saccade_components::WideCamera>> {
-    Err(no_genicam(id))
 }
 
 /// One progress line on stderr.

@@ -180,3 +180,26 @@ fn a_whole_search_runs_on_fake_gige_cameras_and_the_emulated_mirror_and_replays(
         String::from_utf8_lossy(&verify.stderr)
     );
 }
+
+#[test]
+fn rig_check_reads_a_gige_cameras_settings_back_and_names_a_missing_one() {
+    let _one = FAKES.lock().unwrap_or_else(|e| e.into_inner());
+    let fake = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("RIGCHECK"));
+    let path = common::scratch("genicam", "rig.toml");
+    std::fs::write(
+        &path,
+        "[search_camera]\nid = \"127.0.0.1\"\n[wide_camera]\nid = \"NO-SUCH-CAMERA\"\n",
+    )
+    .unwrap();
+    let c = common::saccade(&["rig", "check", path.to_str().unwrap()]);
+    drop(fake);
+    let out = String::from_utf8_lossy(&c.stdout);
+    assert_eq!(c.status.code(), Some(1), "{out}");
+    assert!(out.contains("ok: search camera (127.0.0.1)"), "{out}");
+    assert!(out.contains("region 264×224+0+0"), "{out}");
+    assert!(
+        out.contains("problem: no GenICam camera \"NO-SUCH-CAMERA\"")
+            && out.contains("saccade devices"),
+        "{out}"
+    );
+}

@@ -1,0 +1,287 @@
+//! Rig files (`rig.toml`): which cameras and mirror controller the rig
+//! has, how they are set up, and its calibration (wide px ↔ gaze, gaze ↔
+//! DAC). `saccade rig check` opens every device a file names and says in
+//! words what is wrong; `saccade run --rig` runs on those devices.
+//!
+//! A device named `sim` is the simulator's, so one file can mix real and
+//! simulated devices (a real mirror in front of simulated cameras, say).
+
+use saccade_components::calibration::MirrorDac;
+use saccade_components::{FieldOfRegard, SearchOptics, WideCalibration};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A camera of the rig; unset fields take the role's defaults (the
+/// paper's cameras).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraEntry {
+    /// `sim`, or a GenICam name, serial number or IP address.
+    pub id: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub region: Option<[u32; 4]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub crop: Option<[u32; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pixel_format: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure_us: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fps: Option<f64>,
+    /// `software`, `free-run` or `line:NAME` (a hardware trigger input).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trigger: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timeout_ms: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub packet_size: Option<u32>,
+}
+
+/// The mirror controller and its DAC.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MirrorEntry {
+    /// `sim`, `serial:PATH[@BAUD]` or `tcp:HOST:PORT`.
+    pub port: String,
+    pub timeout_ms: u64,
+    pub attempts: u32,
+    /// Gazes the search may use; must lie inside the controller's limits.
+    pub limits: FieldOfRegard,
+    pub dac: MirrorDac,
+}
+
+impl Default for MirrorEntry {
+    fn default() -> Self {
+        MirrorEntry {
+            port: "sim".into(),
+            timeout_ms: 50,
+            attempts: 4,
+            limits: FieldOfRegard::default(),
+            dac: MirrorDac::default(),
+        }
+    }
+}
+
+/// A whole rig.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigFile {
+    pub search_camera: CameraEntry,
+    pub wide_camera: CameraEntry,
+    pub mirror: MirrorEntry,
+    pub wide_calibration: WideCalibration,
+    pub search_optics: SearchOptics,
+}
+
+impl Default for RigFile {
+    fn default() -> Self {
+        let sim = CameraEntry {
+            id: "sim".into(),
+            ..Default::default()
+        };
+        RigFile {
+            search_camera: sim.clone(),
+            wide_camera: sim,
+            mirror: MirrorEntry::default(),
+            wide_calibration: WideCalibration::default(),
+            search_optics: SearchOptics::default(),
+        }
+    }
+}
+
+impl RigFile {
+    pub fn load(path: &Path) -> Result<RigFile, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read rig file {}: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|e| {
+            format!(
+                "rig file {}: {} (`saccade rig default` prints a complete one)",
+                path.display(),
+                e.message().trim()
+            )
+        })
+    }
+
+    /// What is wrong with the file itself, before any device is opened.
+    pub fn problems(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut check = |r: Result<(), String>| {
+            if let Err(e) = r {
+                out.push(e);
+            }
+        };
+        check(self.wide_calibration.validate());
+        check(self.mirror.dac.validate());
+        check(self.mirror.limits.validate());
+        let lim = self.mirror.limits;
+        for (h, v) in [(lim.h[0], lim.v[0]), (lim.h[1], lim.v[1])] {
+            if self.mirror.dac.codes(glam::DVec2::new(h, v)).is_none() {
+                check(Err(format!(
+                    "mirror limit ({h}°, {v}°) lies outside the DAC's span ({:.3}° to {:.3}° horizontally, {:.3}° to {:.3}° vertically)",
+                    self.mirror.dac.h.degrees(0),
+                    self.mirror
+                        .dac
+                        .h
+                        .degrees(self.mirror.dac.h.top_code() as u16),
+                    self.mirror.dac.v.degrees(0),
+                    self.mirror
+                        .dac
+                        .v
+                        .degrees(self.mirror.dac.v.top_code() as u16)
+                )));
+            }
+        }
+        if self.mirror.attempts == 0 || self.mirror.timeout_ms == 0 {
+            check(Err(
+                "mirror attempts and timeout_ms must be at least 1".into()
+            ));
+        }
+        let (sw, sh) = (self.search_optics.width, self.search_optics.height);
+        if let Some(size) = frame_size(&self.search_camera)
+            && size != [sw, sh]
+        {
+            check(Err(format!(
+                "the search camera's frames are {}×{} but search_optics says {sw}×{sh}",
+                size[0], size[1]
+            )));
+        }
+        let (ww, wh) = (self.wide_calibration.width, self.wide_calibration.height);
+        if let Some(size) = frame_size(&self.wide_camera)
+            && size != [ww, wh]
+        {
+            check(Err(format!(
+                "the wide camera's frames are {}×{} but wide_calibration says {ww}×{wh}",
+                size[0], size[1]
+            )));
+        }
+        for (role, c) in [
+            ("search camera", &self.search_camera),
+            ("wide camera", &self.wide_camera),
+        ] {
+            if let Some(t) = &c.trigger
+                && parse_trigger(t).is_none()
+            {
+                check(Err(format!(
+                    "{role}: trigger {t:?}; use software, free-run or line:NAME"
+                )));
+            }
+            if let (Some(fps), Some(e)) = (c.fps, c.exposure_us)
+                && !(fps > 0.0 && e > 0.0 && e * 1e-6 <= 1.0 / fps)
+            {
+                check(Err(format!(
+                    "{role}: an exposure of {e} µs does not fit a frame period at {fps} fps"
+                )));
+            }
+        }
+        out
+    }
+}
+
+/// The frames a camera entry produces, where the file says.
+fn frame_size(c: &CameraEntry) -> Option<[u32; 2]> {
+    c.crop.or(c.region.map(|r| [r[2], r[3]]))
+}
+
+/// `software`, `free-run` or `line:NAME`.
+pub fn parse_trigger(s: &str) -> Option<Trigger> {
+    match s {
+        "software" => Some(Trigger::Software),
+        "free-run" => Some(Trigger::FreeRun),
+        _ => s
+            .strip_prefix("line:")
+            .filter(|l| !l.is_empty())
+            .map(|l| Trigger::Line(l.into())),
+    }
+}
+
+/// How a camera starts a frame (the GenICam driver's own type when built
+/// with it).
+#[cfg(feature = "aravis")]
+pub use crate::devices::genicam::Trigger;
+
+#[cfg(not(feature = "aravis"))]
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Trigger {
+    Software,
+    Line(String),
+    FreeRun,
+}
+
+#[cfg(feature = "aravis")]
+impl CameraEntry {
+    /// The driver's settings: the role's defaults with the file's fields.
+    pub fn settings(
+        &self,
+        defaults: crate::devices::genicam::CameraSettings,
+    ) -> crate::devices::genicam::CameraSettings {
+        let d = defaults;
+        crate::devices::genicam::CameraSettings {
+            id: self.id.clone(),
+            region: self.region.or(d.region),
+            crop: self
+                .crop
+                .or(if self.region.is_some() { None } else { d.crop }),
+            pixel_format: self.pixel_format.clone().unwrap_or(d.pixel_format),
+            exposure_us: self.exposure_us.unwrap_or(d.exposure_us),
+            fps: self.fps.unwrap_or(d.fps),
+            trigger: self
+                .trigger
+                .as_deref()
+                .and_then(parse_trigger)
+                .unwrap_or(d.trigger),
+            buffers: d.buffers,
+            timeout: self
+                .timeout_ms
+                .map_or(d.timeout, std::time::Duration::from_millis),
+            packet_size: self.packet_size.or(d.packet_size),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_rig_is_the_simulated_paper_rig_and_reads_back() {
+        let rig = RigFile::default();
+        assert!(rig.problems().is_empty(), "{:?}", rig.problems());
+        let text = toml::to_string(&rig).unwrap();
+        assert_eq!(toml::from_str::<RigFile>(&text).unwrap(), rig);
+    }
+
+    #[test]
+    fn sizes_that_disagree_with_the_calibration_are_problems() {
+        let mut rig = RigFile::default();
+        rig.search_camera.region = Some([0, 0, 264, 224]);
+        rig.wide_camera.crop = Some([1280, 1024]);
+        rig.mirror.limits.h = [-25.0, 20.0];
+        rig.search_camera.trigger = Some("sometimes".into());
+        let p = rig.problems().join("\n");
+        assert!(
+            p.contains("search camera's frames are 264×224 but search_optics says 224×224"),
+            "{p}"
+        );
+        assert!(p.contains("wide camera's frames are 1280×1024"), "{p}");
+        assert!(p.contains("outside the DAC's span"), "{p}");
+        assert!(p.contains("trigger \"sometimes\""), "{p}");
+        rig.search_camera.crop = Some([224, 224]);
+        assert!(!rig.problems().join("\n").contains("search_optics"));
+    }
+
+    #[test]
+    fn triggers_are_named_in_words() {
+        assert_eq!(parse_trigger("software"), Some(Trigger::Software));
+        assert_eq!(
+            parse_trigger("line:Line1"),
+            Some(Trigger::Line("Line1".into()))
+        );
+        assert_eq!(parse_trigger("line:"), None);
+    }
+
+    #[test]
+    fn an_unknown_field_names_itself() {
+        let e = toml::from_str::<RigFile>("[mirror]\nprot = \"sim\"\n").unwrap_err();
+        assert!(e.message().contains("prot"), "{}", e.message());
+    }
+}
