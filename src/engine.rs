@@ -734,14 +734,16 @@ pub fn drive(
         reported = rows.len();
         let interrupted = interrupt.is_some_and(|f| f.load(Ordering::Relaxed));
         if interrupted {
-            search.app.world_mut().resource_mut::<Progress>().error =
-                Some("interrupted by a signal".into());
+            search.app.world_mut().resource_mut::<Progress>().error = Some(INTERRUPTED.into());
         }
         if !more || interrupted {
             break;
         }
     }
 }
+
+/// The error of a run ended by SIGINT or SIGTERM.
+pub const INTERRUPTED: &str = "interrupted by a signal";
 
 /// Closes the recording whatever happened: what was written stays.
 pub fn finish_recording(search: &mut Search) {

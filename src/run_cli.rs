@@ -74,6 +74,11 @@ pub struct RunArgs {
     /// default` prints one); `--mirror` and the camera flags override it.
     #[arg(long, value_name = "rig.toml")]
     pub rig: Option<PathBuf>,
+    /// Run until SIGINT or SIGTERM instead of to a budget: the search
+    /// keeps re-mapping the panorama every rig second, exploring, and
+    /// coming back to the targets it found.
+    #[arg(long, conflicts_with = "budget")]
+    pub continuous: bool,
 }
 
 pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
@@ -97,7 +102,11 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
     let scene = args.source.load()?;
     let mut config = SearchConfig {
         method: args.method,
-        budget: args.budget,
+        budget: if args.continuous {
+            u32::MAX
+        } else {
+            args.budget
+        },
         seed: args.seed,
         ..Default::default()
     };
@@ -163,6 +172,9 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
             }
         })?;
         setup.recorder = Some(recorder);
+    }
+    // A recorded run finishes its file on a signal; a continuous one ends.
+    if args.record.is_some() || args.continuous {
         setup.interrupt = Some(interrupt_on_signal());
     }
     let quiet = args.quiet;
@@ -172,8 +184,14 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
         }
     })
     .map_err(Error::Usage)?;
-    if let Some(err) = &report.error {
-        return Err(Error::Usage(format!("the run stopped early: {err}")));
+    match &report.error {
+        // A continuous run ends when it is told to.
+        Some(err) if args.continuous && err == crate::engine::INTERRUPTED => eprintln!(
+            "stopped by a signal after {} stages, {} gazes",
+            report.stages, report.particles_used
+        ),
+        Some(err) => return Err(Error::Usage(format!("the run stopped early: {err}"))),
+        None => {}
     }
     if let Some(path) = &args.snapshot {
         let history = search.app.world().resource::<History>().clone();
@@ -228,9 +246,14 @@ pub fn interrupt_on_signal() -> Arc<AtomicBool> {
 fn print_summary(r: &RunReport) {
     println!("method      {}", r.method);
     println!("scene       {} (search seed {})", r.scene, r.seed);
+    let budget = if r.budget == u32::MAX {
+        "a continuous run".to_string()
+    } else {
+        r.budget.to_string()
+    };
     println!(
-        "gazes       {} of {} in {} stages",
-        r.particles_used, r.budget, r.stages
+        "gazes       {} of {budget} in {} stages",
+        r.particles_used, r.stages
     );
     println!(
         "recall      {:.3} ({} of {} targets; {} output targets; {:.3} on whole outlines)",

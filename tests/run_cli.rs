@@ -136,3 +136,64 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn a_continuous_run_goes_on_until_a_signal_then_finishes_its_recording() {
+    let file = common::scratch("run", "continuous.mcap");
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_saccade"))
+        .args(["run", "--continuous", "--record-images", "none", "--record"])
+        .arg(&file)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Past where the default 400-gaze budget would have stopped it.
+    let mut progress = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while progress.read_line(&mut line).unwrap() > 0 && !line.starts_with("stage  12:") {
+        line.clear();
+    }
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut progress, &mut rest).unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{rest}");
+    assert!(rest.contains("stopped by a signal"), "{rest}");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("of a continuous run"), "{out}");
+    let gazes: u64 = out
+        .lines()
+        .find(|l| l.starts_with("gazes"))
+        .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        .unwrap();
+    assert!(gazes > 400, "it went past a budget: {gazes}");
+    let v = common::saccade(&["replay", file.to_str().unwrap(), "--verify", "--quiet"]);
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+}
+
+/// A long run keeps coming back to what it found: each re-mapped panorama
+/// (every rig second) samples its objects' sub-regions again.
+#[test]
+fn a_long_search_revisits_targets_it_found_early() {
+    use saccade::engine::{RunSetup, run_search};
+    use saccade::sim::{Knobs, Preset, generate};
+    use saccade_components::search::SearchConfig;
+    let scene = generate(Preset::PaperOutdoor, 0, &Knobs::default()).unwrap();
+    let config = SearchConfig {
+        budget: 2400,
+        ..Default::default()
+    };
+    let (report, mut search) = run_search(RunSetup::simulated(scene, config), |_| {}).unwrap();
+    assert!(report.rig_time_s > 6.0, "{}", report.rig_time_s);
+    // A target found in the first second is seen again two seconds on.
+    let revisited = search
+        .targets()
+        .iter()
+        .filter(|t| t.first_seen.as_secs_f64() < 1.0)
+        .filter(|t| (t.last_seen.0 - t.first_seen.0) as f64 * 1e-9 > 2.0)
+        .count();
+    assert!(revisited >= 5, "{revisited} targets revisited");
+}
