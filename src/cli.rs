@@ -49,6 +49,9 @@ pub enum Command {
     /// Rig files: check one against its devices, or print the default.
     #[command(subcommand)]
     Rig(crate::rig_cli::RigCommand),
+    /// Fit the wide camera's calibration (wide px ↔ gaze) on the rig: gaze
+    /// at a grid, find each search frame in the panorama, fit the lens.
+    Calibrate(crate::calibrate_cli::CalibrateArgs),
 }
 
 #[derive(Args, Debug)]
@@ -170,6 +173,7 @@ pub fn run_with(cli: Cli, registry: crate::registry::ModelRegistry) -> Result<()
         Command::Emulate(cmd) => crate::emulate_cli::emulate_command(cmd),
         Command::Devices => crate::devices_cli::devices_command(),
         Command::Rig(cmd) => crate::rig_cli::rig_command(cmd),
+        Command::Calibrate(args) => crate::calibrate_cli::calibrate_command(args),
     }
 }
 

@@ -8,6 +8,8 @@ pub use saccade_components as components;
 pub use saccade_systems as systems;
 
 pub mod bench;
+pub mod calibrate;
+pub mod calibrate_cli;
 pub mod cli;
 pub mod devices;
 pub mod devices_cli;

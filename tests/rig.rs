@@ -102,3 +102,42 @@ fn a_rig_file_that_contradicts_itself_is_refused_in_words() {
         "{err}"
     );
 }
+
+#[test]
+fn calibration_on_the_simulator_recovers_its_lens_and_writes_it_into_the_rig_file() {
+    // A guess 20 px off, with the wrong scale and distortion; the simulated
+    // rig's lens is the paper's: principal (720, 600), 30 px/°, k1 −0.02.
+    let path = write_rig(
+        "calibrate.toml",
+        "[wide_calibration]\nprincipal_px = [735.0, 588.0]\npx_per_deg = 29.0\nk1 = -0.005\n",
+    );
+    let o = saccade(&["calibrate", "--rig", path.to_str().unwrap(), "--write"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("wrote [wide_calibration]"), "{out}");
+    let rig: toml::Value = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let cal = &rig["wide_calibration"];
+    let p = cal["principal_px"].as_array().unwrap();
+    let (x, y) = (p[0].as_float().unwrap(), p[1].as_float().unwrap());
+    assert!(
+        (x - 720.0).abs() < 0.5 && (y - 600.0).abs() < 0.5,
+        "principal ({x}, {y})"
+    );
+    let scale = cal["px_per_deg"].as_float().unwrap();
+    assert!((scale - 30.0).abs() < 0.1, "{scale} px/°");
+    // The written file is a valid rig file that checks clean.
+    let c = saccade(&["rig", "check", path.to_str().unwrap()]);
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stdout));
+    let bad = saccade(&[
+        "calibrate",
+        "--rig",
+        path.to_str().unwrap(),
+        "--grid",
+        "2x2",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+}
