@@ -234,6 +234,7 @@ impl CameraEntry {
                 .timeout_ms
                 .map_or(d.timeout, std::time::Duration::from_millis),
             packet_size: self.packet_size.or(d.packet_size),
+            packet_resend: d.packet_resend,
         }
     }
 }

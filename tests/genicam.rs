@@ -73,6 +73,46 @@ fn a_camera_that_stops_sending_is_counted_then_reported_down() {
 }
 
 #[test]
+fn frames_with_lost_packets_are_counted_as_faults_and_the_camera_goes_on() {
+    let _one = FAKES.lock().unwrap_or_else(|e| e.into_inner());
+    let fake = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("SACCADE4"));
+    let settings = CameraSettings {
+        packet_resend: false,
+        timeout: std::time::Duration::from_millis(300),
+        ..CameraSettings::search("127.0.0.1")
+    };
+    let mut cam = GenicamCamera::open(settings, "search camera").unwrap();
+    // About a packet in ten lost, never resent: most frames (43 packets
+    // each) arrive incomplete.
+    fake.set_gvsp_lost_ratio(0.1);
+    let period = cam.timing().frame_period();
+    let mut t = RigTime::ZERO;
+    let (mut ok, mut dropped) = (0, 0);
+    for _ in 0..20 {
+        match cam.capture(t, &still()) {
+            Ok(_) => ok += 1,
+            Err(DeviceError::FrameDropped { .. }) => dropped += 1,
+            Err(e) => panic!("an incomplete frame is survived, not {e}"),
+        }
+        t += period;
+    }
+    assert!(dropped > 0 && cam.health().faults > 0, "{:?}", cam.health());
+    assert!(
+        cam.last_fault
+            .as_deref()
+            .is_some_and(|f| f.contains("incomplete")),
+        "{:?}",
+        cam.last_fault
+    );
+    assert_eq!(ok + dropped, 20);
+    fake.set_gvsp_lost_ratio(0.0);
+    t += period;
+    assert!(cam.capture(t, &still()).is_ok(), "it recovers");
+    drop(cam);
+    drop(fake);
+}
+
+#[test]
 fn a_trigger_before_the_camera_is_ready_is_refused() {
     let _one = FAKES.lock().unwrap_or_else(|e| e.into_inner());
     let fake = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("SACCADE3"));

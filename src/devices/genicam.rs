@@ -53,6 +53,9 @@ pub struct CameraSettings {
     pub timeout: Duration,
     /// GigE Vision packet size in bytes; negotiated when none.
     pub packet_size: Option<u32>,
+    /// Ask a GigE Vision camera to resend lost packets (off: a frame with
+    /// a lost packet arrives incomplete and is dropped).
+    pub packet_resend: bool,
 }
 
 impl CameraSettings {
@@ -70,6 +73,7 @@ impl CameraSettings {
             buffers: 8,
             timeout: Duration::from_millis(500),
             packet_size: Some(1400),
+            packet_resend: true,
         }
     }
 
@@ -204,6 +208,11 @@ fn open(s: &CameraSettings) -> Result<(aravis::Camera, aravis::Stream, CameraInf
         // A fixed socket buffer: the default one loses frames as non-root.
         gv.set_socket_buffer(aravis::GvStreamSocketBuffer::Fixed);
         gv.set_socket_buffer_size(4 << 20);
+        gv.set_packet_resend(if s.packet_resend {
+            aravis::GvStreamPacketResend::Always
+        } else {
+            aravis::GvStreamPacketResend::Never
+        });
     }
     for _ in 0..s.buffers.max(2) {
         stream.push_buffer(aravis::Buffer::new_allocate(payload));
