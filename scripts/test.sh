@@ -20,7 +20,12 @@ if ! pkg-config --exists aravis-0.8 2>/dev/null; then
   $sudo apt-get update -qq
   $sudo apt-get install -y -qq libaravis-dev aravis-tools-cli libusb-1.0-0-dev pkg-config >/dev/null
 fi
-ip -4 addr show dev lo | grep -q "127.0.0.2/" || $sudo ip addr add 127.0.0.2/8 dev lo
+if ! grep -q "127.0.0.2/" <<<"$(ip -4 addr show dev lo)"; then
+  $sudo ip addr add 127.0.0.2/8 dev lo || {
+    echo "cannot add 127.0.0.2 to lo (needs root or CAP_NET_ADMIN); the GenICam tests run a fake camera there" >&2
+    exit 1
+  }
+fi
 
 features="--features saccade/aravis"
 cargo build --release --workspace --all-targets $features
