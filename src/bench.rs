@@ -130,25 +130,44 @@ pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32
     (jobs, budgets)
 }
 
+/// One `paper-outdoor` run of `method` with `detector` on scene `seed`.
+pub fn run_outdoor(
+    method: Method,
+    detector: &str,
+    scene_seed: u64,
+    budget: u32,
+    knobs: &Knobs,
+    onnxruntime: &Option<PathBuf>,
+) -> std::result::Result<RunReport, String> {
+    let scene = generate(Preset::PaperOutdoor, scene_seed, knobs)?;
+    let config = SearchConfig {
+        method,
+        budget,
+        ..Default::default()
+    };
+    let setup = RunSetup {
+        detector: detector.into(),
+        onnxruntime: onnxruntime.clone(),
+        registry: ModelRegistry::default(),
+        ..RunSetup::simulated(scene, config)
+    };
+    run_search(setup, |_| {}).map(|(r, _)| r)
+}
+
 fn run_job(job: &Job, onnxruntime: &Option<PathBuf>) -> Outcome {
     let knobs = Knobs {
         high_prob: job.high_prob,
         ..Default::default()
     };
-    let result = generate(Preset::PaperOutdoor, job.scene_seed, &knobs).and_then(|scene| {
-        let config = SearchConfig {
-            method: Method::from_name(&job.method).expect("a planned method"),
-            budget: job.budget,
-            ..Default::default()
-        };
-        let setup = RunSetup {
-            detector: job.detector.clone(),
-            onnxruntime: onnxruntime.clone(),
-            registry: ModelRegistry::default(),
-            ..RunSetup::simulated(scene, config)
-        };
-        run_search(setup, |_| {}).map(|(r, _)| r)
-    });
+    let method = Method::from_name(&job.method).expect("a planned method");
+    let result = run_outdoor(
+        method,
+        &job.detector,
+        job.scene_seed,
+        job.budget,
+        &knobs,
+        onnxruntime,
+    );
     match result {
         Ok(report) => Outcome {
             job: job.clone(),

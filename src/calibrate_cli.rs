@@ -55,19 +55,25 @@ pub fn calibrate_command(args: CalibrateArgs) -> Result<()> {
     let mut rig = RigFile::load(&args.rig).map_err(Error::Usage)?;
     let devices = crate::rig_cli::open_rig(&rig).map_err(Error::Usage)?;
     // Simulated cameras are the paper's rig whatever the file says, so that
-    // the fit can be checked against a known lens.
-    let renderer = std::sync::Arc::new(SceneRenderer::new(
-        args.source.load()?,
-        WideCalibration::default(),
-        rig.search_optics,
-    ));
+    // the fit can be checked against a known lens; the scene is painted
+    // only if a camera is simulated.
+    let renderer = if devices.search_camera.is_none() || devices.wide_camera.is_none() {
+        Some(std::sync::Arc::new(SceneRenderer::new(
+            args.source.load()?,
+            WideCalibration::default(),
+            rig.search_optics,
+        )))
+    } else {
+        None
+    };
+    let sim = || renderer.clone().expect("painted for simulated cameras");
     let faults = SimFaults::default();
     let mut mirror: Box<dyn Mirror> = devices
         .mirror
         .unwrap_or_else(|| Box::new(SimMirror::new(MirrorModel::default(), &faults, 0)));
     let mut camera: Box<dyn SearchCamera> = devices.search_camera.unwrap_or_else(|| {
         Box::new(SimSearchCamera::new(
-            renderer.clone(),
+            sim(),
             CameraTiming::SEARCH,
             &faults,
             0,
@@ -75,7 +81,7 @@ pub fn calibrate_command(args: CalibrateArgs) -> Result<()> {
     });
     let mut wide: Box<dyn WideCamera> = devices
         .wide_camera
-        .unwrap_or_else(|| Box::new(SimWideCamera::new(renderer.clone(), CameraTiming::WIDE)));
+        .unwrap_or_else(|| Box::new(SimWideCamera::new(sim(), CameraTiming::WIDE)));
     let gazes = grid(cols, rows, DVec2::new(sh, sv));
     let out = calibrate(
         mirror.as_mut(),

@@ -194,16 +194,14 @@ pub fn parse_trigger(s: &str) -> Option<Trigger> {
     }
 }
 
-/// How a camera starts a frame (the GenICam driver's own type when built
-/// with it).
-#[cfg(feature = "aravis")]
-pub use crate::devices::genicam::Trigger;
-
-#[cfg(not(feature = "aravis"))]
+/// How a camera starts a frame.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Trigger {
+    /// A software trigger per frame, sent when the rig asks for one.
     Software,
+    /// A hardware line (e.g. "Line1", wired to the mirror controller).
     Line(String),
+    /// No trigger: the camera runs at its frame rate.
     FreeRun,
 }
 

@@ -8,9 +8,8 @@
 //! reported beside them. Runs are made one at a time, so that no run's
 //! timing shares the machine with another's.
 
-use crate::engine::{RunReport, RunSetup, build_search, drive, run_search};
+use crate::engine::{RunReport, RunSetup, build_search, drive};
 use crate::error::Result;
-use crate::registry::ModelRegistry;
 use crate::sim::{Knobs, Preset, generate};
 use crate::timing::SetTimes;
 use saccade_components::search::{Method, SearchConfig};
@@ -111,18 +110,15 @@ fn run(
     detector: &str,
     onnxruntime: &Option<PathBuf>,
 ) -> std::result::Result<RunReport, String> {
-    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default())?;
-    let config = SearchConfig {
+    let budget = SearchConfig::default().budget;
+    crate::bench::run_outdoor(
         method,
-        ..Default::default()
-    };
-    let setup = RunSetup {
-        detector: detector.into(),
-        onnxruntime: onnxruntime.clone(),
-        registry: ModelRegistry::default(),
-        ..RunSetup::simulated(scene, config)
-    };
-    run_search(setup, |_| {}).map(|(r, _)| r)
+        detector,
+        seed,
+        budget,
+        &Knobs::default(),
+        onnxruntime,
+    )
 }
 
 /// Host time of the simulator's own work in a run: rendering and scoring.

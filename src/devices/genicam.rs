@@ -23,16 +23,7 @@ use std::time::Duration;
 /// Serialises device creation: Aravis's device list is global state.
 static OPENING: Mutex<()> = Mutex::new(());
 
-/// How a frame is started.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Trigger {
-    /// A software trigger per frame, sent when the rig asks for one.
-    Software,
-    /// A hardware line (e.g. "Line1", wired to the mirror controller).
-    Line(String),
-    /// No trigger: the camera runs at its frame rate.
-    FreeRun,
-}
+pub use crate::rig_file::Trigger;
 
 /// What to open and how to set it up.
 #[derive(Clone, Debug, PartialEq)]

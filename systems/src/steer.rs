@@ -91,12 +91,8 @@ pub fn schedule_exact(
         for i in 0..n {
             for j in i + 1..n {
                 // Reverse tour[i..=j]: edges (prev, t[i]) and (t[j], t[j+1]).
-                let a = prev(&tour, i);
-                let (b, d) = (tour[i], tour[j]);
                 let next = (j + 1 < n).then(|| tour[j + 1]);
-                let before = c(a, b) + next.map_or(0, |e| c(d, e));
-                let after = c(a, d) + next.map_or(0, |e| c(b, e));
-                if after < before {
+                if reversal_shortens(&c, prev(&tour, i), tour[i], tour[j], next) {
                     tour[i..=j].reverse();
                     improved = true;
                 }
@@ -138,12 +134,9 @@ pub fn schedule_large(
         let mut improved = false;
         for i in 0..n {
             for j in i + 1..(i + WINDOW).min(n) {
-                let a = at(&order, i);
                 let (b, d) = (gazes[order[i]], gazes[order[j]]);
                 let next = (j + 1 < n).then(|| gazes[order[j + 1]]);
-                let before = c(a, b) + next.map_or(0, |e| c(d, e));
-                let after = c(a, d) + next.map_or(0, |e| c(b, e));
-                if after < before {
+                if reversal_shortens(&c, at(&order, i), b, d, next) {
                     order[i..=j].reverse();
                     improved = true;
                 }
@@ -154,6 +147,15 @@ pub fn schedule_large(
         }
     }
     order
+}
+
+/// Whether reversing the tour segment `b … d` (entered from `a`, left to
+/// `next`, if any) shortens the open tour: edges (a, b) and (d, next)
+/// become (a, d) and (b, next).
+fn reversal_shortens<N: Copy>(c: &impl Fn(N, N) -> u64, a: N, b: N, d: N, next: Option<N>) -> bool {
+    let before = c(a, b) + next.map_or(0, |e| c(d, e));
+    let after = c(a, d) + next.map_or(0, |e| c(b, e));
+    after < before
 }
 
 /// Position of cell `(x, y)` along the Hilbert curve over a `side`×`side`
