@@ -694,8 +694,35 @@ pub struct RunReport {
     pub per_stage_set_time_s: Vec<SetTimes>,
     /// Rig time of the stages in sampled order over the scheduled order.
     pub steer_saving: f64,
+    /// What each device did and how often it failed.
+    pub devices: DevicesReport,
     pub error: Option<String>,
     pub per_stage: Vec<StageRow>,
+}
+
+/// The rig's health at the end of a run: commands and trigger pulses
+/// acknowledged, frames delivered, and what was dropped, timed out or
+/// faulted.
+#[derive(serde::Serialize, Clone, Copy, Debug, Default, PartialEq)]
+pub struct DevicesReport {
+    pub mirror: DeviceHealth,
+    pub search_camera: DeviceHealth,
+    pub wide_camera: DeviceHealth,
+}
+
+/// The devices' counters as the world holds them.
+fn devices_report(search: &mut Search) -> DevicesReport {
+    let world = search.app.world_mut();
+    let mut q = world.query::<(&Device, &DeviceState)>();
+    let mut out = DevicesReport::default();
+    for (d, s) in q.iter(world) {
+        match d {
+            Device::Mirror => out.mirror = s.health,
+            Device::SearchCamera => out.search_camera = s.health,
+            Device::WideCamera => out.wide_camera = s.health,
+        }
+    }
+    out
 }
 
 /// Runs a search to its end, calling `on_stage` after each stage.
@@ -798,6 +825,7 @@ fn make_report(
     let (_, panorama_recall) = eval::recall(scene, &pano_outputs);
     let progress = search.progress().clone();
     let (set_time_s, per_stage_set_time_s) = set_times(search, log.rows.len());
+    let devices = devices_report(search);
     let times = &search.times;
     let detector_s = HostTimes::secs(&times.detector_ns);
     let segmenter_s = HostTimes::secs(&times.segmenter_ns);
@@ -863,6 +891,7 @@ fn make_report(
         } else {
             1.0
         },
+        devices,
         error: progress.error,
         per_stage: log.rows,
     }

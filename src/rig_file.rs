@@ -165,6 +165,21 @@ impl RigFile {
                     "{role}: trigger {t:?}; use software, free-run or line:NAME"
                 )));
             }
+            let line = c.trigger.as_deref().and_then(parse_trigger);
+            if let Some(Trigger::Line(name)) = line {
+                if role == "wide camera" {
+                    check(Err(format!(
+                        "wide camera: trigger line:{name}, but the mirror controller's trigger \
+                         output drives the search camera; use software or free-run"
+                    )));
+                } else if self.mirror.port == "sim" {
+                    check(Err(format!(
+                        "search camera: trigger line:{name} needs a mirror controller to pulse \
+                         it; set [mirror] port = \"serial:PATH\" or \"tcp:HOST:PORT\" (or pass \
+                         --mirror), or use a software trigger"
+                    )));
+                }
+            }
             if let (Some(fps), Some(e)) = (c.fps, c.exposure_us)
                 && !(fps > 0.0 && e > 0.0 && e * 1e-6 <= 1.0 / fps)
             {
@@ -266,6 +281,22 @@ mod tests {
         assert!(p.contains("trigger \"sometimes\""), "{p}");
         rig.search_camera.crop = Some([224, 224]);
         assert!(!rig.problems().join("\n").contains("search_optics"));
+    }
+
+    #[test]
+    fn a_line_trigger_needs_a_controller_to_pulse_it() {
+        let mut rig = RigFile::default();
+        rig.search_camera.trigger = Some("line:Line1".into());
+        let p = rig.problems().join("; ");
+        assert!(
+            p.contains("line:Line1 needs a mirror controller") && p.contains("--mirror"),
+            "{p}"
+        );
+        rig.mirror.port = "tcp:127.0.0.1:7000".into();
+        assert!(rig.problems().is_empty(), "{:?}", rig.problems());
+        rig.wide_camera.trigger = Some("line:Line2".into());
+        let p = rig.problems().join("; ");
+        assert!(p.contains("wide camera: trigger line:Line2"), "{p}");
     }
 
     #[test]

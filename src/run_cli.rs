@@ -115,18 +115,7 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
     }
     config.validate().map_err(Error::Usage)?;
     let mut rig = match &args.rig {
-        Some(path) => {
-            let rig = RigFile::load(path).map_err(Error::Usage)?;
-            let problems = rig.problems();
-            if !problems.is_empty() {
-                return Err(Error::Usage(format!(
-                    "rig file {}: {}",
-                    path.display(),
-                    problems.join("; ")
-                )));
-            }
-            rig
-        }
+        Some(path) => RigFile::load(path).map_err(Error::Usage)?,
         None => RigFile::default(),
     };
     if let Some(port) = &args.mirror {
@@ -143,6 +132,16 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
             id: id.clone(),
             ..Default::default()
         };
+    }
+    // Checked with the flags applied: `--mirror` may give a line-triggered
+    // camera the controller it needs.
+    let problems = rig.problems();
+    if !problems.is_empty() {
+        let file = args
+            .rig
+            .as_ref()
+            .map_or("the rig".into(), |p| format!("rig file {}", p.display()));
+        return Err(Error::Usage(format!("{file}: {}", problems.join("; "))));
     }
     let renderer = std::sync::Arc::new(crate::sim::SceneRenderer::new(
         scene,

@@ -109,6 +109,9 @@ impl<C: SearchCamera> SearchCamera for TimedCamera<C> {
     fn health(&self) -> DeviceHealth {
         self.inner.health()
     }
+    fn line_triggered(&self) -> bool {
+        self.inner.line_triggered()
+    }
 }
 
 /// The wide camera, timed the same way.

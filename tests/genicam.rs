@@ -145,12 +145,9 @@ fn cameras_that_cannot_be_opened_or_read_get_one_clear_error() {
 
 mod common;
 
-#[test]
-fn a_whole_search_runs_on_fake_gige_cameras_and_the_emulated_mirror_and_replays() {
+/// The mirror emulator on a pseudo-terminal: the process and its port.
+fn emulated_mirror() -> (std::process::Child, String) {
     use std::io::BufRead;
-    let _one = FAKES.lock().unwrap_or_else(|e| e.into_inner());
-    let search = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("SEARCH"));
-    let wide = aravis::GvFakeCamera::new(Some("127.0.0.2"), Some("WIDE"));
     let mut emulator = std::process::Command::new(env!("CARGO_BIN_EXE_saccade"))
         .args(["emulate", "mirror", "--pty"])
         .stdout(std::process::Stdio::piped())
@@ -161,11 +158,42 @@ fn a_whole_search_runs_on_fake_gige_cameras_and_the_emulated_mirror_and_replays(
     std::io::BufReader::new(emulator.stdout.take().unwrap())
         .read_line(&mut port)
         .unwrap();
+    (emulator, port.trim().to_string())
+}
+
+/// Messages on a topic of a recording, as `saccade inspect` counts them.
+fn messages_on(file: &std::path::Path, topic: &str) -> u64 {
+    let i = common::saccade(&["inspect", file.to_str().unwrap(), "--json"]);
+    assert!(i.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&i.stdout).unwrap();
+    v["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == topic)
+        .map_or(0, |c| c["messages"].as_u64().unwrap())
+}
+
+fn assert_replays(file: &std::path::Path) {
+    let verify = common::saccade(&["replay", file.to_str().unwrap(), "--verify", "--quiet"]);
+    assert!(
+        verify.status.success(),
+        "the recording replays bit for bit: {}",
+        String::from_utf8_lossy(&verify.stderr)
+    );
+}
+
+#[test]
+fn a_whole_search_runs_on_fake_gige_cameras_and_the_emulated_mirror_and_replays() {
+    let _one = FAKES.lock().unwrap_or_else(|e| e.into_inner());
+    let search = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("SEARCH"));
+    let wide = aravis::GvFakeCamera::new(Some("127.0.0.2"), Some("WIDE"));
+    let (mut emulator, port) = emulated_mirror();
     let file = common::scratch("genicam", "rig.mcap");
     let o = common::saccade(&[
         "run",
         "--mirror",
-        port.trim(),
+        &port,
         "--search-camera",
         "127.0.0.1",
         "--wide-camera",
@@ -184,21 +212,15 @@ fn a_whole_search_runs_on_fake_gige_cameras_and_the_emulated_mirror_and_replays(
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["particles_used"], 104);
     assert_eq!(r["stages"], 2);
-    // What the recording holds: frames from both cameras, and every mirror
-    // command acknowledged with a move.
-    let i = common::saccade(&["inspect", file.to_str().unwrap(), "--json"]);
-    assert!(i.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&i.stdout).unwrap();
-    let count = |topic: &str| {
-        v["channels"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|c| c["topic"] == topic)
-            .map_or(0, |c| c["messages"].as_u64().unwrap())
-    };
-    assert!(count("/search/image") >= 100, "search frames: {v}");
-    assert!(count("/wide/image") >= 1, "a panorama: {v}");
+    // Every mirror command acknowledged with a move; frames from both
+    // cameras, with the cameras' own timestamps.
+    let d = &r["devices"];
+    assert_eq!(d["mirror"]["commands"], 104, "{d}");
+    assert_eq!(d["mirror"]["faults"], 0, "{d}");
+    let frames = d["search_camera"]["frames"].as_u64().unwrap();
+    assert!(frames >= 100, "{d}");
+    assert!(messages_on(&file, "/search/image") >= 100);
+    assert!(messages_on(&file, "/wide/image") >= 1);
     let dump = common::saccade(&[
         "replay",
         file.to_str().unwrap(),
@@ -213,12 +235,128 @@ fn a_whole_search_runs_on_fake_gige_cameras_and_the_emulated_mirror_and_replays(
         "{}",
         String::from_utf8_lossy(&dump.stderr)
     );
-    let verify = common::saccade(&["replay", file.to_str().unwrap(), "--verify", "--quiet"]);
+    assert_replays(&file);
+}
+
+#[test]
+fn frame_timestamps_from_the_camera_set_the_rig_clock() {
+    let _one = FAKES.lock().unwrap_or_else(|e| e.into_inner());
+    let fake = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("STAMPS"));
+    let mut cam =
+        GenicamCamera::open(CameraSettings::search("127.0.0.1"), "search camera").unwrap();
+    let period = cam.timing().frame_period();
+    let mut t = RigTime::ZERO;
+    let mut frames = Vec::new();
+    for i in 0..6 {
+        if i == 3 {
+            // The host is 40 ms late: the camera's clock says so.
+            std::thread::sleep(std::time::Duration::from_millis(40));
+        }
+        let f = cam.capture(t, &still()).unwrap();
+        assert!(f.exposure_start >= t, "never before its trigger");
+        frames.push((t, f));
+        t += period;
+    }
+    drop(cam);
+    drop(fake);
+    let stamps: Vec<u64> = frames
+        .iter()
+        .map(|(_, f)| f.device_time_ns.unwrap())
+        .collect();
+    assert!(stamps.windows(2).all(|w| w[1] > w[0]), "{stamps:?}");
+    // Stamp differences carry over to the rig clock one for one.
+    for w in frames.windows(2) {
+        let (a, b) = (&w[0].1, &w[1].1);
+        let rig = b.exposure_start.0 as i128 - a.exposure_start.0 as i128;
+        let cam = b.device_time_ns.unwrap() as i128 - a.device_time_ns.unwrap() as i128;
+        assert!(rig <= cam.max(period.0 as i128), "{rig} vs {cam}");
+    }
+    let (trigger, late) = &frames[3];
+    let lateness = late.exposure_start.since(*trigger).as_ms();
     assert!(
-        verify.status.success(),
-        "the recording replays bit for bit: {}",
-        String::from_utf8_lossy(&verify.stderr)
+        lateness >= 35.0,
+        "the late frame is {lateness} ms after its trigger"
     );
+}
+
+#[test]
+fn a_line_triggered_camera_is_pulsed_by_the_mirror_controller() {
+    use saccade::devices::controller::{
+        Controller, ControllerConfig, ControllerFaults, TriggerOutput,
+    };
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let _one = FAKES.lock().unwrap_or_else(|e| e.into_inner());
+    let search = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("LINE"));
+    let wide = aravis::GvFakeCamera::new(Some("127.0.0.2"), Some("LINEWIDE"));
+    // Aravis's fake camera sends nothing while it waits on a line; the
+    // controller's output is wired to it as a pulse would be: each pulse
+    // exposes one frame (the fake's trigger-source and trigger registers).
+    struct OnThisThread(aravis::FakeCamera);
+    // SAFETY: the controller, and with it this handle, is only used on
+    // this test's thread, where the fake camera was made.
+    unsafe impl Send for OnThisThread {}
+    let fake = OnThisThread(search.fake_camera().unwrap());
+    let pulses = std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0));
+    let seen = pulses.clone();
+    let config = ControllerConfig::for_rig(
+        &saccade_components::MirrorModel::default(),
+        &saccade_components::calibration::MirrorDac::default(),
+    )
+    .unwrap();
+    let mut controller = Controller::new(config, ControllerFaults::default());
+    controller.trigger_output = Some(TriggerOutput(Box::new(move |_delay_us| {
+        let fake = &fake;
+        fake.0.write_register(0x304, 1); // TriggerSource: software
+        fake.0.write_register(0x30c, 1); // TriggerSoftware
+        seen.fetch_add(1, Ordering::Relaxed);
+    })));
+    let rig = common::scratch("genicam", "line.toml");
+    let file = common::scratch("genicam", "line.mcap");
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let mut run = None;
+    saccade::devices::emulate::serve_pty(&mut controller, &stop, |port| {
+        std::fs::write(
+            &rig,
+            format!(
+                "[search_camera]\nid = \"127.0.0.1\"\ntrigger = \"line:Line0\"\n\
+                 [wide_camera]\nid = \"127.0.0.2\"\n[mirror]\nport = \"serial:{port}\"\n"
+            ),
+        )
+        .unwrap();
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_saccade"))
+            .args([
+                "run",
+                "--rig",
+                rig.to_str().unwrap(),
+                "--budget",
+                "60",
+                "--quiet",
+            ])
+            .args(["--json", "--record", file.to_str().unwrap()])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stop = stop.clone();
+        run = Some(std::thread::spawn(move || {
+            let out = child.wait_with_output();
+            stop.store(true, Ordering::Relaxed);
+            out
+        }));
+    })
+    .unwrap();
+    let o = run.unwrap().join().unwrap().unwrap();
+    drop((search, wide));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let d = &r["devices"];
+    // One pulse per gaze, each acknowledged, and a frame for each.
+    assert_eq!(d["mirror"]["triggers"], r["particles_used"], "{d}");
+    let pulses = pulses.load(Ordering::Relaxed);
+    assert_eq!(pulses as u64, r["particles_used"].as_u64().unwrap());
+    assert_eq!(controller.triggers(), pulses);
+    assert!(d["search_camera"]["frames"].as_u64().unwrap() >= 55, "{d}");
+    assert_replays(&file);
 }
 
 #[test]

@@ -5,56 +5,32 @@
 mod common;
 use common::{saccade, scratch};
 use glam::DVec2;
-use saccade::devices::emulate::serve_link;
+use saccade::devices::emulate::PtyEmulator;
 use saccade::devices::{Controller, ControllerConfig, ControllerFaults, LinkPolicy, SerialMirror};
 use saccade_components::calibration::MirrorDac;
 use saccade_components::{DeviceError, Mirror, MirrorModel, RigTime};
-use serialport::{SerialPort, TTYPort};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// The emulated controller on the master end of a pty pair, in a thread;
 /// the driver connected to the slave end.
 struct Bench {
     mirror: SerialMirror,
-    stop: Arc<AtomicBool>,
-    server: Option<std::thread::JoinHandle<Controller>>,
+    emulator: PtyEmulator,
 }
 
 impl Bench {
     fn new(faults: ControllerFaults, policy: LinkPolicy) -> Result<Bench, DeviceError> {
-        let (mut master, slave) = TTYPort::pair().expect("a pty pair");
-        master.set_timeout(Duration::from_millis(20)).unwrap();
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
         let config =
             ControllerConfig::for_rig(&MirrorModel::default(), &MirrorDac::default()).unwrap();
-        let server = std::thread::spawn(move || {
-            let mut c = Controller::new(config, faults);
-            let _ = serve_link(&mut c, &mut master, &flag);
-            // The master is dropped only here, after the driver is done.
-            c
-        });
+        let (emulator, slave) = PtyEmulator::start(Controller::new(config, faults)).unwrap();
         let mirror = SerialMirror::connect(Box::new(slave), MirrorDac::default(), policy)?;
-        Ok(Bench {
-            mirror,
-            stop,
-            server: Some(server),
-        })
+        Ok(Bench { mirror, emulator })
     }
 
-    fn finish(mut self) -> Controller {
-        self.stop.store(true, Ordering::Relaxed);
-        self.server.take().unwrap().join().unwrap()
-    }
-}
-
-impl Drop for Bench {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
+    fn finish(self) -> Controller {
+        self.emulator.finish()
     }
 }
 

@@ -33,6 +33,7 @@ fn frames(n: usize) -> Vec<Frame> {
             exposure: RigDuration(800_000),
             gaze: DVec2::ZERO,
             sequence: i as u64,
+            device_time_ns: None,
         })
         .collect()
 }

@@ -162,6 +162,9 @@ pub struct DeviceHealth {
     pub dropped: u64,
     pub timeouts: u64,
     pub faults: u64,
+    /// Camera trigger pulses a mirror controller acknowledged.
+    #[serde(default)]
+    pub triggers: u64,
 }
 
 /// Why a device did not do what was asked.
@@ -232,6 +235,15 @@ pub trait Mirror: Send + Sync {
     /// A target outside the limits is refused, never clamped.
     fn move_to(&mut self, target: Gaze, start: RigTime) -> Result<MirrorMove, DeviceError>;
     fn health(&self) -> DeviceHealth;
+    /// Pulses the search camera's trigger line `after_settle` after the
+    /// last move is still (a controller wired to a line-triggered camera).
+    fn pulse_trigger(&mut self, after_settle: RigDuration) -> Result<(), DeviceError> {
+        let _ = after_settle;
+        Err(DeviceError::Disconnected {
+            device: "mirror",
+            reason: "this mirror has no trigger output for a line-triggered search camera".into(),
+        })
+    }
 }
 
 /// Refuses a trigger before the camera is ready.
@@ -260,6 +272,11 @@ pub trait SearchCamera: Send + Sync {
     /// Triggers an exposure at `trigger` while the mirror does `pointing`.
     fn capture(&mut self, trigger: RigTime, pointing: &MirrorMove) -> Result<Frame, DeviceError>;
     fn health(&self) -> DeviceHealth;
+    /// Whether the camera exposes on a pulse of its trigger line (sent by
+    /// the mirror controller) rather than on the host's command.
+    fn line_triggered(&self) -> bool {
+        false
+    }
 }
 
 /// The wide-angle camera that sees the whole field.
@@ -286,6 +303,9 @@ impl<T: SearchCamera + ?Sized> SearchCamera for Box<T> {
     }
     fn health(&self) -> DeviceHealth {
         (**self).health()
+    }
+    fn line_triggered(&self) -> bool {
+        (**self).line_triggered()
     }
 }
 

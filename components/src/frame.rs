@@ -18,6 +18,9 @@ pub struct Frame {
     pub gaze: Gaze,
     /// The camera's frame counter (dropped frames leave gaps).
     pub sequence: u64,
+    /// The camera's own timestamp of the frame, ns on its clock (real
+    /// cameras only; `exposure_start` is it mapped onto the rig clock).
+    pub device_time_ns: Option<u64>,
 }
 
 impl Frame {

@@ -28,4 +28,4 @@ pub use scene::{
     Distractor, DistractorKind, Label, Motion, Occluder, OccluderKind, Pose, Region, Rgb, Scene,
     Shape, SizeClass, Target, TargetClass,
 };
-pub use time::{RigClock, RigDuration, RigTime};
+pub use time::{CameraClock, RigClock, RigDuration, RigTime};

@@ -72,6 +72,16 @@ pub struct ControllerFaults {
     pub fault_at_move: Option<u32>,
 }
 
+/// What the controller's trigger output is wired to: called with the
+/// pulse's delay after the mirror is still, in µs.
+pub struct TriggerOutput(pub Box<dyn FnMut(u32) + Send>);
+
+impl std::fmt::Debug for TriggerOutput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TriggerOutput")
+    }
+}
+
 /// The controller's state.
 #[derive(Debug)]
 pub struct Controller {
@@ -85,6 +95,8 @@ pub struct Controller {
     replies: u64,
     last: Option<(u8, Reply)>,
     parser: Parser,
+    /// Nothing is wired to the output unless a test or bench wires it.
+    pub trigger_output: Option<TriggerOutput>,
 }
 
 impl Controller {
@@ -100,6 +112,7 @@ impl Controller {
             replies: 0,
             last: None,
             parser: Parser::default(),
+            trigger_output: None,
         }
     }
 
@@ -109,6 +122,11 @@ impl Controller {
 
     pub fn moves(&self) -> u32 {
         self.moves
+    }
+
+    /// Trigger pulses since power-up.
+    pub fn triggers(&self) -> u32 {
+        self.triggers
     }
 
     /// Takes bytes off the wire; returns the bytes to send back.
@@ -195,7 +213,10 @@ impl Controller {
                 self.codes = codes;
                 Reply::Moved { codes, duration_us }
             }
-            Request::Trigger { .. } => {
+            Request::Trigger { delay_us } => {
+                if let Some(out) = &mut self.trigger_output {
+                    (out.0)(delay_us);
+                }
                 self.triggers += 1;
                 Reply::Triggered {
                     count: self.triggers,

@@ -4,6 +4,7 @@
 
 use super::controller::Controller;
 use std::io::{self, Read, Write};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -106,4 +107,54 @@ pub fn serve_tcp(
         }
     }
     Ok(())
+}
+
+/// The emulated controller on the master end of a pseudo-terminal pair,
+/// on a thread of its own: the whole serial stack in one process, for
+/// tests and benches. The driver opens the slave end.
+pub struct PtyEmulator {
+    stop: Arc<AtomicBool>,
+    server: Option<std::thread::JoinHandle<Controller>>,
+}
+
+impl PtyEmulator {
+    /// Starts `controller`; returns it running and the slave end.
+    pub fn start(mut controller: Controller) -> Result<(PtyEmulator, serialport::TTYPort), String> {
+        use serialport::SerialPort;
+        let (mut master, slave) = serialport::TTYPort::pair()
+            .map_err(|e| format!("cannot create a pseudo-terminal: {e}"))?;
+        master
+            .set_timeout(Duration::from_millis(20))
+            .map_err(|e| format!("cannot set the pseudo-terminal's timeout: {e}"))?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let server = std::thread::spawn(move || {
+            let _ = serve_link(&mut controller, &mut master, &flag);
+            // The master is dropped only here, after the driver is done.
+            controller
+        });
+        Ok((
+            PtyEmulator {
+                stop,
+                server: Some(server),
+            },
+            slave,
+        ))
+    }
+
+    /// Stops serving and hands the controller back, to look at its state.
+    pub fn finish(mut self) -> Controller {
+        self.stop.store(true, Ordering::Relaxed);
+        let server = self.server.take().expect("finished once");
+        server.join().expect("the emulator thread does not panic")
+    }
+}
+
+impl Drop for PtyEmulator {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(s) = self.server.take() {
+            let _ = s.join();
+        }
+    }
 }

@@ -7,14 +7,17 @@
 //! answers grab requests over a channel. The device traits only see
 //! frames. A frame that times out or arrives incomplete is counted and
 //! reported as dropped; three timeouts in a row mean the camera is down.
+//! A search frame's exposure start is the camera's timestamp mapped onto
+//! the rig clock (`CameraClock`), so a late frame makes the rig late too.
+//! A line-triggered camera exposes on the mirror controller's pulse.
 
 use super::pixels::{PixelLayout, crop_centre, to_rgb};
 use aravis::glib::prelude::Cast;
 use aravis::prelude::*;
 use saccade_components::devices::check_ready;
 use saccade_components::{
-    CameraTiming, DeviceError, DeviceHealth, Frame, MirrorMove, RigDuration, RigTime, SearchCamera,
-    WideCamera,
+    CameraClock, CameraTiming, DeviceError, DeviceHealth, Frame, MirrorMove, RigDuration, RigTime,
+    SearchCamera, WideCamera,
 };
 use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, Sender, channel};
@@ -103,6 +106,8 @@ struct Grabbed {
     width: usize,
     height: usize,
     frame_id: u64,
+    /// The camera's timestamp, ns on its clock (0 if it has none).
+    stamp_ns: u64,
 }
 
 enum GrabError {
@@ -122,6 +127,8 @@ pub struct GenicamCamera {
     name: &'static str,
     health: DeviceHealth,
     last_trigger: Option<RigTime>,
+    /// The camera's timestamps on the rig clock.
+    clock: CameraClock,
     timeouts_in_a_row: u32,
     /// The last incomplete or unreadable frame's reason.
     pub last_fault: Option<String>,
@@ -174,9 +181,18 @@ fn open(s: &CameraSettings) -> Result<(aravis::Camera, aravis::Stream, CameraInf
         Trigger::Software => camera
             .set_trigger("Software")
             .map_err(glib("use a software trigger", id))?,
-        Trigger::Line(line) => camera
-            .set_trigger(line)
-            .map_err(glib(&format!("trigger on {line}"), id))?,
+        Trigger::Line(line) => camera.set_trigger(line).map_err(|e| {
+            let offered = camera
+                .dup_available_trigger_sources()
+                .map(|v| {
+                    v.iter()
+                        .map(|s| s.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                })
+                .unwrap_or_default();
+            format!("camera {id}: cannot trigger on {line} ({e}); its trigger sources: {offered}")
+        })?,
         Trigger::FreeRun => {
             camera
                 .clear_triggers()
@@ -248,6 +264,7 @@ fn grab(
             width: buffer.image_width().max(0) as usize,
             height: buffer.image_height().max(0) as usize,
             frame_id: buffer.frame_id(),
+            stamp_ns: buffer.timestamp(),
         })
     } else {
         Err(GrabError::Incomplete(format!("{status:?}")))
@@ -311,6 +328,7 @@ impl GenicamCamera {
             name,
             health: DeviceHealth::default(),
             last_trigger: None,
+            clock: CameraClock::default(),
             timeouts_in_a_row: 0,
             last_fault: None,
         })
@@ -324,8 +342,8 @@ impl GenicamCamera {
         }
     }
 
-    /// One frame's RGB pixels, or why there is none.
-    fn next_pixels(&mut self, at: RigTime) -> Result<(Vec<u8>, u64), DeviceError> {
+    /// One frame's RGB pixels, frame id and timestamp, or why there is none.
+    fn next_pixels(&mut self, at: RigTime) -> Result<(Vec<u8>, u64, u64), DeviceError> {
         let dropped = |h: &mut DeviceHealth, name| {
             h.dropped += 1;
             DeviceError::FrameDropped {
@@ -397,7 +415,7 @@ impl GenicamCamera {
             return Err(dropped(&mut self.health, self.name));
         };
         self.health.frames += 1;
-        Ok((rgb, grabbed.frame_id))
+        Ok((rgb, grabbed.frame_id, grabbed.stamp_ns))
     }
 
     fn timing_now(&self) -> CameraTiming {
@@ -434,21 +452,27 @@ impl SearchCamera for GenicamCamera {
     fn capture(&mut self, trigger: RigTime, pointing: &MirrorMove) -> Result<Frame, DeviceError> {
         check_ready(self.name, trigger, self.ready_at())?;
         self.last_trigger = Some(trigger);
-        let (rgb, sequence) = self.next_pixels(trigger)?;
+        let (rgb, sequence, stamp) = self.next_pixels(trigger)?;
         let (width, height) = self.frame_size();
+        let exposure_start = self.clock.map(trigger, stamp);
         Ok(Frame {
             width,
             height,
             rgb,
-            exposure_start: trigger,
+            exposure_start,
             exposure: self.timing_now().exposure(),
-            gaze: pointing.position_at(trigger),
+            gaze: pointing.position_at(exposure_start),
             sequence,
+            device_time_ns: (stamp != 0).then_some(stamp),
         })
     }
 
     fn health(&self) -> DeviceHealth {
         self.health
+    }
+
+    fn line_triggered(&self) -> bool {
+        matches!(self.settings.trigger, Trigger::Line(_))
     }
 }
 
@@ -468,7 +492,9 @@ impl WideCamera for GenicamWide {
     }
 
     fn capture(&mut self, at: RigTime) -> Result<Frame, DeviceError> {
-        let (rgb, sequence) = self.camera.next_pixels(at)?;
+        // A panorama is filed at the rig time it was asked for (replays
+        // look it up so); the camera's own stamp is kept with it.
+        let (rgb, sequence, stamp) = self.camera.next_pixels(at)?;
         let (width, height) = self.camera.frame_size();
         Ok(Frame {
             width,
@@ -478,6 +504,7 @@ impl WideCamera for GenicamWide {
             exposure: self.camera.timing_now().exposure(),
             gaze: self.axis_gaze,
             sequence,
+            device_time_ns: (stamp != 0).then_some(stamp),
         })
     }
 

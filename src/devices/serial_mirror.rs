@@ -334,4 +334,12 @@ impl Mirror for SerialMirror {
     fn health(&self) -> DeviceHealth {
         self.health
     }
+
+    /// TRIGGER, acknowledged with the controller's pulse count.
+    fn pulse_trigger(&mut self, after_settle: RigDuration) -> Result<(), DeviceError> {
+        let delay_us = u32::try_from(after_settle.0 / 1000).unwrap_or(u32::MAX);
+        self.trigger(delay_us)?;
+        self.health.triggers += 1;
+        Ok(())
+    }
 }

@@ -533,6 +533,7 @@ mod tests {
             exposure: saccade_components::RigDuration(0),
             gaze: glam::DVec2::ZERO,
             sequence: 0,
+            device_time_ns: None,
         };
         let fit = Letterbox::fit(2, 1, 4, 4);
         assert_eq!(

@@ -299,6 +299,9 @@ pub struct FrameRecord {
     pub gaze: [f64; 2],
     pub width: u32,
     pub height: u32,
+    /// The camera's own timestamp, ns on its clock (real cameras only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device_time_ns: Option<u64>,
 }
 
 impl FrameRecord {
@@ -310,6 +313,7 @@ impl FrameRecord {
             gaze: f.gaze.to_array(),
             width: f.width,
             height: f.height,
+            device_time_ns: f.device_time_ns,
         }
     }
 
@@ -323,6 +327,7 @@ impl FrameRecord {
             exposure: saccade_components::RigDuration(self.exposure_ns),
             gaze: self.gaze.into(),
             sequence: self.sequence,
+            device_time_ns: self.device_time_ns,
         }
     }
 }

@@ -475,12 +475,18 @@ impl SearchCamera for ReplayCamera {
             return Ok(head.with_pixels(rgb.clone()));
         }
         match self.state.renderer() {
-            Some(r) => Ok(r.render_search(
-                pointing,
-                trigger,
-                RigDuration(head.exposure_ns),
-                head.sequence,
-            )),
+            Some(r) => {
+                let mut frame = r.render_search(
+                    pointing,
+                    trigger,
+                    RigDuration(head.exposure_ns),
+                    head.sequence,
+                );
+                // A real camera's frame may have started after its trigger.
+                frame.exposure_start = RigTime(head.exposure_start_ns);
+                frame.device_time_ns = head.device_time_ns;
+                Ok(frame)
+            }
             None => Err(self.state.halt(Halt::Missing(format!(
                 "stage {stage}, particle {index}: the recording keeps no pixels for this frame \
                  (recorded with --record-images {}) and there is no scene to render it from",

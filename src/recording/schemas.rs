@@ -35,7 +35,8 @@ const FRAME: &str = concat!(
     r##""exposure_start_ns":{"type":"integer","description":"start of the exposure, rig ns; the image message's log time"},"##,
     r##""exposure_ns":{"type":"integer"},"##,
     r##""gaze":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2,"description":"search frames: the mirror's gaze at the start of the exposure; panoramas: the optical axis, degrees"},"##,
-    r##""width":{"type":"integer"},"height":{"type":"integer"}}}"##
+    r##""width":{"type":"integer"},"height":{"type":"integer"},"##,
+    r##""device_time_ns":{"type":"integer","description":"real cameras: the camera's own timestamp, ns on its clock; exposure_start_ns is it mapped onto the rig clock"}}}"##
 );
 
 const PAIR: &str = r##"{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2}"##;

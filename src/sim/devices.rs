@@ -215,6 +215,11 @@ pub struct GazeOutcome {
 /// camera once the mirror is still and the camera ready, and advance the
 /// clock to the end of the exposure, when the next move may start. So one
 /// gaze costs `max(frame period, move + exposure)` trigger to trigger.
+///
+/// A line-triggered camera is triggered by the mirror controller's pulse,
+/// timed from the end of the move; a host-triggered one by the host. A
+/// real camera's frame may start later than its trigger (its timestamp on
+/// the rig clock, `CameraClock`): the clock then follows the frame.
 pub fn acquire_gaze(
     mirror: &mut dyn Mirror,
     camera: &mut dyn SearchCamera,
@@ -230,8 +235,17 @@ pub fn acquire_gaze(
         }
     };
     let trigger = mv.settled.max(camera.ready_at());
-    let frame = camera.capture(trigger, &mv);
-    *now = (*now).max(trigger + camera.timing().exposure());
+    let frame = if camera.line_triggered() {
+        mirror
+            .pulse_trigger(trigger.since(mv.settled))
+            .and_then(|()| camera.capture(trigger, &mv))
+    } else {
+        camera.capture(trigger, &mv)
+    };
+    let exposed = frame
+        .as_ref()
+        .map_or(trigger, |f| f.exposure_start.max(trigger));
+    *now = (*now).max(exposed + camera.timing().exposure());
     Ok(GazeOutcome {
         mirror: mv,
         trigger,

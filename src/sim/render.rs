@@ -131,6 +131,7 @@ impl SceneRenderer {
                 exposure,
                 gaze: thetas[0],
                 sequence,
+                device_time_ns: None,
             };
             self.finish(img, frame, &self.search_sensor, seed)
         })
@@ -161,6 +162,7 @@ impl SceneRenderer {
                 exposure,
                 gaze: DVec2::from(self.wide.axis_gaze),
                 sequence,
+                device_time_ns: None,
             };
             self.finish(img, frame, &self.wide_sensor, seed)
         })

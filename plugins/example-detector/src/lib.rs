@@ -202,6 +202,7 @@ mod tests {
             exposure: RigDuration(0),
             gaze: DVec2::ZERO,
             sequence: 0,
+            device_time_ns: None,
         }
     }
 
