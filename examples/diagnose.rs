@@ -1,7 +1,7 @@
 //! Why targets are missed: runs a method on several scene seeds and sorts
 //! every ground-truth target into found / never in a frame / seen but not
 //! detected / detected with a poor box. A developer's tool:
-//! `cargo run --release --example diagnose -- ppm-ps 400 6`.
+//! `cargo run --release --example diagnose -- ppm-ps 400 6 [DETECTOR]`.
 
 use saccade::engine::*;
 use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
@@ -18,6 +18,12 @@ fn main() {
         let seeds = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(6);
         return false_positives(&detector, seeds);
     }
+    if args.get(1).map(String::as_str) == Some("ap") {
+        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
+        let seeds = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(8);
+        let first = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(100);
+        return ap_variants(&detector, seeds, first);
+    }
     if args.get(1).map(String::as_str) == Some("frames") {
         let seed = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
         return frames(seed, args.get(3).map(std::path::Path::new));
@@ -26,17 +32,21 @@ fn main() {
         .expect("a method name");
     let budget: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
     let seeds: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let detector = args.get(4).cloned().unwrap_or_else(|| "builtin".into());
     let mut tally = std::collections::BTreeMap::new();
     for seed in 0..seeds {
         let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-        let setup = RunSetup::simulated(
-            scene,
-            SearchConfig {
-                method,
-                budget,
-                ..Default::default()
-            },
-        );
+        let setup = RunSetup {
+            detector: detector.clone(),
+            ..RunSetup::simulated(
+                scene,
+                SearchConfig {
+                    method,
+                    budget,
+                    ..Default::default()
+                },
+            )
+        };
         let renderer = setup.renderer.clone();
         let (_, mut search) = run_search(setup, |_| {}).expect("a run");
         let hist = search.app.world().resource::<History>().clone();
@@ -279,4 +289,61 @@ fn hits(seeds: u64) {
         );
     }
     println!("spurious  {spurious}");
+}
+
+/// AP of the same outputs under other rankings: by confidence alone, by
+/// `Target::output_score` (what reports use), and a few alternatives, on
+/// scene seeds FIRST.. (100 by default, away from the report seeds).
+/// `diagnose ap DETECTOR SEEDS [FIRST]`.
+fn ap_variants(detector: &str, seeds: u64, first: u64) {
+    use saccade::eval::{Output, average_precision, recall};
+    use saccade_components::search::Target;
+    type Rank = fn(&Target) -> Option<f64>;
+    let ranks: [(&str, Rank); 6] = [
+        ("confidence", |t| Some(t.confidence)),
+        ("output score", |t| Some(t.output_score())),
+        ("panorama-only ×0.3", |t| {
+            Some(t.confidence * if t.observations == 0 { 0.3 } else { 1.0 })
+        }),
+        ("panorama-only dropped", |t| {
+            (t.observations > 0).then_some(t.confidence)
+        }),
+        ("by observations", |t| {
+            Some(t.confidence * (1.0 - (-(t.observations as f64 + 0.5)).exp()))
+        }),
+        ("σ at 20/°", |t| {
+            Some(t.confidence / (1.0 + 20.0 * t.sigma.max_element()))
+        }),
+    ];
+    let mut sums = [0.0f64; 6];
+    let mut rec = 0.0;
+    for seed in first..first + seeds {
+        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+        let setup = RunSetup {
+            detector: detector.into(),
+            ..RunSetup::simulated(scene, SearchConfig::default())
+        };
+        let r = setup.renderer.clone();
+        let (_, mut search) = run_search(setup, |_| {}).expect("a run");
+        let ts = search.targets();
+        for (sum, (_, rank)) in sums.iter_mut().zip(&ranks) {
+            let outs: Vec<Output> = ts
+                .iter()
+                .filter_map(|t| {
+                    rank(t).map(|c| Output {
+                        confidence: c,
+                        ..Output::from(t)
+                    })
+                })
+                .collect();
+            *sum += average_precision(&r.scene, &outs);
+        }
+        let outs: Vec<Output> = ts.iter().map(Output::from).collect();
+        rec += recall(&r.scene, &outs).1;
+    }
+    let n = seeds as f64;
+    println!("mean recall {:.3}; AP ranked by", rec / n);
+    for (sum, (name, _)) in sums.iter().zip(&ranks) {
+        println!("  {name:<22} {:.3}", sum / n);
+    }
 }

@@ -41,7 +41,7 @@ impl From<&Target> for Output {
     fn from(t: &Target) -> Self {
         Output {
             bbox: t.bbox,
-            confidence: t.confidence,
+            confidence: t.output_score(),
             time: t.last_seen,
             first_sigma: t.first_sigma,
             sigma: t.sigma,

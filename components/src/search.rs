@@ -291,7 +291,20 @@ pub struct Target {
     pub last_offset_px: Option<DVec2>,
 }
 
+/// How fast a target's output score falls with its centre σ, per degree.
+pub const SCORE_PER_SIGMA_DEG: f64 = 10.0;
+
 impl Target {
+    /// The score outputs are ranked by (and AP is measured on): how sure
+    /// the search is that the target is real, discounted by how loosely its
+    /// box is placed, `confidence / (1 + 10 °⁻¹ · max σ)`. A box whose
+    /// centre is 0.1° (12 search px) uncertain counts half: it is less
+    /// likely to overlap the object well. The rate was chosen on scene seeds
+    /// 100–107, away from the report seeds.
+    pub fn output_score(&self) -> f64 {
+        self.confidence / (1.0 + SCORE_PER_SIGMA_DEG * self.sigma.max_element().max(0.0))
+    }
+
     /// Where its box is expected at `t`.
     pub fn predicted_box(&self, t: RigTime) -> GazeBox {
         let dt = (t.0 as f64 - self.last_seen.0 as f64) * 1e-9;
@@ -473,3 +486,27 @@ pub struct ActiveDetector(pub Box<dyn crate::detect::Detector>);
 /// The active segmenter.
 #[derive(Resource)]
 pub struct ActiveSegmenter(pub Box<dyn crate::segment::Segmenter>);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_score_discounts_a_loosely_placed_box() {
+        let t = Target {
+            id: 1,
+            bbox: GazeBox::new(DVec2::ZERO, DVec2::ONE),
+            confidence: 0.9,
+            sigma: DVec2::new(0.02, 0.05),
+            first_sigma: DVec2::ZERO,
+            first_seen: RigTime::ZERO,
+            last_seen: RigTime::ZERO,
+            observations: 2,
+            velocity: DVec2::ZERO,
+            from_panorama: false,
+            last_offset_px: None,
+        };
+        // 0.9 / (1 + 10 · 0.05) = 0.6
+        assert!((t.output_score() - 0.6).abs() < 1e-12);
+    }
+}
