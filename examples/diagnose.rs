@@ -101,19 +101,26 @@ fn main() {
     }
 }
 
+/// The default search on scene `seed` with `detector`: its renderer (and
+/// scene) and the finished search.
+fn default_run(seed: u64, detector: &str) -> (std::sync::Arc<saccade::sim::SceneRenderer>, Search) {
+    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+    let setup = RunSetup {
+        detector: detector.into(),
+        ..RunSetup::simulated(scene, SearchConfig::default())
+    };
+    let r = setup.renderer.clone();
+    let (_, search) = run_search(setup, |_| {}).expect("a run");
+    (r, search)
+}
+
 /// What AP counts against: the output targets in confidence order, each a
 /// hit (first match of a truth), a duplicate of a truth already matched, a
 /// poor box or spurious. `diagnose fp DETECTOR SEEDS`.
 fn false_positives(detector: &str, seeds: u64) {
     let mut tally = std::collections::BTreeMap::new();
     for seed in 0..seeds {
-        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-        let setup = RunSetup {
-            detector: detector.into(),
-            ..RunSetup::simulated(scene, SearchConfig::default())
-        };
-        let r = setup.renderer.clone();
-        let (_, mut search) = run_search(setup, |_| {}).expect("a run");
+        let (r, mut search) = default_run(seed, detector);
         let mut outs = search.targets();
         outs.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
         let mut matched = vec![false; r.scene.targets.len()];
@@ -318,13 +325,7 @@ fn ap_variants(detector: &str, seeds: u64, first: u64) {
     let mut sums = [0.0f64; 6];
     let mut rec = 0.0;
     for seed in first..first + seeds {
-        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-        let setup = RunSetup {
-            detector: detector.into(),
-            ..RunSetup::simulated(scene, SearchConfig::default())
-        };
-        let r = setup.renderer.clone();
-        let (_, mut search) = run_search(setup, |_| {}).expect("a run");
+        let (r, mut search) = default_run(seed, detector);
         let ts = search.targets();
         for (sum, (_, rank)) in sums.iter_mut().zip(&ranks) {
             let outs: Vec<Output> = ts
