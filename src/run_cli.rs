@@ -286,6 +286,43 @@ fn print_summary(r: &RunReport) {
     if let Some(d) = r.mean_deviation_px {
         println!("deviation   {d:.1} px mean offset of found targets from the frame centre");
     }
+    println!("devices     {}", devices_line(&r.devices));
+}
+
+/// What each device did, and what went wrong, in one line.
+fn devices_line(d: &crate::engine::DevicesReport) -> String {
+    let troubles = |h: &saccade_components::DeviceHealth| {
+        let mut t = Vec::new();
+        for (n, what) in [
+            (h.dropped, "dropped"),
+            (h.timeouts, "timed out"),
+            (h.faults, "faults"),
+        ] {
+            if n > 0 {
+                t.push(format!("{n} {what}"));
+            }
+        }
+        if t.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", t.join(", "))
+        }
+    };
+    let m = &d.mirror;
+    let pulses = if m.triggers > 0 {
+        format!(", {} trigger pulses", m.triggers)
+    } else {
+        String::new()
+    };
+    format!(
+        "mirror {} commands{pulses}{}; search camera {} frames{}; wide camera {} frames{}",
+        m.commands,
+        troubles(m),
+        d.search_camera.frames,
+        troubles(&d.search_camera),
+        d.wide_camera.frames,
+        troubles(&d.wide_camera)
+    )
 }
 
 /// Particles by stage (yellow where they found something), ground truth

@@ -219,6 +219,29 @@ fn a_search_through_the_emulator_over_tcp_matches_the_pty_run() {
 }
 
 #[test]
+fn lost_replies_during_a_search_are_counted_in_the_summary() {
+    let (child, port) = emulator(&["--pty", "--drop-every", "9"]);
+    let o = saccade(&["run", "--mirror", &port, "--budget", "104", "--quiet"]);
+    stop(child);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("devices"))
+        .unwrap_or_else(|| panic!("a devices line: {out}"));
+    // About one reply in nine lost, each waited out once and re-sent.
+    assert!(line.contains("mirror 104 commands ("), "{line}");
+    let lost: u32 = line
+        .split(" timed out")
+        .next()
+        .and_then(|s| s.rsplit('(').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("a count of timeouts: {line}"));
+    assert!((5..=30).contains(&lost), "{line}");
+    assert!(line.contains("search camera 104 frames;"), "{line}");
+}
+
+#[test]
 fn a_mirror_that_goes_silent_ends_the_run_with_a_clear_error_and_a_readable_recording() {
     let (child, port) = emulator(&["--pty", "--silent-after", "90"]);
     let file = scratch("mirror", "silent.mcap");
