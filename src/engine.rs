@@ -26,8 +26,8 @@ use saccade_components::{
     WideCamera,
 };
 use saccade_systems::stages::{
-    Associations, StageSet, detect_stage, map_panorama, refine_stage, reweight_stage, sample_stage,
-    steer_stage,
+    Associations, StageSet, detect_stage, forget_targets, map_panorama, refine_stage,
+    reweight_stage, sample_stage, steer_stage,
 };
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -74,7 +74,13 @@ impl Plugin for SearchCorePlugin {
             .add_systems(StageSchedule, steer_stage.in_set(StageSet::Steer))
             .add_systems(StageSchedule, detect_stage.in_set(StageSet::Detect))
             .add_systems(StageSchedule, refine_stage.in_set(StageSet::Refine))
-            .add_systems(StageSchedule, reweight_stage.in_set(StageSet::Reweight));
+            .add_systems(StageSchedule, reweight_stage.in_set(StageSet::Reweight))
+            .add_systems(
+                StageSchedule,
+                forget_targets
+                    .in_set(StageSet::Reweight)
+                    .after(reweight_stage),
+            );
     }
 }
 
@@ -477,7 +483,16 @@ fn keep_history(
         let found = d.is_some_and(|d| d.0.iter().any(|x| x.score >= cfg.min_score));
         history.particles.push((p.stage, p.gaze, found));
     }
+    // A continuous run keeps the latest gazes only.
+    let len = history.particles.len();
+    if len > 2 * HISTORY_LIMIT {
+        history.particles.drain(..len - HISTORY_LIMIT);
+    }
 }
+
+/// Gazes the history keeps for pictures: between this many and twice as
+/// many of the latest (32 bytes each).
+pub const HISTORY_LIMIT: usize = 100_000;
 
 /// Everything a simulated run needs.
 pub struct RunSetup {

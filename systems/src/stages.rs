@@ -24,7 +24,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade_components::search::*;
 use saccade_components::segment::LabelMap;
-use saccade_components::{CameraTiming, Gaze, GazeBox, RigClock, RigTime};
+use saccade_components::{CameraTiming, FieldOfRegard, Gaze, GazeBox, RigClock, RigTime};
 use std::collections::BTreeMap;
 
 /// The named, chained system sets of one stage.
@@ -1040,6 +1040,39 @@ pub fn reweight_stage(
     }
 }
 
+/// A continuous run forgets a target unseen for this long that it no longer
+/// trusts, rig seconds.
+pub const FORGET_S: f64 = 10.0;
+
+/// Whether a continuous run should forget `t` at `now`: its prediction has
+/// left the field of regard (it drove away), or it has gone unseen for
+/// `FORGET_S` with its confidence below the point where it gets gazes.
+pub fn is_gone(t: &Target, now: RigTime, field: &FieldOfRegard) -> bool {
+    let unseen_s = now.since(t.last_seen).as_secs_f64();
+    let left = t.velocity.length() > 0.0 && !field.contains(t.predicted_box(now).centre());
+    left || (unseen_s >= FORGET_S && t.confidence < DROP_CONFIDENCE)
+}
+
+/// Continuous runs (no gaze budget) forget the targets that are gone, so
+/// that hours of traffic do not pile up in the world; a bounded run keeps
+/// every target, each being one of its outputs.
+pub fn forget_targets(
+    cfg: Res<SearchConfig>,
+    geom: Res<RigGeometry>,
+    clock: Res<RigClock>,
+    targets: Query<(Entity, &Target)>,
+    mut commands: Commands,
+) {
+    if cfg.budget != u32::MAX {
+        return;
+    }
+    for (e, t) in &targets {
+        if is_gone(t, clock.now(), &geom.field) {
+            commands.entity(e).despawn();
+        }
+    }
+}
+
 /// Still, and seen centred with a small σ (or seen four times): no more
 /// gazes needed.
 pub fn is_settled(t: &Target) -> bool {
@@ -1076,4 +1109,42 @@ fn relax_posterior(grid: &mut PpmGrid, now: RigTime) {
         *s = 1.0 - (1.0 - *s) * keep;
     }
     grid.updated = now;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn target(confidence: f64, velocity: DVec2, last_seen_s: f64) -> Target {
+        Target {
+            id: 1,
+            bbox: GazeBox::from_centre_size(DVec2::new(19.0, 0.0), DVec2::splat(0.4)),
+            confidence,
+            sigma: DVec2::splat(0.01),
+            first_sigma: DVec2::splat(0.01),
+            first_seen: RigTime::ZERO,
+            last_seen: RigTime::from_secs_f64(last_seen_s),
+            observations: 3,
+            velocity,
+            from_panorama: false,
+            last_offset_px: None,
+        }
+    }
+
+    #[test]
+    fn a_continuous_run_forgets_targets_that_left_or_faded() {
+        let field = FieldOfRegard::default(); // ±20°
+        let now = RigTime::from_secs_f64(40.0);
+        // Static and trusted: kept however long unseen.
+        assert!(!is_gone(&target(0.9, DVec2::ZERO, 1.0), now, &field));
+        // Static, distrusted, unseen 39 s ≥ 10 s: forgotten; unseen 5 s: kept.
+        assert!(is_gone(&target(0.04, DVec2::ZERO, 1.0), now, &field));
+        assert!(!is_gone(&target(0.04, DVec2::ZERO, 35.0), now, &field));
+        // Moving at 0.5°/s from 19° for 1 s reaches 19.5°: still in;
+        // for 3 s, 20.5°: it left the field.
+        let moving = target(0.9, DVec2::new(0.5, 0.0), 39.0);
+        assert!(!is_gone(&moving, now, &field));
+        let moving = target(0.9, DVec2::new(0.5, 0.0), 37.0);
+        assert!(is_gone(&moving, now, &field));
+    }
 }
