@@ -292,6 +292,75 @@ mod tests {
         assert_eq!(camera.health().frames, 3);
     }
 
+    /// The simulated rig with the camera on a trigger line the mirror
+    /// pulses, and each pulse's delay kept.
+    struct Wired(SimMirror, Vec<RigDuration>);
+    struct OnLine(SimSearchCamera);
+
+    impl Mirror for Wired {
+        fn model(&self) -> &MirrorModel {
+            self.0.model()
+        }
+        fn position(&self) -> Gaze {
+            self.0.position()
+        }
+        fn move_to(&mut self, target: Gaze, start: RigTime) -> Result<MirrorMove, DeviceError> {
+            self.0.move_to(target, start)
+        }
+        fn health(&self) -> DeviceHealth {
+            self.0.health()
+        }
+        fn pulse_trigger(&mut self, after_settle: RigDuration) -> Result<(), DeviceError> {
+            self.1.push(after_settle);
+            Ok(())
+        }
+    }
+
+    impl SearchCamera for OnLine {
+        fn timing(&self) -> CameraTiming {
+            self.0.timing()
+        }
+        fn size(&self) -> (u32, u32) {
+            self.0.size()
+        }
+        fn ready_at(&self) -> RigTime {
+            self.0.ready_at()
+        }
+        fn capture(
+            &mut self,
+            trigger: RigTime,
+            pointing: &MirrorMove,
+        ) -> Result<Frame, DeviceError> {
+            self.0.capture(trigger, pointing)
+        }
+        fn health(&self) -> DeviceHealth {
+            self.0.health()
+        }
+        fn line_triggered(&self) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn a_line_triggered_camera_gets_one_pulse_a_gaze_timed_from_the_settled_mirror() {
+        let (mirror, camera) = rig(SimFaults::default());
+        let (mut mirror, mut camera) = (Wired(mirror, Vec::new()), OnLine(camera));
+        let mut now = RigTime::ZERO;
+        acquire_gaze(&mut mirror, &mut camera, &mut now, DVec2::new(0.4, 0.0)).unwrap();
+        // A 0.4° move settles at 1.30 ms; the camera, triggered at 0.25 ms,
+        // is ready again at 0.25 + 2.288 ms: the pulse waits 1.238 ms.
+        acquire_gaze(&mut mirror, &mut camera, &mut now, DVec2::new(0.8, 0.1)).unwrap();
+        assert_eq!(mirror.1, vec![RigDuration(0), RigDuration(1_238_330)]);
+        // Without a trigger output the gaze fails and says why.
+        let (plain, camera) = rig(SimFaults::default());
+        let mut camera = OnLine(camera);
+        let mut plain = plain;
+        let mut now = RigTime::ZERO;
+        let o = acquire_gaze(&mut plain, &mut camera, &mut now, DVec2::new(0.4, 0.0)).unwrap();
+        let e = o.frame.unwrap_err();
+        assert!(e.to_string().contains("no trigger output"), "{e}");
+    }
+
     #[test]
     fn targets_outside_the_limits_are_refused_not_clamped() {
         let (mut mirror, mut camera) = rig(SimFaults::default());
