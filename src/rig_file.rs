@@ -165,21 +165,6 @@ impl RigFile {
                     "{role}: trigger {t:?}; use software, free-run or line:NAME"
                 )));
             }
-            let line = c.trigger.as_deref().and_then(parse_trigger);
-            if let Some(Trigger::Line(name)) = line {
-                if role == "wide camera" {
-                    check(Err(format!(
-                        "wide camera: trigger line:{name}, but the mirror controller's trigger \
-                         output drives the search camera; use software or free-run"
-                    )));
-                } else if self.mirror.port == "sim" {
-                    check(Err(format!(
-                        "search camera: trigger line:{name} needs a mirror controller to pulse \
-                         it; set [mirror] port = \"serial:PATH\" or \"tcp:HOST:PORT\" (or pass \
-                         --mirror), or use a software trigger"
-                    )));
-                }
-            }
             if let (Some(fps), Some(e)) = (c.fps, c.exposure_us)
                 && !(fps > 0.0 && e > 0.0 && e * 1e-6 <= 1.0 / fps)
             {
@@ -188,7 +173,31 @@ impl RigFile {
                 )));
             }
         }
+        // The controller's trigger output is wired to the search camera.
+        if let Some(name) = trigger_line(&self.search_camera)
+            && self.mirror.port == "sim"
+        {
+            check(Err(format!(
+                "search camera: trigger line:{name} needs a mirror controller to pulse it; set \
+                 [mirror] port = \"serial:PATH\" or \"tcp:HOST:PORT\" (or pass --mirror), or \
+                 use a software trigger"
+            )));
+        }
+        if let Some(name) = trigger_line(&self.wide_camera) {
+            check(Err(format!(
+                "wide camera: trigger line:{name}, but the mirror controller's trigger output \
+                 drives the search camera; use software or free-run"
+            )));
+        }
         out
+    }
+}
+
+/// The input a camera entry is triggered on, if a line.
+fn trigger_line(c: &CameraEntry) -> Option<String> {
+    match c.trigger.as_deref().and_then(parse_trigger) {
+        Some(Trigger::Line(name)) => Some(name),
+        _ => None,
     }
 }
 

@@ -103,7 +103,7 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
     let mut config = SearchConfig {
         method: args.method,
         budget: if args.continuous {
-            u32::MAX
+            SearchConfig::CONTINUOUS
         } else {
             args.budget
         },
@@ -245,7 +245,7 @@ pub fn interrupt_on_signal() -> Arc<AtomicBool> {
 fn print_summary(r: &RunReport) {
     println!("method      {}", r.method);
     println!("scene       {} (search seed {})", r.scene, r.seed);
-    let budget = if r.budget == u32::MAX {
+    let budget = if r.budget == SearchConfig::CONTINUOUS {
         "a continuous run".to_string()
     } else {
         r.budget.to_string()
@@ -292,16 +292,15 @@ fn print_summary(r: &RunReport) {
 /// What each device did, and what went wrong, in one line.
 fn devices_line(d: &crate::engine::DevicesReport) -> String {
     let troubles = |h: &saccade_components::DeviceHealth| {
-        let mut t = Vec::new();
-        for (n, what) in [
+        let t: Vec<String> = [
             (h.dropped, "dropped"),
             (h.timeouts, "timed out"),
             (h.faults, "faults"),
-        ] {
-            if n > 0 {
-                t.push(format!("{n} {what}"));
-            }
-        }
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!("{n} {what}"))
+        .collect();
         if t.is_empty() {
             String::new()
         } else {

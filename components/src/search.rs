@@ -162,6 +162,14 @@ impl Default for SearchConfig {
 }
 
 impl SearchConfig {
+    /// The budget of a continuous run: no end but a signal.
+    pub const CONTINUOUS: u32 = u32::MAX;
+
+    /// A run without a gaze budget (`saccade run --continuous`).
+    pub fn is_continuous(&self) -> bool {
+        self.budget == Self::CONTINUOUS
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         if self.budget == 0 {
             return Err("--budget must be at least 1 gaze".into());

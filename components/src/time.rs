@@ -140,7 +140,7 @@ impl CameraClock {
         RigTime((stamp_ns as i128 + offset).max(trigger.0 as i128) as u64)
     }
 
-    /// How much later than `trigger` the frame stamped `stamp_ns` exposed.
+    /// The clocks' offset, `rig ns − camera ns`, once a frame was seen.
     pub fn offset_ns(&self) -> Option<i128> {
         self.offset
     }

@@ -476,14 +476,14 @@ impl SearchCamera for ReplayCamera {
         }
         match self.state.renderer() {
             Some(r) => {
+                // At the recorded exposure start: a real camera's frame may
+                // have started after its trigger.
                 let mut frame = r.render_search(
                     pointing,
-                    trigger,
+                    RigTime(head.exposure_start_ns),
                     RigDuration(head.exposure_ns),
                     head.sequence,
                 );
-                // A real camera's frame may have started after its trigger.
-                frame.exposure_start = RigTime(head.exposure_start_ns);
                 frame.device_time_ns = head.device_time_ns;
                 Ok(frame)
             }

@@ -352,9 +352,8 @@ mod tests {
         acquire_gaze(&mut mirror, &mut camera, &mut now, DVec2::new(0.8, 0.1)).unwrap();
         assert_eq!(mirror.1, vec![RigDuration(0), RigDuration(1_238_330)]);
         // Without a trigger output the gaze fails and says why.
-        let (plain, camera) = rig(SimFaults::default());
+        let (mut plain, camera) = rig(SimFaults::default());
         let mut camera = OnLine(camera);
-        let mut plain = plain;
         let mut now = RigTime::ZERO;
         let o = acquire_gaze(&mut plain, &mut camera, &mut now, DVec2::new(0.4, 0.0)).unwrap();
         let e = o.frame.unwrap_err();

@@ -1063,7 +1063,7 @@ pub fn forget_targets(
     targets: Query<(Entity, &Target)>,
     mut commands: Commands,
 ) {
-    if cfg.budget != u32::MAX {
+    if !cfg.is_continuous() {
         return;
     }
     for (e, t) in &targets {
