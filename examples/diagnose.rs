@@ -1,7 +1,7 @@
 //! Why targets are missed: runs a method on several scene seeds and sorts
 //! every ground-truth target into found / never in a frame / seen but not
 //! detected / detected with a poor box. A developer's tool:
-//! `cargo run --release --example diagnose -- ppm-ps 400 6 [DETECTOR]`.
+//! `cargo run --release --example diagnose -- ppm-ps 400 6 [DETECTOR [FIRST_SEED]]`.
 
 use saccade::engine::*;
 use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
@@ -11,7 +11,8 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("hits") {
         let seeds = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(11);
-        return hits(seeds);
+        let detector = args.get(3).cloned().unwrap_or_else(|| "builtin".into());
+        return hits(seeds, &detector);
     }
     if args.get(1).map(String::as_str) == Some("fp") {
         let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
@@ -24,6 +25,18 @@ fn main() {
         let first = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(100);
         return ap_variants(&detector, seeds, first);
     }
+    if args.get(1).map(String::as_str) == Some("poor") {
+        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
+        let seeds = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(6);
+        let first = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(100);
+        return poor_boxes(&detector, seeds, first);
+    }
+    if args.get(1).map(String::as_str) == Some("trace") {
+        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
+        let seed = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
+        let target = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(0);
+        return trace(&detector, seed, target);
+    }
     if args.get(1).map(String::as_str) == Some("frames") {
         let seed = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
         return frames(seed, args.get(3).map(std::path::Path::new));
@@ -33,8 +46,9 @@ fn main() {
     let budget: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
     let seeds: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(4);
     let detector = args.get(4).cloned().unwrap_or_else(|| "builtin".into());
+    let first: u64 = args.get(5).and_then(|s| s.parse().ok()).unwrap_or(0);
     let mut tally = std::collections::BTreeMap::new();
-    for seed in 0..seeds {
+    for seed in first..first + seeds {
         let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
         let setup = RunSetup {
             detector: detector.clone(),
@@ -96,9 +110,19 @@ fn main() {
             }
         }
     }
+    let total: usize = tally.values().sum();
+    let found: usize = tally
+        .iter()
+        .filter(|((_, w), _)| *w == "found")
+        .map(|(_, n)| n)
+        .sum();
     for ((kind, why), n) in tally {
         println!("{kind:<8} {why:<16} {n}");
     }
+    println!(
+        "recall {found}/{total} = {:.3}",
+        found as f64 / total.max(1) as f64
+    );
 }
 
 /// The default search on scene `seed` with `detector`: its renderer (and
@@ -112,6 +136,31 @@ fn default_run(seed: u64, detector: &str) -> (std::sync::Arc<saccade::sim::Scene
     let r = setup.renderer.clone();
     let (_, search) = run_search(setup, |_| {}).expect("a run");
     (r, search)
+}
+
+/// The registry's detector `spec` for `scene`'s labels.
+fn detector_for(
+    scene: &saccade::components::Scene,
+    spec: &str,
+) -> Box<dyn saccade::components::detect::Detector> {
+    let ctx = saccade::registry::ModelContext {
+        labels: labels_for(scene),
+        onnxruntime: None,
+    };
+    saccade::registry::ModelRegistry::default()
+        .detector(spec, &ctx)
+        .expect("a detector")
+}
+
+/// The still targets with something in view, and their visible boxes.
+fn still_targets(
+    scene: &saccade::components::Scene,
+) -> impl Iterator<Item = (&saccade::components::Target, saccade::components::GazeBox)> {
+    scene
+        .targets
+        .iter()
+        .filter(|gt| !gt.motion.is_moving())
+        .filter_map(|gt| visible_box(scene, gt, 0.0).map(|vb| (gt, vb)))
 }
 
 /// What AP counts against: the output targets in confidence order, each a
@@ -227,11 +276,122 @@ fn frames(seed: u64, out: Option<&std::path::Path>) {
     }
 }
 
+/// Still targets the search missed though frames covered them: how good
+/// the best per-frame box was (re-rendered at each covering gaze) against
+/// the box the search kept. `diagnose poor DETECTOR SEEDS FIRST`.
+fn poor_boxes(detector: &str, seeds: u64, first: u64) {
+    use saccade::components::{CameraTiming, GazeBox, MirrorMove, RigTime};
+    for seed in first..first + seeds {
+        let (r, mut search) = default_run(seed, detector);
+        let hist = search.app.world().resource::<History>().clone();
+        let outs = search.targets();
+        let mut det = detector_for(&r.scene, detector);
+        for (gt, vb) in still_targets(&r.scene) {
+            let kept = outs
+                .iter()
+                .map(|o| (vb.iou(&o.bbox), o))
+                .max_by(|a, b| a.0.total_cmp(&b.0));
+            if kept.is_some_and(|(iou, _)| iou >= 0.5) {
+                continue;
+            }
+            let covering: Vec<_> = hist
+                .particles
+                .iter()
+                .filter(|(_, g, _)| r.optics.footprint(*g).expanded(-0.1).contains(vb.centre()))
+                .collect();
+            if covering.is_empty() {
+                continue;
+            }
+            let mut ious = Vec::new();
+            for (_, g, _) in &covering {
+                let still = MirrorMove::still(*g, RigTime::ZERO);
+                let f = r.render_search(&still, RigTime::ZERO, CameraTiming::SEARCH.exposure(), 0);
+                let dets = det.detect(&[&f]).expect("detect").remove(0);
+                let best = dets
+                    .iter()
+                    .filter(|d| d.score >= 0.2)
+                    .map(|d| {
+                        let b = GazeBox::new(
+                            r.optics.refine_to_gaze(*g, d.min),
+                            r.optics.refine_to_gaze(*g, d.max),
+                        );
+                        (b.iou(&vb), d.score, (b.centre() - *g).length())
+                    })
+                    .max_by(|a, b| a.0.total_cmp(&b.0));
+                ious.push(best.unwrap_or((0.0, 0.0, 0.0)));
+            }
+            let good = ious.iter().filter(|x| x.0 >= 0.5).count();
+            let (kiou, kbox) = kept.map_or((0.0, None), |(i, o)| (i, Some(o.bbox)));
+            println!(
+                "seed {seed} t {:2} vis {:.2} frames {:2} good {:2} best {:.2} kept {:.2} | {}",
+                gt.id,
+                visible_fraction(&r.scene, gt, 0.0),
+                covering.len(),
+                good,
+                ious.iter().map(|x| x.0).fold(0.0, f64::max),
+                kiou,
+                ious.iter()
+                    .map(|(i, s, d)| format!("{i:.2}/{s:.2}/{d:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+            if let Some(b) = kbox {
+                println!(
+                    "      visible {:.3?}..{:.3?} kept {:.3?}..{:.3?}",
+                    vb.min, vb.max, b.min, b.max
+                );
+            }
+        }
+    }
+}
+
+/// Stage by stage, the output targets whose box touches ground-truth
+/// target `id`'s visible box. `diagnose trace DETECTOR SEED ID`.
+fn trace(detector: &str, seed: u64, id: u32) {
+    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+    let setup = RunSetup {
+        detector: detector.into(),
+        ..RunSetup::simulated(scene, SearchConfig::default())
+    };
+    let r = setup.renderer.clone();
+    let gt = r
+        .scene
+        .targets
+        .iter()
+        .find(|t| t.id == id)
+        .expect("a target id")
+        .clone();
+    let vb = visible_box(&r.scene, &gt, 0.0).expect("visible");
+    println!("visible {:.3?}..{:.3?}", vb.min, vb.max);
+    let mut search = build_search(setup).expect("a search");
+    let mut stage = 0;
+    loop {
+        let more = search.step();
+        for t in search.targets() {
+            if t.bbox.expanded(0.05).iou(&vb) > 0.0 {
+                println!(
+                    "stage {stage:2} target {:3} iou {:.2} conf {:.2} obs {} σ {:.3?} box {:.3?}..{:.3?}",
+                    t.id,
+                    t.bbox.iou(&vb),
+                    t.confidence,
+                    t.observations,
+                    t.sigma,
+                    t.bbox.min,
+                    t.bbox.max
+                );
+            }
+        }
+        stage += 1;
+        if !more {
+            break;
+        }
+    }
+}
+
 /// Detector-level recall: frames centred on, and 0.3° either side of, each
 /// static target's visible part; a hit is a detection with IoU ≥ 0.5 with
 /// the visible box (score ≥ 0.2), split by visibility.
-fn hits(seeds: u64) {
-    use saccade::components::detect::Detector;
+fn hits(seeds: u64, detector: &str) {
     use saccade::components::{CameraTiming, GazeBox, MirrorMove, RigTime};
     let mut tally = [[0usize; 2]; 2]; // [occluded][hit]
     let mut spurious = 0usize;
@@ -239,14 +399,8 @@ fn hits(seeds: u64) {
         let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
         let setup = RunSetup::simulated(scene, SearchConfig::default());
         let r = setup.renderer.clone();
-        let mut det = saccade::vision::BuiltinDetector::new(labels_for(&r.scene));
-        for gt in &r.scene.targets {
-            if gt.motion.is_moving() {
-                continue;
-            }
-            let Some(vb) = visible_box(&r.scene, gt, 0.0) else {
-                continue;
-            };
+        let mut det = detector_for(&r.scene, detector);
+        for (gt, vb) in still_targets(&r.scene) {
             let occluded = (visible_fraction(&r.scene, gt, 0.0) <= 0.5) as usize;
             for off in [[0.0, 0.0], [0.3, 0.0], [-0.3, 0.0], [0.0, 0.3], [0.0, -0.3]] {
                 let g = vb.centre() + glam::DVec2::from(off);
