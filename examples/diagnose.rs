@@ -8,59 +8,37 @@ use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use saccade_components::search::*;
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    if args.get(1).map(String::as_str) == Some("hits") {
-        let seeds = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(11);
-        let detector = args.get(3).cloned().unwrap_or_else(|| "builtin".into());
-        return hits(seeds, &detector);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let text = |k: usize, default: &str| args.get(k).cloned().unwrap_or_else(|| default.into());
+    let num = |k: usize, default: u64| args.get(k).and_then(|s| s.parse().ok()).unwrap_or(default);
+    match args.first().map(String::as_str) {
+        Some("hits") => hits(num(1, 11), &text(2, "builtin")),
+        Some("fp") => false_positives(&text(1, "builtin"), num(2, 6)),
+        Some("ap") => ap_variants(&text(1, "builtin"), num(2, 8), num(3, 100)),
+        Some("poor") => poor_boxes(&text(1, "builtin"), num(2, 6), num(3, 100)),
+        Some("trace") => trace(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
+        Some("frames") => frames(num(1, 0), args.get(2).map(std::path::Path::new)),
+        _ => sort_misses(
+            Method::from_name(&text(0, "ppm-ps")).expect("a method name"),
+            num(1, 400) as u32,
+            num(2, 4),
+            &text(3, "builtin"),
+            num(4, 0),
+        ),
     }
-    if args.get(1).map(String::as_str) == Some("fp") {
-        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
-        let seeds = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(6);
-        return false_positives(&detector, seeds);
-    }
-    if args.get(1).map(String::as_str) == Some("ap") {
-        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
-        let seeds = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(8);
-        let first = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(100);
-        return ap_variants(&detector, seeds, first);
-    }
-    if args.get(1).map(String::as_str) == Some("poor") {
-        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
-        let seeds = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(6);
-        let first = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(100);
-        return poor_boxes(&detector, seeds, first);
-    }
-    if args.get(1).map(String::as_str) == Some("trace") {
-        let detector = args.get(2).cloned().unwrap_or_else(|| "builtin".into());
-        let seed = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
-        let target = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(0);
-        return trace(&detector, seed, target);
-    }
-    if args.get(1).map(String::as_str) == Some("frames") {
-        let seed = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
-        return frames(seed, args.get(3).map(std::path::Path::new));
-    }
-    let method = Method::from_name(args.get(1).map(String::as_str).unwrap_or("ppm-ps"))
-        .expect("a method name");
-    let budget: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
-    let seeds: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(4);
-    let detector = args.get(4).cloned().unwrap_or_else(|| "builtin".into());
-    let first: u64 = args.get(5).and_then(|s| s.parse().ok()).unwrap_or(0);
+}
+
+/// Sorts every ground-truth target of scene seeds `first..first + seeds`
+/// into found, poor box, never in a frame or not detected.
+fn sort_misses(method: Method, budget: u32, seeds: u64, detector: &str, first: u64) {
     let mut tally = std::collections::BTreeMap::new();
     for seed in first..first + seeds {
-        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-        let setup = RunSetup {
-            detector: detector.clone(),
-            ..RunSetup::simulated(
-                scene,
-                SearchConfig {
-                    method,
-                    budget,
-                    ..Default::default()
-                },
-            )
+        let config = SearchConfig {
+            method,
+            budget,
+            ..Default::default()
         };
+        let setup = setup_for(seed, detector, config);
         let renderer = setup.renderer.clone();
         let (_, mut search) = run_search(setup, |_| {}).expect("a run");
         let hist = search.app.world().resource::<History>().clone();
@@ -125,14 +103,20 @@ fn main() {
     );
 }
 
+/// A simulated run of `config` on `paper-outdoor` scene `seed` with
+/// `detector`.
+fn setup_for(seed: u64, detector: &str, config: SearchConfig) -> RunSetup {
+    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+    RunSetup {
+        detector: detector.into(),
+        ..RunSetup::simulated(scene, config)
+    }
+}
+
 /// The default search on scene `seed` with `detector`: its renderer (and
 /// scene) and the finished search.
 fn default_run(seed: u64, detector: &str) -> (std::sync::Arc<saccade::sim::SceneRenderer>, Search) {
-    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-    let setup = RunSetup {
-        detector: detector.into(),
-        ..RunSetup::simulated(scene, SearchConfig::default())
-    };
+    let setup = setup_for(seed, detector, SearchConfig::default());
     let r = setup.renderer.clone();
     let (_, search) = run_search(setup, |_| {}).expect("a run");
     (r, search)
@@ -228,9 +212,7 @@ fn false_positives(detector: &str, seeds: u64) {
 fn frames(seed: u64, out: Option<&std::path::Path>) {
     use saccade::components::detect::Detector;
     use saccade::components::{CameraTiming, GazeBox, MirrorMove, RigTime};
-    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-    let setup = RunSetup::simulated(scene, SearchConfig::default());
-    let r = setup.renderer.clone();
+    let r = setup_for(seed, "builtin", SearchConfig::default()).renderer;
     let mut det = saccade::vision::BuiltinDetector::new(labels_for(&r.scene));
     for gt in &r.scene.targets {
         let vis = visible_fraction(&r.scene, gt, 0.0);
@@ -348,11 +330,7 @@ fn poor_boxes(detector: &str, seeds: u64, first: u64) {
 /// Stage by stage, the output targets whose box touches ground-truth
 /// target `id`'s visible box. `diagnose trace DETECTOR SEED ID`.
 fn trace(detector: &str, seed: u64, id: u32) {
-    let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-    let setup = RunSetup {
-        detector: detector.into(),
-        ..RunSetup::simulated(scene, SearchConfig::default())
-    };
+    let setup = setup_for(seed, detector, SearchConfig::default());
     let r = setup.renderer.clone();
     let gt = r
         .scene
@@ -396,9 +374,7 @@ fn hits(seeds: u64, detector: &str) {
     let mut tally = [[0usize; 2]; 2]; // [occluded][hit]
     let mut spurious = 0usize;
     for seed in 0..seeds {
-        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-        let setup = RunSetup::simulated(scene, SearchConfig::default());
-        let r = setup.renderer.clone();
+        let r = setup_for(seed, "builtin", SearchConfig::default()).renderer;
         let mut det = detector_for(&r.scene, detector);
         for (gt, vb) in still_targets(&r.scene) {
             let occluded = (visible_fraction(&r.scene, gt, 0.0) <= 0.5) as usize;
