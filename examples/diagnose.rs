@@ -13,10 +13,11 @@ fn main() {
     let num = |k: usize, default: u64| args.get(k).and_then(|s| s.parse().ok()).unwrap_or(default);
     match args.first().map(String::as_str) {
         Some("hits") => hits(num(1, 11), &text(2, "builtin")),
-        Some("fp") => false_positives(&text(1, "builtin"), num(2, 6)),
+        Some("fp") => false_positives(&text(1, "builtin"), num(2, 6), num(3, 0)),
         Some("ap") => ap_variants(&text(1, "builtin"), num(2, 8), num(3, 100)),
         Some("poor") => poor_boxes(&text(1, "builtin"), num(2, 6), num(3, 100)),
         Some("trace") => trace(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
+        Some("pano") => panorama_objects(&text(1, "builtin"), num(2, 11), num(3, 0)),
         Some("frames") => frames(num(1, 0), args.get(2).map(std::path::Path::new)),
         _ => sort_misses(
             Method::from_name(&text(0, "ppm-ps")).expect("a method name"),
@@ -105,10 +106,14 @@ fn sort_misses(method: Method, budget: u32, seeds: u64, detector: &str, first: u
 
 /// A simulated run of `config` on `paper-outdoor` scene `seed` with
 /// `detector`.
+/// `detector` may name a segmenter too, as `DETECTOR+SEGMENTER`
+/// (`onnx+learned`).
 fn setup_for(seed: u64, detector: &str, config: SearchConfig) -> RunSetup {
     let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
+    let (detector, segmenter) = detector.split_once('+').unwrap_or((detector, "builtin"));
     RunSetup {
         detector: detector.into(),
+        segmenter: segmenter.into(),
         ..RunSetup::simulated(scene, config)
     }
 }
@@ -131,8 +136,9 @@ fn detector_for(
         labels: labels_for(scene),
         onnxruntime: None,
     };
+    let name = spec.split('+').next().unwrap_or(spec);
     saccade::registry::ModelRegistry::default()
-        .detector(spec, &ctx)
+        .detector(name, &ctx)
         .expect("a detector")
 }
 
@@ -149,10 +155,10 @@ fn still_targets(
 
 /// What AP counts against: the output targets in confidence order, each a
 /// hit (first match of a truth), a duplicate of a truth already matched, a
-/// poor box or spurious. `diagnose fp DETECTOR SEEDS`.
-fn false_positives(detector: &str, seeds: u64) {
+/// poor box or spurious. `diagnose fp DETECTOR SEEDS [FIRST]`.
+fn false_positives(detector: &str, seeds: u64, first: u64) {
     let mut tally = std::collections::BTreeMap::new();
-    for seed in 0..seeds {
+    for seed in first..first + seeds {
         let (r, mut search) = default_run(seed, detector);
         let mut outs = search.targets();
         outs.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
@@ -188,11 +194,28 @@ fn false_positives(detector: &str, seeds: u64) {
             } else {
                 "conf < 0.5"
             };
-            if kind == "spurious" && o.confidence >= 0.9 {
+            if kind == "spurious"
+                && o.confidence
+                    >= std::env::var("FPMIN")
+                        .ok()
+                        .and_then(|v| v.parse().ok())
+                        .unwrap_or(0.9)
+            {
                 let size = o.bbox.max - o.bbox.min;
                 println!(
-                    "seed {seed} spurious target {} conf {:.2} observations {} size {:.2}×{:.2}° best IoU {best:.2} with truth {}",
-                    o.id, o.confidence, o.observations, size.x, size.y, r.scene.targets[k].id
+                    "seed {seed} spurious target {} conf {:.2} observations {} size {:.2}×{:.2}° best IoU {best:.2} with truth {}, {:.2}° from the nearest truth",
+                    o.id,
+                    o.confidence,
+                    o.observations,
+                    size.x,
+                    size.y,
+                    r.scene.targets[k].id,
+                    r.scene
+                        .targets
+                        .iter()
+                        .filter_map(|gt| visible_box(&r.scene, gt, o.last_seen.as_secs_f64()))
+                        .map(|b| (b.centre() - o.bbox.centre()).length())
+                        .fold(f64::INFINITY, f64::min)
                 );
             }
             *tally.entry((kind, band, o.from_panorama)).or_insert(0) += 1;
@@ -477,4 +500,79 @@ fn ap_variants(detector: &str, seeds: u64, first: u64) {
     for (sum, (name, _)) in sums.iter().zip(&ranks) {
         println!("  {name:<22} {:.3}", sum / n);
     }
+}
+
+/// How many targets a segmenter already puts a panorama object on (centre
+/// within 0.5° of the visible centre), by kind, and how many objects lie on
+/// no target. `diagnose pano SEGMENTER SEEDS [FIRST]`.
+fn panorama_objects(segmenter: &str, seeds: u64, first: u64) {
+    use saccade::components::{CameraTiming, GazeBox, RigTime};
+    let mut tally = std::collections::BTreeMap::new();
+    let mut spurious = 0usize;
+    let mut objects = 0usize;
+    for seed in first..first + seeds {
+        let r = setup_for(seed, "builtin", SearchConfig::default()).renderer;
+        let ctx = saccade::registry::ModelContext {
+            labels: labels_for(&r.scene),
+            onnxruntime: None,
+        };
+        let mut seg = saccade::registry::ModelRegistry::default()
+            .segmenter(segmenter, &ctx)
+            .expect("a segmenter");
+        let f = r.render_wide(RigTime::ZERO, CameraTiming::WIDE.exposure(), 0);
+        let s = seg.segment(&f).expect("segment");
+        let boxes: Vec<(GazeBox, f64)> = s
+            .objects
+            .iter()
+            .map(|o| {
+                (
+                    GazeBox::new(r.wide.wide_to_gaze(o.min), r.wide.wide_to_gaze(o.max)),
+                    o.confidence,
+                )
+            })
+            .filter(|(b, _)| r.scene.field.contains(b.centre()))
+            .collect();
+        objects += boxes.len();
+        let truths: Vec<GazeBox> = r
+            .scene
+            .targets
+            .iter()
+            .filter_map(|t| visible_box(&r.scene, t, 0.0))
+            .collect();
+        spurious += boxes
+            .iter()
+            .filter(|(b, _)| {
+                truths
+                    .iter()
+                    .all(|t| (t.centre() - b.centre()).length() > 0.5)
+            })
+            .count();
+        for gt in &r.scene.targets {
+            let vis = visible_fraction(&r.scene, gt, 0.0);
+            let kind = if vis <= 0.5 {
+                "occluded"
+            } else if gt.motion.is_moving() {
+                "moving"
+            } else {
+                "visible"
+            };
+            let near = visible_box(&r.scene, gt, 0.0).and_then(|vb| {
+                boxes
+                    .iter()
+                    .filter(|(b, _)| (b.centre() - vb.centre()).length() <= 0.5)
+                    .map(|(b, c)| (b.iou(&vb), *c))
+                    .max_by(|a, b| a.0.total_cmp(&b.0))
+            });
+            let why = match near {
+                Some((iou, _)) if iou >= 0.5 => "object, IoU >= 0.5",
+                Some(_) => "object, poor box",
+                None => "no object",
+            };
+            *tally.entry((kind, why)).or_insert(0usize) += 1;
+        }
+    }
+    for ((kind, why), n) in &tally {
+        println!("{kind:<9} {why:<20} {n}");
+    }
+    println!("objects {objects}, on no target {spurious}");
 }

@@ -2,17 +2,21 @@
 # Every detector with and without the PPM, in the shape of the paper's
 # Table II: recall and AP at 200 and 400 gazes and host gazes per second,
 # mean over scene seeds 0..N-1 of paper-outdoor. "With PPM" is ppm-ps,
-# "without" the MPF baseline (uniform global sampling).
+# "without" the MPF baseline (uniform global sampling). `onnx+learned` is
+# the learned detector with the learned panorama segmenter.
 # Usage: bash scripts/detector_table.sh [SEEDS=11]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-11}
 cargo build --release --quiet
-for d in builtin onnx; do
+for d in builtin onnx onnx+learned; do
+  det=${d%%+*}
+  seg=builtin
+  [[ $d == *+* ]] && seg=${d#*+}
   for m in ppm-ps mpf; do
     for b in 200 400; do
       for s in $(seq 0 $((seeds - 1))); do
-        echo "$d $m $b $(./target/release/saccade run --scene-seed "$s" --method "$m" --budget "$b" --detector "$d" --quiet --json)"
+        echo "$d $m $b $(./target/release/saccade run --scene-seed "$s" --method "$m" --budget "$b" --detector "$det" --segmenter "$seg" --quiet --json)"
       done
     done
   done
@@ -25,7 +29,7 @@ for line in sys.stdin:
 mean = lambda v: sum(v) / len(v)
 print("| detector | PPM | recall @200 | AP @200 | recall @400 | AP @400 | host gazes/s @400 | detector ms/frame |")
 print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-for d in ["builtin", "onnx"]:
+for d in ["builtin", "onnx", "onnx+learned"]:
     for m, ppm in [("ppm-ps", "yes (ppm-ps)"), ("mpf", "no (mpf)")]:
         r2, r4 = rows[(d, m, 200)], rows[(d, m, 400)]
         gps = mean([x["particles_used"] / x["compute_time_s"] for x in r4])

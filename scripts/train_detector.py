@@ -29,18 +29,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+import training_common as common
+from training_common import ap_recall, conv_bn, giou, iou_np
+
 SIZE = 224
 STRIDE = 16
 GRID = SIZE // STRIDE
-
-
-def conv_bn(cin, cout, k, s, groups=1, dilation=1):
-    pad = dilation * (k - 1) // 2
-    return nn.Sequential(
-        nn.Conv2d(cin, cout, k, s, pad, groups=groups, dilation=dilation, bias=False),
-        nn.BatchNorm2d(cout),
-        nn.ReLU(inplace=True),
-    )
 
 
 def separable(c, dilation=1):
@@ -112,19 +106,6 @@ def targets_for(boxes):
     return pos, tgt
 
 
-def giou(a, b):
-    lo = torch.max(a[..., :2], b[..., :2])
-    hi = torch.min(a[..., 2:], b[..., 2:])
-    inter = (hi - lo).clamp(min=0).prod(-1)
-    area = lambda t: (t[..., 2:] - t[..., :2]).clamp(min=0).prod(-1)
-    union = area(a) + area(b) - inter
-    iou = inter / union.clamp(min=1e-6)
-    elo = torch.min(a[..., :2], b[..., :2])
-    ehi = torch.max(a[..., 2:], b[..., 2:])
-    enclosing = (ehi - elo).prod(-1).clamp(min=1e-6)
-    return iou - (enclosing - union) / enclosing
-
-
 def loss_fn(model, x, pos, tgt):
     r = model.raw(x)
     logit = r[..., 0]
@@ -165,15 +146,6 @@ def decode(boxes, scores, thr=0.25, iou_thr=0.5):
     return keep
 
 
-def iou_np(a, b):
-    lo = np.maximum(a[:2], b[:2])
-    hi = np.minimum(a[2:], b[2:])
-    inter = np.prod(np.clip(hi - lo, 0, None))
-    area = lambda t: np.prod(np.clip(t[2:] - t[:2], 0, None))
-    u = area(a) + area(b) - inter
-    return inter / u if u > 0 else 0.0
-
-
 def average_precision(model, images, labels):
     """AP@0.5 of per-frame detections against the labels clipped to the
     frame, as the ONNX backend clips boxes."""
@@ -198,17 +170,8 @@ def average_precision(model, images, labels):
                     if ok:
                         used.add(bj)
                     found.append((s[i], ok))
-    found.sort(key=lambda t: -t[0])
-    tp = np.cumsum([ok for _, ok in found])
-    fp = np.cumsum([not ok for _, ok in found])
-    recall = tp / max(n_gt, 1)
-    precision = tp / np.maximum(tp + fp, 1)
-    ap = 0.0
-    for r in np.linspace(0, 1, 101):
-        p = precision[recall >= r]
-        ap += (p.max() if len(p) else 0) / 101
     model.train()
-    return ap, (recall[-1] if len(recall) else 0.0)
+    return ap_recall(found, n_gt)
 
 
 def main(data, out, epochs=14):
@@ -264,23 +227,8 @@ def main(data, out, epochs=14):
 
 
 def export(model, out):
-    import onnx
-
-    model.eval()
-    x = torch.zeros(1, 3, SIZE, SIZE)
-    torch.onnx.export(
-        model,
-        (x,),
-        out,
-        input_names=["images"],
-        output_names=["boxes", "scores", "log_var"],
-        dynamic_axes={"images": {0: "batch"}, "boxes": {0: "batch"}, "scores": {0: "batch"}, "log_var": {0: "batch"}},
-        opset_version=17,
-        dynamo=False,
-    )
-    m = onnx.load(out)
-    m.ir_version = 9
-    onnx.save(m, out)
+    axes = {"images": {0: "batch"}, "boxes": {0: "batch"}, "scores": {0: "batch"}, "log_var": {0: "batch"}}
+    common.export(model, out, torch.zeros(1, 3, SIZE, SIZE), ["images"], ["boxes", "scores", "log_var"], axes)
 
 
 if __name__ == "__main__":

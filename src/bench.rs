@@ -42,11 +42,13 @@ pub struct BenchArgs {
     /// Threads (default: the machine's cores).
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
-    /// Detectors for Table II, by registered name.
+    /// Detectors for Table II, by registered name; `DETECTOR+SEGMENTER`
+    /// pairs one with a segmenter (`onnx+learned`), the built-in one
+    /// otherwise.
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "builtin,onnx",
+        default_value = "builtin,onnx,onnx+learned",
         value_name = "NAME,…"
     )]
     pub detectors: Vec<String>,
@@ -130,7 +132,8 @@ pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32
     (jobs, budgets)
 }
 
-/// One `paper-outdoor` run of `method` with `detector` on scene `seed`.
+/// One `paper-outdoor` run of `method` with `detector` (`DETECTOR[+SEGMENTER]`)
+/// on scene `seed`.
 pub fn run_outdoor(
     method: Method,
     detector: &str,
@@ -145,8 +148,10 @@ pub fn run_outdoor(
         budget,
         ..Default::default()
     };
+    let (detector, segmenter) = detector.split_once('+').unwrap_or((detector, "builtin"));
     let setup = RunSetup {
         detector: detector.into(),
+        segmenter: segmenter.into(),
         onnxruntime: onnxruntime.clone(),
         registry: ModelRegistry::default(),
         ..RunSetup::simulated(scene, config)

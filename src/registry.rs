@@ -72,6 +72,14 @@ impl Default for ModelRegistry {
         r.register_segmenter("builtin", |_, ctx| {
             Ok(Box::new(BuiltinSegmenter::new(ctx.labels)))
         });
+        r.register_segmenter("learned", |args, ctx| {
+            let spec = crate::onnx::PanoramaSpec::parse(args)?;
+            Ok(Box::new(crate::onnx::LearnedSegmenter::load(
+                &spec,
+                ctx.labels,
+                ctx.onnxruntime.as_deref(),
+            )?))
+        });
         r.register_segmenter("onnx", |args, ctx| {
             let spec = crate::onnx::SegmenterSpec::parse(args)?;
             Ok(Box::new(crate::onnx::OnnxSegmenter::load(

@@ -28,7 +28,8 @@ pub struct RunArgs {
     /// Seed of the search's random draws.
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub seed: u64,
-    /// Detector, by registered name.
+    /// Detector, by registered name: builtin, onnx (the shipped learned
+    /// detector, or onnx:model=FILE.onnx,…), or a plugin's.
     #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
     pub detector: String,
     /// Where ONNX Runtime is (libonnxruntime.so, or the folder of the
@@ -36,7 +37,9 @@ pub struct RunArgs {
     /// python3 imports.
     #[arg(long, value_name = "PATH")]
     pub onnxruntime: Option<PathBuf>,
-    /// Panorama segmenter, by registered name.
+    /// Panorama segmenter, by registered name: builtin, learned (its label
+    /// map with the shipped learned panorama detector's objects), onnx
+    /// (onnx:model=FILE.onnx,labels=…), or a plugin's.
     #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
     pub segmenter: String,
     /// P(T|S) per label as a TOML table (`road = 0.85`, …).

@@ -55,6 +55,12 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
         assert!(md.contains(&format!("| {m} |")), "report.md lacks {m}");
     }
     assert!(md.contains("σ after the search"), "report.md lacks σ");
+    // Table II has every default detector, the learned pair included.
+    for d in ["builtin", "onnx", "onnx+learned"] {
+        let row = format!("| {d} | yes (ppm-ps) | ");
+        assert!(md.contains(&row), "Table II lacks {d}");
+        assert!(!md.contains(&format!("{row}not run")), "{d} did not run");
+    }
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
     let runs = v["runs"].as_array().unwrap();

@@ -306,3 +306,74 @@ fn the_shipped_detector_needs_no_argument() {
     assert_eq!(v["detector"], "onnx");
     assert!(v["per_stage"][0]["detections"].as_u64().unwrap() > 0);
 }
+
+#[test]
+fn the_learned_segmenter_finds_the_targets_the_colour_rule_misses() {
+    use saccade::components::WideCamera;
+    use saccade::components::segment::Segmenter;
+    use saccade::onnx::{LearnedSegmenter, PanoramaSpec};
+    use saccade::vision::BuiltinSegmenter;
+    let scene =
+        saccade::sim::generate(saccade::sim::Preset::PaperOutdoor, 0, &Default::default()).unwrap();
+    let labels = saccade::engine::labels_for(&scene);
+    let r = std::sync::Arc::new(saccade::engine::default_renderer(scene));
+    let mut wide =
+        saccade::sim::SimWideCamera::new(r.clone(), saccade::components::CameraTiming::WIDE);
+    let pano = wide.capture(RigTime::ZERO).unwrap();
+    let mut learned =
+        LearnedSegmenter::load(&PanoramaSpec::parse("").unwrap(), labels, None).unwrap();
+    let ours = learned.segment(&pano).unwrap();
+    let colour = BuiltinSegmenter::new(labels).segment(&pano).unwrap();
+    assert_eq!(
+        ours.map, colour.map,
+        "the ground labels are the built-in ones"
+    );
+    // Targets with an object centred within 0.5° of their visible part.
+    let near = |objects: &[saccade::components::segment::PanoramaObject]| {
+        r.scene
+            .targets
+            .iter()
+            .filter_map(|t| saccade::sim::visible_box(&r.scene, t, 0.0))
+            .filter(|vb| {
+                objects.iter().any(|o| {
+                    let c = r.wide.wide_to_gaze((o.min + o.max) * 0.5);
+                    (c - vb.centre()).length() <= 0.5
+                })
+            })
+            .count()
+    };
+    let (n_ours, n_colour) = (near(&ours.objects), near(&colour.objects));
+    // Measured: 15 of 15 against 7 for the colour rule.
+    assert!(n_ours >= 13, "learned objects near {n_ours} of 15 targets");
+    assert!(n_ours > n_colour + 4, "{n_ours} against {n_colour}");
+    assert!(
+        ours.objects
+            .iter()
+            .all(|o| (0.15..=1.0).contains(&o.confidence)),
+        "confidences at or above the default score"
+    );
+}
+
+#[test]
+fn each_bad_panorama_model_gets_one_error() {
+    let seg = |name: &str| format!("learned:model={}", model(name).display());
+    let e = refused(&["--segmenter", &seg("yolov8.onnx")]);
+    assert!(
+        e.contains("expected one output [1, 5, H/4, W/4]") && e.contains("found `"),
+        "{e}"
+    );
+    let e = refused(&["--segmenter", &seg("bad_input.onnx")]);
+    assert!(
+        e.contains("expected one input [1, 3, H, W]") && e.contains("[-1, 1, 64, 64]"),
+        "{e}"
+    );
+    let e = refused(&["--segmenter", &seg("missing.onnx")]);
+    assert!(
+        e.contains("missing.onnx") && e.contains("cannot read it"),
+        "{e}"
+    );
+    let e = refused(&["--segmenter", &seg("ir14.onnx")]);
+    assert!(e.contains("IR version 14"), "{e}");
+    let e = refused(&["--segmenter", "learned:score=2"]);
+    assert!(e.contains("score=2 is not a score in [0, 1]"), "{e}");
+}

@@ -281,6 +281,9 @@ pub struct Target {
     pub id: u32,
     /// Refined gaze box at `last_seen`.
     pub bbox: GazeBox,
+    /// The best score any look gave it (the panorama's confidence before
+    /// the first), halved by each frame that should have seen it and did
+    /// not.
     pub confidence: f64,
     /// Uncertainty of the box centre, degrees per axis.
     pub sigma: DVec2,

@@ -105,7 +105,7 @@ pub struct OnnxDetector {
     keep: Keep,
 }
 
-fn describe(v: &ValueType) -> String {
+pub(crate) fn describe(v: &ValueType) -> String {
     match v {
         ValueType::Tensor { ty, shape, .. } => format!("{:?} {ty}", &shape[..]),
         other => format!("{other:?}"),
@@ -298,6 +298,18 @@ pub fn load_session(
     bytes: &[u8],
     threads: usize,
 ) -> Result<(Session, String, (u32, u32), bool), String> {
+    let session = build_session(env, bytes, threads)?;
+    let (input, size, single) = check_input(&session)?;
+    Ok((session, input, size, single))
+}
+
+/// A session on `bytes`: IR checked first, `threads` intra-op threads, one
+/// inter-op thread, deterministic compute.
+pub fn build_session(
+    env: &ort::environment::Environment,
+    bytes: &[u8],
+    threads: usize,
+) -> Result<Session, String> {
     if let Some(ir) = ir_version(bytes).filter(|&v| v > MAX_IR) {
         return Err(format!(
             "it is ONNX IR version {ir}, and ONNX Runtime 1.31 reads IR ≤ {MAX_IR}; \
@@ -312,11 +324,9 @@ pub fn load_session(
     let mut builder = builder
         .with_optimization_level(GraphOptimizationLevel::Level3)
         .map_err(opt)?;
-    let session = builder
+    builder
         .commit_from_memory(bytes)
-        .map_err(|e| format!("ONNX Runtime cannot load it (expected an ONNX model file): {e}"))?;
-    let (input, size, single) = check_input(&session)?;
-    Ok((session, input, size, single))
+        .map_err(|e| format!("ONNX Runtime cannot load it (expected an ONNX model file): {e}"))
 }
 
 /// Checks the model takes `[batch, 3, H, W]` float32; its name, size and

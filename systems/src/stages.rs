@@ -890,10 +890,24 @@ fn match_score(t: &Target, o: &StageObject) -> f64 {
     }
 }
 
+/// Below this speed a target stays put, degrees per second.
+const STILL_DEG_PER_S: f64 = 0.05;
+
 /// A target takes a new observation: the box is the latest state (fused
-/// with the prediction when close in time), confidence accumulates, and two
-/// observations far enough apart give a velocity.
+/// with the prediction when close in time) unless the target stays put and
+/// the new look is less certain than the box held, confidence is the best
+/// look's score, and two observations far enough apart give a velocity.
 fn update_target(t: &mut Target, o: &StageObject, offset: DVec2) {
+    let still = t.velocity.length() < STILL_DEG_PER_S;
+    if still && t.observations > 0 && o.sigma.max_element() > t.sigma.max_element() {
+        // A less certain look at a target that stays put (cut by the
+        // frame's edge, half hidden, blurred) confirms it but keeps the box
+        // of the most certain look.
+        t.confidence = t.confidence.max(o.score);
+        t.last_seen = t.last_seen.max(o.time);
+        t.observations += 1;
+        return;
+    }
     let dt = (o.time.0 as f64 - t.last_seen.0 as f64) * 1e-9;
     let old_centre = t.predicted_box(o.time).centre();
     let new_centre = o.bbox.centre();
@@ -923,7 +937,7 @@ fn update_target(t: &mut Target, o: &StageObject, offset: DVec2) {
     };
     t.bbox = GazeBox::from_centre_size(centre, o.bbox.size());
     t.sigma = sigma;
-    t.confidence = 1.0 - (1.0 - t.confidence) * (1.0 - o.score);
+    t.confidence = t.confidence.max(o.score);
     t.last_seen = t.last_seen.max(o.time);
     t.observations += 1;
     t.last_offset_px = Some(offset);
@@ -1146,5 +1160,39 @@ mod tests {
         assert!(!is_gone(&moving, now, &field));
         let moving = target(0.9, DVec2::new(0.5, 0.0), 37.0);
         assert!(is_gone(&moving, now, &field));
+    }
+
+    #[test]
+    fn a_still_target_keeps_the_box_of_its_most_certain_look() {
+        let look = |sigma: f64, dx: f64, at: f64| StageObject {
+            bbox: GazeBox::from_centre_size(DVec2::new(19.0 + dx, 0.0), DVec2::new(0.4, 0.3)),
+            sigma: DVec2::splat(sigma),
+            raw_sigma: DVec2::splat(sigma),
+            score: 0.5,
+            time: RigTime::from_secs_f64(at),
+            theta: DVec2::new(19.0, 0.0),
+            particles: vec![],
+        };
+        // σ 0.03° > the held 0.01°: the box stays, confidence stays the
+        // better score (0.6 against 0.5), one observation more.
+        let mut t = target(0.6, DVec2::ZERO, 1.0);
+        let held = t.bbox;
+        update_target(&mut t, &look(0.03, 0.05, 2.0), DVec2::ZERO);
+        assert_eq!(
+            (t.bbox, t.sigma, t.observations),
+            (held, DVec2::splat(0.01), 4)
+        );
+        assert_eq!(t.confidence, 0.6);
+        assert_eq!(t.last_seen, RigTime::from_secs_f64(2.0));
+        // σ 0.005°, more certain, 1 s later: its box (centre 19.05°,
+        // 0.4 × 0.3) and σ.
+        update_target(&mut t, &look(0.005, 0.05, 3.0), DVec2::ZERO);
+        assert!((t.bbox.centre().x - 19.05).abs() < 1e-9);
+        assert!((t.bbox.size() - DVec2::new(0.4, 0.3)).length() < 1e-9);
+        assert_eq!(t.sigma, DVec2::splat(0.005));
+        // A moving target always takes the latest look.
+        let mut m = target(0.6, DVec2::new(0.5, 0.0), 1.0);
+        update_target(&mut m, &look(0.03, 0.5, 2.0), DVec2::ZERO);
+        assert!((m.bbox.centre().x - 19.5).abs() < 1e-9);
     }
 }

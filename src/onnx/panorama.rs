@@ -1,0 +1,332 @@
+//! The learned panorama segmenter: `--segmenter learned[:model=FILE.onnx]
+//! [,score=S][,iou=I][,threads=N]`.
+//!
+//! The built-in segmenter's label map, with the panorama objects found by a
+//! small fully convolutional net instead of by colour blobs
+//! (`scripts/train_panorama.py`, trained on simulated panoramas). Half the
+//! targets the search misses were never gazed at, and most of those were
+//! cars the colour rule cannot see in the panorama (half hidden, grey on
+//! asphalt); a panorama object gives its target a sub-region `S_ro` and its
+//! first particles, so finding more of them in the panorama is where the
+//! search gains most.
+//!
+//! The model takes the whole panorama, `[1, 3, H, W]` RGB in [0, 1] (H and W
+//! cut down to multiples of 4), and gives `[1, 5, H/4, W/4]`: per 4×4-pixel
+//! cell the logit that a target's centre region covers it, then the log
+//! distances, in cells, from the cell's centre to the target's left, top,
+//! right and bottom edges. Cells scoring at least `score` become boxes;
+//! greedy NMS keeps the best of each overlapping group. The shipped model's
+//! scores are calibrated on held-out tiles, so the confidence reads as the
+//! chance that the object is a target.
+
+use super::detector::{build_session, describe};
+use super::runtime;
+use crate::vision::BuiltinSegmenter;
+use crate::vision::palette::LabelSet;
+use glam::DVec2;
+use ort::session::Session;
+use ort::value::{Tensor, TensorElementType, ValueType};
+use saccade_components::Frame;
+use saccade_components::segment::{PanoramaObject, SegmentError, Segmentation, Segmenter};
+use std::path::{Path, PathBuf};
+
+/// The learned panorama detector built into the program: what `--segmenter
+/// learned` runs when no model is named.
+pub const SHIPPED_PANORAMA_MODEL: &[u8] = include_bytes!("../../models/panorama.onnx");
+
+/// Wide pixels per output cell.
+const STRIDE: usize = 4;
+
+/// What `learned:ARGS` asks for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PanoramaSpec {
+    /// The model file; none for the shipped one.
+    pub model: Option<PathBuf>,
+    pub min_score: f64,
+    pub nms_iou: f64,
+    pub threads: usize,
+}
+
+impl PanoramaSpec {
+    /// Parses `key=value` pairs separated by commas.
+    pub fn parse(args: &str) -> Result<PanoramaSpec, String> {
+        let usage = "use learned[:model=FILE.onnx][,score=S][,iou=I][,threads=N]";
+        let mut spec = PanoramaSpec {
+            model: None,
+            min_score: 0.15,
+            nms_iou: 0.3,
+            threads: 1,
+        };
+        for pair in args.split(',').filter(|p| !p.is_empty()) {
+            let (k, v) = pair
+                .split_once('=')
+                .ok_or_else(|| format!("learned segmenter: `{pair}` is not key=value; {usage}"))?;
+            let bad = |what: &str| format!("learned segmenter: {k}={v} is not {what}; {usage}");
+            let unit = |what: &str| {
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|s| (0.0..=1.0).contains(s))
+                    .ok_or_else(|| bad(what))
+            };
+            match k {
+                "model" if !v.is_empty() => spec.model = Some(PathBuf::from(v)),
+                "score" => spec.min_score = unit("a score in [0, 1]")?,
+                "iou" => spec.nms_iou = unit("an IoU in [0, 1]")?,
+                "threads" => {
+                    spec.threads = v
+                        .parse()
+                        .ok()
+                        .filter(|n: &usize| *n >= 1)
+                        .ok_or_else(|| bad("a thread count ≥ 1"))?
+                }
+                _ => return Err(format!("learned segmenter: bad argument `{pair}`; {usage}")),
+            }
+        }
+        Ok(spec)
+    }
+}
+
+/// The built-in label map with learned panorama objects.
+pub struct LearnedSegmenter {
+    name: String,
+    ground: BuiltinSegmenter,
+    session: Session,
+    input: String,
+    min_score: f64,
+    nms_iou: f64,
+}
+
+impl LearnedSegmenter {
+    pub fn load(
+        spec: &PanoramaSpec,
+        labels: LabelSet,
+        runtime_flag: Option<&Path>,
+    ) -> Result<LearnedSegmenter, String> {
+        let shown = spec
+            .model
+            .as_ref()
+            .map_or("(shipped panorama model)".to_string(), |p| {
+                p.display().to_string()
+            });
+        let at = |m: String| format!("learned segmenter model {shown}: {m}");
+        let bytes = match &spec.model {
+            Some(path) => std::fs::read(path).map_err(|e| at(format!("cannot read it: {e}")))?,
+            None => SHIPPED_PANORAMA_MODEL.to_vec(),
+        };
+        let env = runtime::environment(runtime_flag)?;
+        let session = build_session(&env, &bytes, spec.threads).map_err(at)?;
+        let input = check_shapes(&session).map_err(at)?;
+        Ok(LearnedSegmenter {
+            name: format!("learned {shown}"),
+            ground: BuiltinSegmenter::new(labels),
+            session,
+            input,
+            min_score: spec.min_score,
+            nms_iou: spec.nms_iou,
+        })
+    }
+
+    fn objects(&mut self, pano: &Frame) -> Result<Vec<PanoramaObject>, String> {
+        let (w, h) = (pano.width as usize, pano.height as usize);
+        let (cw, ch) = (w / STRIDE * STRIDE, h / STRIDE * STRIDE);
+        if cw == 0 || ch == 0 || pano.rgb.len() != w * h * 3 {
+            return Err(format!(
+                "panorama of {w}×{h} pixels is too small or malformed"
+            ));
+        }
+        let tensor = Tensor::from_array(([1i64, 3, ch as i64, cw as i64], planes(pano, cw, ch)))
+            .map_err(|e| e.to_string())?;
+        let outputs = self
+            .session
+            .run(ort::inputs![self.input.as_str() => tensor])
+            .map_err(|e| e.to_string())?;
+        let (shape, raw) = outputs[0]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| e.to_string())?;
+        let (rows, cols) = (ch / STRIDE, cw / STRIDE);
+        if shape[..] != [1, 5, rows as i64, cols as i64] {
+            return Err(format!(
+                "for a {cw}×{ch} panorama the output has shape {:?}; expected [1, 5, {rows}, {cols}]",
+                &shape[..]
+            ));
+        }
+        Ok(decode_objects(
+            raw,
+            rows,
+            cols,
+            self.min_score,
+            self.nms_iou,
+        ))
+    }
+}
+
+/// The panorama's top-left `w`×`h` pixels as RGB planes in [0, 1].
+fn planes(pano: &Frame, w: usize, h: usize) -> Vec<f32> {
+    let plane = w * h;
+    let mut data = vec![0f32; 3 * plane];
+    let stride = pano.width as usize * 3;
+    for y in 0..h {
+        let row = &pano.rgb[y * stride..y * stride + w * 3];
+        for (x, px) in row.chunks_exact(3).enumerate() {
+            for (c, &v) in px.iter().enumerate() {
+                data[c * plane + y * w + x] = v as f32 / 255.0;
+            }
+        }
+    }
+    data
+}
+
+/// Checks the model takes one `[1, 3, H, W]` float32 and gives one output
+/// with 5 channels; the input's name.
+fn check_shapes(session: &Session) -> Result<String, String> {
+    let shape = |v: &ValueType| match v {
+        ValueType::Tensor { ty, shape, .. } if *ty == TensorElementType::Float32 => {
+            Some(shape.to_vec())
+        }
+        _ => None,
+    };
+    let list = |items: Vec<(String, String)>| {
+        items
+            .into_iter()
+            .map(|(n, d)| format!("`{n}` {d}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let inputs = list(
+        session
+            .inputs()
+            .iter()
+            .map(|i| (i.name().to_string(), describe(i.dtype())))
+            .collect(),
+    );
+    let input = match session.inputs() {
+        [i] if shape(i.dtype()).is_some_and(|s| s.len() == 4 && s[1] == 3 && s[0] <= 1) => i,
+        _ => {
+            return Err(format!(
+                "expected one input [1, 3, H, W] float32 (RGB in [0, 1], any H and W), found {inputs}"
+            ));
+        }
+    };
+    let outputs = list(
+        session
+            .outputs()
+            .iter()
+            .map(|o| (o.name().to_string(), describe(o.dtype())))
+            .collect(),
+    );
+    match session.outputs() {
+        [o] if shape(o.dtype()).is_some_and(|s| s.len() == 4 && s[1] == 5) => {
+            Ok(input.name().to_string())
+        }
+        _ => Err(format!(
+            "expected one output [1, 5, H/4, W/4] (a logit and four log edge distances per 4×4 cell), found {outputs}"
+        )),
+    }
+}
+
+/// Boxes of the cells of `raw` (`[5, rows, cols]`) scoring at least
+/// `min_score`, best first, none overlapping a better one by more than
+/// `nms_iou`; wide pixels.
+pub fn decode_objects(
+    raw: &[f32],
+    rows: usize,
+    cols: usize,
+    min_score: f64,
+    nms_iou: f64,
+) -> Vec<PanoramaObject> {
+    let plane = rows * cols;
+    let mut cells: Vec<(f64, usize)> = (0..plane)
+        .map(|i| (sigmoid(raw[i] as f64), i))
+        .filter(|&(p, _)| p >= min_score)
+        .collect();
+    cells.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let mut kept: Vec<PanoramaObject> = Vec::new();
+    for (p, i) in cells {
+        let centre = DVec2::new((i % cols) as f64 + 0.5, (i / cols) as f64 + 0.5) * STRIDE as f64;
+        let d = |k: usize| (raw[k * plane + i] as f64).clamp(-4.0, 4.0).exp() * STRIDE as f64;
+        let o = PanoramaObject {
+            min: centre - DVec2::new(d(1), d(2)),
+            max: centre + DVec2::new(d(3), d(4)),
+            confidence: p,
+        };
+        if kept.iter().all(|k| box_iou(k, &o) <= nms_iou) {
+            kept.push(o);
+        }
+    }
+    kept
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+fn box_iou(a: &PanoramaObject, b: &PanoramaObject) -> f64 {
+    let lo = a.min.max(b.min);
+    let hi = a.max.min(b.max);
+    let inter = (hi - lo).max(DVec2::ZERO);
+    let area = |o: &PanoramaObject| (o.max - o.min).max(DVec2::ZERO).element_product();
+    let i = inter.element_product();
+    let u = area(a) + area(b) - i;
+    if u > 0.0 { i / u } else { 0.0 }
+}
+
+impl Segmenter for LearnedSegmenter {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn segment(&mut self, panorama: &Frame) -> Result<Segmentation, SegmentError> {
+        let map = self.ground.segment(panorama)?.map;
+        let objects = self.objects(panorama).map_err(|message| SegmentError {
+            segmenter: self.name.clone(),
+            message,
+        })?;
+        Ok(Segmentation { map, objects })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arguments_parse_and_bad_ones_say_how_to_write_them() {
+        let s = PanoramaSpec::parse("score=0.5,threads=2").unwrap();
+        assert_eq!((s.model, s.min_score, s.threads), (None, 0.5, 2));
+        for bad in ["score=2", "threads=0", "colour=red", "model", "model="] {
+            let e = PanoramaSpec::parse(bad).unwrap_err();
+            assert!(e.contains("use learned["), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn cells_above_the_score_become_boxes_and_overlaps_are_suppressed() {
+        // 2 rows × 3 cols, 4 px cells. Cell 1 (logit 2, p 0.881) is 1 cell
+        // (e^0) from each edge: centre (6, 2), box (2, −2)–(10, 6), area 64.
+        // Cell 2 (logit 1, p 0.731), centre (10, 2), left 1 cell, top 0.5,
+        // right 1.5, bottom 0.5: box (6, 0)–(16, 4), area 40; IoU with the
+        // first 16 / (64 + 40 − 16) = 0.18, kept at 0.3, suppressed at 0.1.
+        // Cell 3 (logit −1, p 0.269), centre (2, 6), box (−2, 2)–(6, 10),
+        // is below a score of 0.5 and kept at 0.2 (IoU 0.14 and 0).
+        let (rows, cols) = (2, 3);
+        let mut raw = vec![0f32; 5 * rows * cols];
+        raw[..6].copy_from_slice(&[-9.0, 2.0, 1.0, -1.0, -9.0, -9.0]);
+        let half = 0.5f32.ln();
+        let onehalf = 1.5f32.ln();
+        for (k, v) in [(1, 0.0), (2, half), (3, onehalf), (4, half)] {
+            raw[k * 6 + 2] = v;
+        }
+        let kept = decode_objects(&raw, rows, cols, 0.5, 0.3);
+        assert_eq!(kept.len(), 2);
+        assert!((kept[0].confidence - 0.8808).abs() < 1e-4);
+        assert_eq!(
+            (kept[0].min, kept[0].max),
+            (DVec2::new(2.0, -2.0), DVec2::new(10.0, 6.0))
+        );
+        assert!((kept[1].min - DVec2::new(6.0, 0.0)).length() < 1e-5);
+        assert!((kept[1].max - DVec2::new(16.0, 4.0)).length() < 1e-5);
+        assert!((box_iou(&kept[0], &kept[1]) - 16.0 / 88.0).abs() < 1e-6);
+        assert_eq!(decode_objects(&raw, rows, cols, 0.5, 0.1).len(), 1);
+        assert_eq!(decode_objects(&raw, rows, cols, 0.2, 0.3).len(), 3);
+    }
+}
