@@ -13,7 +13,12 @@ fn main() {
     let num = |k: usize, default: u64| args.get(k).and_then(|s| s.parse().ok()).unwrap_or(default);
     match args.first().map(String::as_str) {
         Some("hits") => hits(num(1, 11), &text(2, "builtin")),
-        Some("fp") => false_positives(&text(1, "builtin"), num(2, 6), num(3, 0)),
+        Some("fp") => false_positives(
+            &text(1, "builtin"),
+            num(2, 6),
+            num(3, 0),
+            text(4, "0.9").parse().expect("a confidence"),
+        ),
         Some("ap") => ap_variants(&text(1, "builtin"), num(2, 8), num(3, 100)),
         Some("poor") => poor_boxes(&text(1, "builtin"), num(2, 6), num(3, 100)),
         Some("trace") => trace(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
@@ -155,8 +160,9 @@ fn still_targets(
 
 /// What AP counts against: the output targets in confidence order, each a
 /// hit (first match of a truth), a duplicate of a truth already matched, a
-/// poor box or spurious. `diagnose fp DETECTOR SEEDS [FIRST]`.
-fn false_positives(detector: &str, seeds: u64, first: u64) {
+/// poor box or spurious; prints each false positive at or above `shown`.
+/// `diagnose fp DETECTOR SEEDS [FIRST [SHOWN]]`.
+fn false_positives(detector: &str, seeds: u64, first: u64, shown: f64) {
     let mut tally = std::collections::BTreeMap::new();
     for seed in first..first + seeds {
         let (r, mut search) = default_run(seed, detector);
@@ -194,13 +200,7 @@ fn false_positives(detector: &str, seeds: u64, first: u64) {
             } else {
                 "conf < 0.5"
             };
-            if kind == "spurious"
-                && o.confidence
-                    >= std::env::var("FPMIN")
-                        .ok()
-                        .and_then(|v| v.parse().ok())
-                        .unwrap_or(0.9)
-            {
+            if kind == "spurious" && o.confidence >= shown {
                 let size = o.bbox.max - o.bbox.min;
                 println!(
                     "seed {seed} spurious target {} conf {:.2} observations {} size {:.2}×{:.2}° best IoU {best:.2} with truth {}, {:.2}° from the nearest truth",

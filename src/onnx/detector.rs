@@ -105,7 +105,16 @@ pub struct OnnxDetector {
     keep: Keep,
 }
 
-pub(crate) fn describe(v: &ValueType) -> String {
+/// Each of a model's inputs or outputs as `` `name` [shape] type``.
+pub(crate) fn describe_outlets(outlets: &[ort::value::Outlet]) -> String {
+    outlets
+        .iter()
+        .map(|o| format!("`{}` {}", o.name(), describe(o.dtype())))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn describe(v: &ValueType) -> String {
     match v {
         ValueType::Tensor { ty, shape, .. } => format!("{:?} {ty}", &shape[..]),
         other => format!("{other:?}"),
@@ -332,14 +341,7 @@ pub fn build_session(
 /// Checks the model takes `[batch, 3, H, W]` float32; its name, size and
 /// whether the batch is fixed at 1.
 fn check_input(session: &Session) -> Result<(String, (u32, u32), bool), String> {
-    let found = || {
-        session
-            .inputs()
-            .iter()
-            .map(|i| format!("`{}` {}", i.name(), describe(i.dtype())))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    let found = || describe_outlets(session.inputs());
     let expected =
         "expected one input [batch, 3, H, W] float32 (RGB, channels first, H and W at most 8192)";
     let [input] = session.inputs() else {

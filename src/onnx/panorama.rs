@@ -19,15 +19,15 @@
 //! scores are calibrated on held-out tiles, so the confidence reads as the
 //! chance that the object is a target.
 
-use super::detector::{build_session, describe};
+use super::detector::{build_session, describe_outlets};
 use super::runtime;
 use crate::vision::BuiltinSegmenter;
 use crate::vision::palette::LabelSet;
 use glam::DVec2;
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType, ValueType};
-use saccade_components::Frame;
 use saccade_components::segment::{PanoramaObject, SegmentError, Segmentation, Segmenter};
+use saccade_components::{Frame, GazeBox};
 use std::path::{Path, PathBuf};
 
 /// The learned panorama detector built into the program: what `--segmenter
@@ -185,41 +185,22 @@ fn check_shapes(session: &Session) -> Result<String, String> {
         }
         _ => None,
     };
-    let list = |items: Vec<(String, String)>| {
-        items
-            .into_iter()
-            .map(|(n, d)| format!("`{n}` {d}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let inputs = list(
-        session
-            .inputs()
-            .iter()
-            .map(|i| (i.name().to_string(), describe(i.dtype())))
-            .collect(),
-    );
     let input = match session.inputs() {
         [i] if shape(i.dtype()).is_some_and(|s| s.len() == 4 && s[1] == 3 && s[0] <= 1) => i,
         _ => {
             return Err(format!(
-                "expected one input [1, 3, H, W] float32 (RGB in [0, 1], any H and W), found {inputs}"
+                "expected one input [1, 3, H, W] float32 (RGB in [0, 1], any H and W), found {}",
+                describe_outlets(session.inputs())
             ));
         }
     };
-    let outputs = list(
-        session
-            .outputs()
-            .iter()
-            .map(|o| (o.name().to_string(), describe(o.dtype())))
-            .collect(),
-    );
     match session.outputs() {
         [o] if shape(o.dtype()).is_some_and(|s| s.len() == 4 && s[1] == 5) => {
             Ok(input.name().to_string())
         }
         _ => Err(format!(
-            "expected one output [1, 5, H/4, W/4] (a logit and four log edge distances per 4×4 cell), found {outputs}"
+            "expected one output [1, 5, H/4, W/4] (a logit and four log edge distances per 4×4 cell), found {}",
+            describe_outlets(session.outputs())
         )),
     }
 }
@@ -261,13 +242,7 @@ fn sigmoid(x: f64) -> f64 {
 }
 
 fn box_iou(a: &PanoramaObject, b: &PanoramaObject) -> f64 {
-    let lo = a.min.max(b.min);
-    let hi = a.max.min(b.max);
-    let inter = (hi - lo).max(DVec2::ZERO);
-    let area = |o: &PanoramaObject| (o.max - o.min).max(DVec2::ZERO).element_product();
-    let i = inter.element_product();
-    let u = area(a) + area(b) - i;
-    if u > 0.0 { i / u } else { 0.0 }
+    GazeBox::new(a.min, a.max).iou(&GazeBox::new(b.min, b.max))
 }
 
 impl Segmenter for LearnedSegmenter {
@@ -276,7 +251,7 @@ impl Segmenter for LearnedSegmenter {
     }
 
     fn segment(&mut self, panorama: &Frame) -> Result<Segmentation, SegmentError> {
-        let map = self.ground.segment(panorama)?.map;
+        let map = self.ground.label_map(panorama)?;
         let objects = self.objects(panorama).map_err(|message| SegmentError {
             segmenter: self.name.clone(),
             message,

@@ -34,6 +34,16 @@ impl Segmenter for BuiltinSegmenter {
     }
 
     fn segment(&mut self, pano: &Frame) -> Result<Segmentation, SegmentError> {
+        let map = self.label_map(pano)?;
+        let objects = find_objects(pano, self.labels.prototypes(), self.object_threshold);
+        Ok(Segmentation { map, objects })
+    }
+}
+
+impl BuiltinSegmenter {
+    /// The cleaned-up label map alone, without panorama objects (for
+    /// segmenters that find the objects their own way).
+    pub fn label_map(&self, pano: &Frame) -> Result<LabelMap, SegmentError> {
         let (w, h) = (pano.width as usize, pano.height as usize);
         if w < 4 * CELL || h < 4 * CELL || pano.rgb.len() != w * h * 3 {
             return Err(SegmentError {
@@ -41,11 +51,8 @@ impl Segmenter for BuiltinSegmenter {
                 message: format!("panorama of {w}×{h} pixels is too small or malformed"),
             });
         }
-        let protos = self.labels.prototypes();
-        let map = classify_cells(pano, protos);
-        let map = majority_filter(&majority_filter(&map));
-        let objects = find_objects(pano, protos, self.object_threshold);
-        Ok(Segmentation { map, objects })
+        let map = classify_cells(pano, self.labels.prototypes());
+        Ok(majority_filter(&majority_filter(&map)))
     }
 }
 

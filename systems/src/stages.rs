@@ -898,16 +898,21 @@ const STILL_DEG_PER_S: f64 = 0.05;
 /// the new look is less certain than the box held, confidence is the best
 /// look's score, and two observations far enough apart give a velocity.
 fn update_target(t: &mut Target, o: &StageObject, offset: DVec2) {
+    // A less certain look at a target that stays put (cut by the frame's
+    // edge, half hidden, blurred) confirms it but keeps the box of the most
+    // certain look.
     let still = t.velocity.length() < STILL_DEG_PER_S;
-    if still && t.observations > 0 && o.sigma.max_element() > t.sigma.max_element() {
-        // A less certain look at a target that stays put (cut by the
-        // frame's edge, half hidden, blurred) confirms it but keeps the box
-        // of the most certain look.
-        t.confidence = t.confidence.max(o.score);
-        t.last_seen = t.last_seen.max(o.time);
-        t.observations += 1;
-        return;
+    let keeps_box = still && t.observations > 0 && o.sigma.max_element() > t.sigma.max_element();
+    if !keeps_box {
+        take_box(t, o, offset);
     }
+    t.confidence = t.confidence.max(o.score);
+    t.last_seen = t.last_seen.max(o.time);
+    t.observations += 1;
+}
+
+/// The target's velocity, box and σ from the look `o`.
+fn take_box(t: &mut Target, o: &StageObject, offset: DVec2) {
     let dt = (o.time.0 as f64 - t.last_seen.0 as f64) * 1e-9;
     let old_centre = t.predicted_box(o.time).centre();
     let new_centre = o.bbox.centre();
@@ -937,9 +942,6 @@ fn update_target(t: &mut Target, o: &StageObject, offset: DVec2) {
     };
     t.bbox = GazeBox::from_centre_size(centre, o.bbox.size());
     t.sigma = sigma;
-    t.confidence = t.confidence.max(o.score);
-    t.last_seen = t.last_seen.max(o.time);
-    t.observations += 1;
     t.last_offset_px = Some(offset);
 }
 
