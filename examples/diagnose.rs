@@ -22,6 +22,7 @@ fn main() {
         Some("ap") => ap_variants(&text(1, "builtin"), num(2, 8), num(3, 100)),
         Some("poor") => poor_boxes(&text(1, "builtin"), num(2, 6), num(3, 100)),
         Some("trace") => trace(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
+        Some("looks") => looks(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
         Some("pano") => panorama_objects(&text(1, "builtin"), num(2, 11), num(3, 0)),
         Some("frames") => frames(num(1, 0), args.get(2).map(std::path::Path::new)),
         _ => sort_misses(
@@ -350,9 +351,15 @@ fn poor_boxes(detector: &str, seeds: u64, first: u64) {
     }
 }
 
-/// Stage by stage, the output targets whose box touches ground-truth
-/// target `id`'s visible box. `diagnose trace DETECTOR SEED ID`.
-fn trace(detector: &str, seed: u64, id: u32) {
+/// Runs the default search on scene `seed` one stage at a time and hands
+/// each finished stage, with the renderer and ground-truth target `id`'s
+/// visible box, to `show`.
+fn follow(
+    detector: &str,
+    seed: u64,
+    id: u32,
+    mut show: impl FnMut(u32, &mut Search, &saccade::sim::SceneRenderer, &saccade::components::GazeBox),
+) {
     let setup = setup_for(seed, detector, SearchConfig::default());
     let r = setup.renderer.clone();
     let gt = r
@@ -368,12 +375,24 @@ fn trace(detector: &str, seed: u64, id: u32) {
     let mut stage = 0;
     loop {
         let more = search.step();
+        show(stage, &mut search, &r, &vb);
+        stage += 1;
+        if !more {
+            break;
+        }
+    }
+}
+
+/// Stage by stage, the output targets whose box touches ground-truth
+/// target `id`'s visible box. `diagnose trace DETECTOR SEED ID`.
+fn trace(detector: &str, seed: u64, id: u32) {
+    follow(detector, seed, id, |stage, search, _, vb| {
         for t in search.targets() {
-            if t.bbox.expanded(0.05).iou(&vb) > 0.0 {
+            if t.bbox.expanded(0.05).iou(vb) > 0.0 {
                 println!(
                     "stage {stage:2} target {:3} iou {:.2} conf {:.2} obs {} σ {:.3?} box {:.3?}..{:.3?}",
                     t.id,
-                    t.bbox.iou(&vb),
+                    t.bbox.iou(vb),
                     t.confidence,
                     t.observations,
                     t.sigma,
@@ -382,11 +401,45 @@ fn trace(detector: &str, seed: u64, id: u32) {
                 );
             }
         }
-        stage += 1;
-        if !more {
-            break;
+    });
+}
+
+/// Stage by stage, the run's own raw detections (in gaze space) whose box
+/// touches ground-truth target `id`'s visible box, with the frame's gaze
+/// and the box centre's distance from it. `diagnose looks DETECTOR SEED ID`.
+fn looks(detector: &str, seed: u64, id: u32) {
+    use saccade::components::GazeBox;
+    follow(detector, seed, id, |stage, search, r, vb| {
+        let world = search.app.world_mut();
+        let mut rows: Vec<_> = world
+            .query::<(&Particle, &Observation, Option<&Detections>)>()
+            .iter(world)
+            .filter(|(p, _, _)| p.stage == stage)
+            .map(|(p, o, d)| (p.index, o.frame.as_ref().map(|f| f.gaze), d.cloned()))
+            .collect();
+        rows.sort_by_key(|r| r.0);
+        for (index, gaze, d) in rows {
+            let (Some(g), Some(d)) = (gaze, d) else {
+                continue;
+            };
+            for det in &d.0 {
+                let b = GazeBox::new(
+                    r.optics.refine_to_gaze(g, det.min),
+                    r.optics.refine_to_gaze(g, det.max),
+                );
+                if b.expanded(0.05).iou(vb) > 0.0 {
+                    println!(
+                        "stage {stage:2} particle {index:3} gaze {:.3?} iou {:.2} score {:.2} σpx {:.1?} off {:.2}",
+                        g,
+                        b.iou(vb),
+                        det.score,
+                        det.sigma,
+                        (b.centre() - g).length()
+                    );
+                }
+            }
         }
-    }
+    });
 }
 
 /// Detector-level recall: frames centred on, and 0.3° either side of, each

@@ -14,7 +14,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade::components::{CameraTiming, MirrorMove, RigTime};
 use saccade::engine::default_renderer;
-use saccade::sim::{Knobs, Preset, generate, visible_box};
+use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use std::io::Write;
 
 fn main() {
@@ -40,7 +40,13 @@ fn main() {
         let field = r.scene.field;
         let mut gazes: Vec<(DVec2, f64)> = Vec::new();
         for target in &r.scene.targets {
-            for _ in 0..6 {
+            // Half-hidden targets are the hard ones: twice the frames.
+            let looks = if visible_fraction(&r.scene, target, 0.0) <= 0.5 {
+                12
+            } else {
+                6
+            };
+            for _ in 0..looks {
                 let t = rng.random_range(0.0..1.5);
                 let centre = visible_box(&r.scene, target, t)
                     .map_or(target.pose_at(t).centre, |b| b.centre());

@@ -3,20 +3,22 @@ simulator renders, and exports it to ONNX (IR 9, opset 17) in the
 `gaussian` layout the ONNX backend reads: boxes [N, A, 4] (x1, y1, x2, y2,
 input pixels), scores [N, A], log_var [N, A, 4] (log σ² of each edge, px²).
 
-    cargo run --release --example training_data -- /tmp/train 70 1000
+    cargo run --release --example training_data -- /tmp/train 120 1000
     python3 -m pip install torch==2.15.0 onnx==1.23.0
     python3 scripts/train_detector.py /tmp/train models/detector.onnx 12
 
 The net: a 4×4 stride-4 stem, then stride-2 and depthwise-separable 3×3
-convolutions down to a 14×14 grid (16 px cells). Each cell predicts whether
-a target's centre region covers it (focal loss) and the distances from the
-cell centre to the four edges with a log-variance each; the edges are
-learnt by Gaussian negative log-likelihood (Gaussian YOLOv3) plus a GIoU
-term, so σ is large where an edge is hard to place: cut by the frame,
-behind an occluder, faint. Labels are the visible extent of each target,
-not clipped to the frame. CPU only and seeded (two threads may still
-reorder float sums), about 15 minutes on two cores; the last 10 % of the
-frames are held out and scored (AP@0.5, recall) after every epoch.
+convolutions down to a 14×14 grid (16 px cells). Each cell predicts how
+well its own box fits a target whose centre region covers it (quality
+focal loss: the score learns that box's IoU with the label, 0 elsewhere)
+and the distances from the cell centre to the four edges with a
+log-variance each; the edges are learnt by Gaussian negative
+log-likelihood (Gaussian YOLOv3) plus a GIoU term, so σ is large where an
+edge is hard to place: cut by the frame, behind an occluder, faint. Labels
+are the visible extent of each target, not clipped to the frame. CPU only
+and seeded (two threads may still reorder float sums), about 35 minutes on
+two cores; the last 10 % of the frames are held out and scored (AP@0.5,
+recall) after every epoch.
 """
 
 import json
@@ -109,16 +111,7 @@ def targets_for(boxes):
 def loss_fn(model, x, pos, tgt):
     r = model.raw(x)
     logit = r[..., 0]
-    p = torch.sigmoid(logit)
-    # Focal loss (α 0.25, γ 2), over every cell, per positive.
-    ce = F.binary_cross_entropy_with_logits(logit, pos, reduction="none")
-    pt = p * pos + (1 - p) * (1 - pos)
-    alpha = 0.25 * pos + 0.75 * (1 - pos)
-    n_pos = pos.sum().clamp(min=1)
-    cls = (alpha * (1 - pt) ** 2 * ce).sum() / n_pos
     m = pos > 0
-    if not m.any():
-        return cls, cls.detach(), torch.zeros(())
     dist = torch.exp(r[..., 1:5].clamp(-6, 4)) * STRIDE
     c = model.centres.expand(x.shape[0], -1, -1)
     pred = torch.stack(
@@ -126,6 +119,17 @@ def loss_fn(model, x, pos, tgt):
         -1,
     )[m]
     gt = tgt[m]
+    # Quality focal loss (GFL, β 2) over every cell, per positive: a
+    # positive cell's score learns the IoU of its own box with the label,
+    # so a box on a piece of a half-hidden target scores below one on all
+    # of what shows, and NMS keeps the latter.
+    quality = torch.zeros_like(logit)
+    quality[m] = common.iou_union(pred.detach(), gt)[0]
+    ce = F.binary_cross_entropy_with_logits(logit, quality, reduction="none")
+    n_pos = pos.sum().clamp(min=1)
+    cls = ((quality - torch.sigmoid(logit)).abs() ** 2 * ce).sum() / n_pos
+    if not m.any():
+        return cls, cls.detach(), torch.zeros(())
     s = r[..., 5:9].clamp(-7, 7)[m]
     e = (pred - gt) / STRIDE
     nll = (0.5 * torch.exp(-s) * e.detach() ** 2 + 0.5 * s).sum(-1).mean()

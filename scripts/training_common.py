@@ -16,13 +16,18 @@ def conv_bn(cin, cout, k, s, groups=1, dilation=1):
     )
 
 
-def giou(a, b):
+def iou_union(a, b):
+    """Element-wise IoU of boxes (x1, y1, x2, y2) and their union's area."""
     lo = torch.max(a[..., :2], b[..., :2])
     hi = torch.min(a[..., 2:], b[..., 2:])
     inter = (hi - lo).clamp(min=0).prod(-1)
     area = lambda t: (t[..., 2:] - t[..., :2]).clamp(min=0).prod(-1)
     union = area(a) + area(b) - inter
-    iou = inter / union.clamp(min=1e-6)
+    return inter / union.clamp(min=1e-6), union
+
+
+def giou(a, b):
+    iou, union = iou_union(a, b)
     elo = torch.min(a[..., :2], b[..., :2])
     ehi = torch.max(a[..., 2:], b[..., 2:])
     enclosing = (ehi - elo).prod(-1).clamp(min=1e-6)

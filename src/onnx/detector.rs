@@ -38,7 +38,9 @@ impl OnnxSpec {
             layout: None,
             keep: Keep {
                 class: 0,
-                min_score: 0.25,
+                // The search's own floor (`SearchConfig::min_score`): it
+                // uses nothing below.
+                min_score: 0.2,
                 nms_iou: 0.5,
             },
             threads: 1,
