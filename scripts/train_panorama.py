@@ -22,10 +22,8 @@ CPU only and seeded; the last 10 % of the tiles are held out and scored
 (AP@0.5, recall) after every epoch.
 """
 
-import json
 import math
 import sys
-import time
 
 import numpy as np
 import torch
@@ -184,54 +182,26 @@ def calibrate(found):
         return loss
 
     opt.step(closure)
-    return float(ab[0]), float(ab[1])
+    a, b = ab.detach().tolist()
+    return a, b
+
+
+def mirror(x, pos, tgt):
+    """Left-right: the image flips and the boxes' x edges swap."""
+    flipped = tgt.flip(2)
+    t = flipped.clone()
+    t[..., 0], t[..., 2] = TILE - flipped[..., 2], TILE - flipped[..., 0]
+    return x.flip(3), pos.flip(2), t
 
 
 def main(data, out, epochs=16):
-    torch.manual_seed(0)
-    np.random.seed(0)
-    torch.set_num_threads(2)
-    labels = json.load(open(f"{data}/labels.json"))
-    images = np.fromfile(f"{data}/images.u8", np.uint8).reshape(len(labels), TILE, TILE, 3)
-    n_val = len(labels) // 10
-    tr_img, va_img = images[:-n_val], images[-n_val:]
-    tr_lab, va_lab = labels[:-n_val], labels[-n_val:]
+    tr_img, va_img, tr_lab, va_lab = common.load_split(data, TILE)
+    n_val = len(va_lab)
     pos_all, tgt_all = zip(*(targets_for(b) for b in tr_lab))
     pos_all, tgt_all = np.stack(pos_all), np.stack(tgt_all)
     model = PanoramaNet()
-    opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=1e-4)
-    steps = epochs * (len(tr_img) // 32)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=steps, pct_start=0.15)
-    t0 = time.time()
-    for epoch in range(epochs):
-        order = np.random.permutation(len(tr_img))
-        totals = np.zeros(3)
-        for start in range(0, len(order) - 31, 32):
-            idx = np.sort(order[start : start + 32])
-            x = torch.from_numpy(tr_img[idx]).permute(0, 3, 1, 2).float() / 255
-            pos = torch.from_numpy(pos_all[idx])
-            tgt = torch.from_numpy(tgt_all[idx])
-            if np.random.rand() < 0.5:
-                # Mirror left-right: boxes' x edges swap.
-                x, pos = x.flip(3), pos.flip(2)
-                t = tgt.flip(2).clone()
-                t[..., 0], t[..., 2] = TILE - tgt.flip(2)[..., 2], TILE - tgt.flip(2)[..., 0]
-                tgt = t
-            x = ((x - 0.5) * (0.8 + 0.4 * torch.rand(x.shape[0], 1, 1, 1)) + 0.5 + 0.1 * (torch.rand(x.shape[0], 1, 1, 1) - 0.5)).clamp(0, 1)
-            loss, cls, box = loss_fn(model, x, pos, tgt)
-            opt.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-            opt.step()
-            sched.step()
-            totals += [loss.item(), cls.item(), box.item()]
-        n = len(order) // 32
-        ap, rec = ap_recall(*held_out_matches(model, va_img, va_lab))
-        print(
-            f"epoch {epoch}: loss {totals[0] / n:.3f} (focal {totals[1] / n:.3f}, 1-GIoU {totals[2] / n:.3f}), "
-            f"held-out tiles AP@0.5 {ap:.3f}, recall {rec:.3f}, {time.time() - t0:.0f} s",
-            flush=True,
-        )
+    evaluate = lambda m: ap_recall(*held_out_matches(m, va_img, va_lab))
+    common.fit(model, loss_fn, tr_img, pos_all, tgt_all, epochs, mirror, evaluate, "tiles", sort_batches=True)
     found, n_gt = held_out_matches(model, va_img, va_lab)
     a, b = calibrate(found)
     with torch.no_grad():

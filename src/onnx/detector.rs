@@ -154,17 +154,13 @@ pub const MAX_IR: u64 = 13;
 
 impl OnnxDetector {
     pub fn load(spec: &OnnxSpec, runtime_flag: Option<&Path>) -> Result<OnnxDetector, String> {
-        let shown = spec
-            .model
-            .as_ref()
-            .map_or("(shipped detector)".to_string(), |p| {
-                p.display().to_string()
-            });
+        let (shown, bytes) = model_bytes(
+            spec.model.as_deref(),
+            SHIPPED_MODEL,
+            "detector",
+            "onnx model",
+        )?;
         let at = |m: String| format!("onnx model {shown}: {m}");
-        let bytes = match &spec.model {
-            Some(path) => std::fs::read(path).map_err(|e| at(format!("cannot read it: {e}")))?,
-            None => SHIPPED_MODEL.to_vec(),
-        };
         let env = runtime::environment(runtime_flag)?;
         let (session, input, size, single) =
             load_session(&env, &bytes, spec.threads).map_err(at)?;
@@ -298,6 +294,26 @@ impl OnnxDetector {
             .zip(frames.iter().zip(&fits))
             .map(|(c, (f, fit))| decode::finish(c, &self.keep, fit, (f.width, f.height)))
             .collect())
+    }
+}
+
+/// The bytes of the model file named, or of the shipped model (`what`
+/// names it) when none is, and how errors name the model. A file that
+/// cannot be read is an error prefixed by `kind` and the file.
+pub fn model_bytes(
+    model: Option<&Path>,
+    shipped: &[u8],
+    what: &str,
+    kind: &str,
+) -> Result<(String, Vec<u8>), String> {
+    match model {
+        Some(path) => {
+            let shown = path.display().to_string();
+            let bytes =
+                std::fs::read(path).map_err(|e| format!("{kind} {shown}: cannot read it: {e}"))?;
+            Ok((shown, bytes))
+        }
+        None => Ok((format!("(shipped {what})"), shipped.to_vec())),
     }
 }
 

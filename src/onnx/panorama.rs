@@ -19,7 +19,7 @@
 //! scores are calibrated on held-out tiles, so the confidence reads as the
 //! chance that the object is a target.
 
-use super::detector::{build_session, describe_outlets};
+use super::detector::{build_session, describe_outlets, model_bytes};
 use super::runtime;
 use crate::vision::BuiltinSegmenter;
 use crate::vision::palette::LabelSet;
@@ -102,17 +102,13 @@ impl LearnedSegmenter {
         labels: LabelSet,
         runtime_flag: Option<&Path>,
     ) -> Result<LearnedSegmenter, String> {
-        let shown = spec
-            .model
-            .as_ref()
-            .map_or("(shipped panorama model)".to_string(), |p| {
-                p.display().to_string()
-            });
+        let (shown, bytes) = model_bytes(
+            spec.model.as_deref(),
+            SHIPPED_PANORAMA_MODEL,
+            "panorama model",
+            "learned segmenter model",
+        )?;
         let at = |m: String| format!("learned segmenter model {shown}: {m}");
-        let bytes = match &spec.model {
-            Some(path) => std::fs::read(path).map_err(|e| at(format!("cannot read it: {e}")))?,
-            None => SHIPPED_PANORAMA_MODEL.to_vec(),
-        };
         let env = runtime::environment(runtime_flag)?;
         let session = build_session(&env, &bytes, spec.threads).map_err(at)?;
         let input = check_shapes(&session).map_err(at)?;
