@@ -19,6 +19,7 @@ fn main() {
             num(3, 0),
             text(4, "0.9").parse().expect("a confidence"),
         ),
+        Some("dump") => dump_outputs(&text(1, "builtin"), num(2, 8), num(3, 100)),
         Some("ap") => ap_variants(&text(1, "builtin"), num(2, 8), num(3, 100)),
         Some("poor") => poor_boxes(&text(1, "builtin"), num(2, 6), num(3, 100)),
         Some("trace") => trace(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
@@ -157,6 +158,45 @@ fn still_targets(
         .iter()
         .filter(|gt| !gt.motion.is_moving())
         .filter_map(|gt| visible_box(scene, gt, 0.0).map(|vb| (gt, vb)))
+}
+
+/// One JSON line per output target of scene seeds `first..first + seeds`:
+/// what ranking sees (confidence, σ, looks, size) and the ground truths it
+/// overlaps at IoU ≥ 0.5, so ranking rules can be scored offline.
+/// `diagnose dump DETECTOR SEEDS FIRST`.
+fn dump_outputs(detector: &str, seeds: u64, first: u64) {
+    for seed in first..first + seeds {
+        let (r, mut search) = default_run(seed, detector);
+        println!("{{\"seed\":{seed},\"truths\":{}}}", r.scene.targets.len());
+        for o in search.targets() {
+            let t = o.last_seen.as_secs_f64();
+            let matches: Vec<String> = r
+                .scene
+                .targets
+                .iter()
+                .enumerate()
+                .filter_map(|(k, gt)| {
+                    let iou = visible_box(&r.scene, gt, t).map_or(0.0, |b| b.iou(&o.bbox));
+                    (iou >= 0.5).then(|| format!("[{k},{iou:.3}]"))
+                })
+                .collect();
+            let size = o.bbox.size();
+            println!(
+                "{{\"seed\":{seed},\"id\":{},\"conf\":{:.4},\"score\":{:.4},\"obs\":{},\"sigma\":{:.5},\"first_sigma\":{:.5},\"pano\":{},\"w\":{:.4},\"h\":{:.4},\"speed\":{:.4},\"matches\":[{}]}}",
+                o.id,
+                o.confidence,
+                o.output_score(),
+                o.observations,
+                o.sigma.max_element(),
+                o.first_sigma.max_element(),
+                o.from_panorama,
+                size.x,
+                size.y,
+                o.velocity.length(),
+                matches.join(",")
+            );
+        }
+    }
 }
 
 /// What AP counts against: the output targets in confidence order, each a

@@ -4,6 +4,7 @@
 # mean over scene seeds 0..N-1 of paper-outdoor. "With PPM" is ppm-ps,
 # "without" the MPF baseline (uniform global sampling). `onnx+learned` is
 # the learned detector with the learned panorama segmenter.
+# Recall and AP have three decimals, so that 0.945 does not read as 0.95.
 # Usage: bash scripts/detector_table.sh [SEEDS=11]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,7 +35,7 @@ for d in ["builtin", "onnx", "onnx+learned"]:
         r2, r4 = rows[(d, m, 200)], rows[(d, m, 400)]
         gps = mean([x["particles_used"] / x["compute_time_s"] for x in r4])
         ms = 1e3 * mean([x["detector_per_frame_time_s"] for x in r4])
-        print("| %s | %s | %.2f | %.2f | %.2f | %.2f | %.0f | %.2f |" % (
+        print("| %s | %s | %.3f | %.3f | %.3f | %.3f | %.0f | %.2f |" % (
             d, ppm, mean([x["recall"] for x in r2]), mean([x["ap"] for x in r2]),
             mean([x["recall"] for x in r4]), mean([x["ap"] for x in r4]), gps, ms))
 '

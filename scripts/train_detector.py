@@ -5,10 +5,12 @@ input pixels), scores [N, A], log_var [N, A, 4] (log σ² of each edge, px²).
 
     cargo run --release --example training_data -- /tmp/train 120 1000
     python3 -m pip install torch==2.15.0 onnx==1.23.0
-    python3 scripts/train_detector.py /tmp/train models/detector.onnx 12
+    python3 scripts/train_detector.py /tmp/train models/detector.onnx 16
 
 The net: a 4×4 stride-4 stem, then stride-2 and depthwise-separable 3×3
-convolutions down to a 14×14 grid (16 px cells). Each cell predicts how
+convolutions down to a 14×14 grid (16 px cells), where dilated ones
+(dilation 2, then 4) let a cell see the whole frame: both sides of the
+pole or trunk that splits a half-hidden car. Each cell predicts how
 well its own box fits a target whose centre region covers it (quality
 focal loss: the score learns that box's IoU with the label, 0 elsewhere)
 and the distances from the cell centre to the four edges with a
@@ -16,7 +18,7 @@ log-variance each; the edges are learnt by Gaussian negative
 log-likelihood (Gaussian YOLOv3) plus a GIoU term, so σ is large where an
 edge is hard to place: cut by the frame, behind an occluder, faint. Labels
 are the visible extent of each target, not clipped to the frame. CPU only
-and seeded (two threads may still reorder float sums), about 35 minutes on
+and seeded (two threads may still reorder float sums), about 16 minutes on
 two cores; the last 10 % of the frames are held out and scored (AP@0.5,
 recall) after every epoch.
 """
@@ -52,6 +54,8 @@ class Detector(nn.Module):
             conv_bn(48, 64, 3, 2),  # 14
             separable(64, dilation=2),
             separable(64, dilation=2),
+            separable(64, dilation=4),
+            separable(64, dilation=4),
             separable(64),
         )
         self.head = nn.Conv2d(64, 9, 1)

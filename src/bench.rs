@@ -513,9 +513,10 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
                 m.name(),
                 rs.len()
             );
+            // Three decimals: a recall of 0.945 must not read as 0.95.
             let _ = writeln!(
                 md,
-                "| {d} | {ppm} | {recall:.2} | {ap:.2} | {host:.0} | {rig:.0} |"
+                "| {d} | {ppm} | {recall:.3} | {ap:.3} | {host:.0} | {rig:.0} |"
             );
         }
     }
