@@ -1,15 +1,19 @@
 #!/usr/bin/env bash
 # Recall of every method at several gaze budgets, mean ± sd over scene
 # seeds 0..N-1 of paper-outdoor: the table in the README.
-# Usage: bash scripts/compare.sh [SEEDS=11]
+# Usage: bash scripts/compare.sh [SEEDS=11] [DETECTOR=builtin [SEGMENTER=builtin]]
+# (`bash scripts/compare.sh 11 onnx learned`: every method with the
+# learned pair).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-11}
+detector=${2:-builtin}
+segmenter=${3:-builtin}
 cargo build --release --quiet
 for m in ppm-ps ppm rpm mpf raster; do
   for b in 100 200 400 800; do
     for s in $(seq 0 $((seeds - 1))); do
-      echo "$m $b $(./target/release/saccade run --scene-seed "$s" --method "$m" --budget "$b" --quiet --json)"
+      echo "$m $b $(./target/release/saccade run --scene-seed "$s" --method "$m" --budget "$b" --detector "$detector" --segmenter "$segmenter" --quiet --json)"
     done
   done
 done | python3 -c '

@@ -37,6 +37,12 @@ pub const SHIPPED_PANORAMA_MODEL: &[u8] = include_bytes!("../../models/panorama.
 /// Wide pixels per output cell.
 const STRIDE: usize = 4;
 
+/// The lowest panorama-object confidence kept by default. Low: an object
+/// only opens a sub-region that gazes then confirm or not, and a floor of
+/// 0.05 found more half-hidden cars than 0.15 on scene seeds 100–115
+/// (docs/RESULTS.md, "A detector that sees the whole frame").
+pub const DEFAULT_PANORAMA_SCORE: f64 = 0.05;
+
 /// What `learned:ARGS` asks for.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PanoramaSpec {
@@ -53,7 +59,7 @@ impl PanoramaSpec {
         let usage = "use learned[:model=FILE.onnx][,score=S][,iou=I][,threads=N]";
         let mut spec = PanoramaSpec {
             model: None,
-            min_score: 0.15,
+            min_score: DEFAULT_PANORAMA_SCORE,
             nms_iou: 0.3,
             threads: 1,
         };
