@@ -165,36 +165,37 @@ fn still_targets(
 /// overlaps at IoU ≥ 0.5, so ranking rules can be scored offline.
 /// `diagnose dump DETECTOR SEEDS FIRST`.
 fn dump_outputs(detector: &str, seeds: u64, first: u64) {
+    use serde_json::json;
     for seed in first..first + seeds {
         let (r, mut search) = default_run(seed, detector);
-        println!("{{\"seed\":{seed},\"truths\":{}}}", r.scene.targets.len());
+        println!("{}", json!({"seed": seed, "truths": r.scene.targets.len()}));
         for o in search.targets() {
             let t = o.last_seen.as_secs_f64();
-            let matches: Vec<String> = r
+            let matches: Vec<(usize, f64)> = r
                 .scene
                 .targets
                 .iter()
                 .enumerate()
                 .filter_map(|(k, gt)| {
                     let iou = visible_box(&r.scene, gt, t).map_or(0.0, |b| b.iou(&o.bbox));
-                    (iou >= 0.5).then(|| format!("[{k},{iou:.3}]"))
+                    (iou >= 0.5).then_some((k, iou))
                 })
                 .collect();
             let size = o.bbox.size();
-            println!(
-                "{{\"seed\":{seed},\"id\":{},\"conf\":{:.4},\"score\":{:.4},\"obs\":{},\"sigma\":{:.5},\"first_sigma\":{:.5},\"pano\":{},\"w\":{:.4},\"h\":{:.4},\"speed\":{:.4},\"matches\":[{}]}}",
-                o.id,
-                o.confidence,
-                o.output_score(),
-                o.observations,
-                o.sigma.max_element(),
-                o.first_sigma.max_element(),
-                o.from_panorama,
-                size.x,
-                size.y,
-                o.velocity.length(),
-                matches.join(",")
-            );
+            let row = json!({
+                "seed": seed,
+                "id": o.id,
+                "conf": o.confidence,
+                "score": o.output_score(),
+                "obs": o.observations,
+                "sigma": o.sigma.max_element(),
+                "first_sigma": o.first_sigma.max_element(),
+                "pano": o.from_panorama,
+                "w": size.x,
+                "h": size.y,
+                "matches": matches,
+            });
+            println!("{row}");
         }
     }
 }
