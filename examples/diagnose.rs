@@ -160,15 +160,42 @@ fn still_targets(
         .filter_map(|gt| visible_box(scene, gt, 0.0).map(|vb| (gt, vb)))
 }
 
+/// The ground truth whose visible box at `t` overlaps `b` most: (IoU, index);
+/// (0, 0) when none does.
+fn best_truth(
+    scene: &saccade::components::Scene,
+    b: &saccade::components::GazeBox,
+    t: f64,
+) -> (f64, usize) {
+    scene
+        .targets
+        .iter()
+        .enumerate()
+        .map(|(k, gt)| (visible_box(scene, gt, t).map_or(0.0, |v| v.iou(b)), k))
+        .fold((0.0, 0), |a, c| if c.0 > a.0 { c } else { a })
+}
+
 /// One JSON line per output target of scene seeds `first..first + seeds`:
-/// what ranking sees (confidence, σ, looks, size) and the ground truths it
-/// overlaps at IoU ≥ 0.5, so ranking rules can be scored offline.
-/// `diagnose dump DETECTOR SEEDS FIRST`.
+/// what ranking sees (confidence, σ, looks, size), its box, time and
+/// speed, the ground truths it overlaps at IoU ≥ 0.5, its best IoU with
+/// any, and how far the nearest truth, distractor and occluder lie, so
+/// ranking rules (`scripts/ranking_study.py`) and what AP loses to
+/// (`scripts/ap_costs.py`) can be studied offline. Each scene's line gives
+/// its truths' speeds. `diagnose dump DETECTOR SEEDS FIRST`.
 fn dump_outputs(detector: &str, seeds: u64, first: u64) {
     use serde_json::json;
     for seed in first..first + seeds {
         let (r, mut search) = default_run(seed, detector);
-        println!("{}", json!({"seed": seed, "truths": r.scene.targets.len()}));
+        let speeds: Vec<f64> = r
+            .scene
+            .targets
+            .iter()
+            .map(|gt| gt.motion.speed_dps())
+            .collect();
+        println!(
+            "{}",
+            json!({"seed": seed, "truths": r.scene.targets.len(), "speeds": speeds})
+        );
         for o in search.targets() {
             let t = o.last_seen.as_secs_f64();
             let matches: Vec<(usize, f64)> = r
@@ -181,6 +208,40 @@ fn dump_outputs(detector: &str, seeds: u64, first: u64) {
                     (iou >= 0.5).then_some((k, iou))
                 })
                 .collect();
+            let (best_iou, best_k) = best_truth(&r.scene, &o.bbox, t);
+            let near = r
+                .scene
+                .targets
+                .iter()
+                .filter_map(|gt| {
+                    visible_box(&r.scene, gt, t).map(|b| {
+                        (
+                            (b.centre() - o.bbox.centre()).length(),
+                            gt.motion.speed_dps(),
+                        )
+                    })
+                })
+                .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
+            let c = o.bbox.centre();
+            let distractor = r
+                .scene
+                .distractors
+                .iter()
+                .map(|d| {
+                    (
+                        (d.shape.bounds().centre() - c).length(),
+                        format!("{:?}", d.kind),
+                    )
+                })
+                .fold((f64::INFINITY, String::new()), |a, b| {
+                    if b.0 < a.0 { b } else { a }
+                });
+            let occluder = r
+                .scene
+                .occluders
+                .iter()
+                .map(|d| (d.shape.bounds().centre() - c).length())
+                .fold(f64::INFINITY, f64::min);
             let size = o.bbox.size();
             let row = json!({
                 "seed": seed,
@@ -193,7 +254,14 @@ fn dump_outputs(detector: &str, seeds: u64, first: u64) {
                 "pano": o.from_panorama,
                 "w": size.x,
                 "h": size.y,
+                "box": [o.bbox.min.x, o.bbox.min.y, o.bbox.max.x, o.bbox.max.y],
+                "t": t,
+                "speed": o.velocity.length(),
                 "matches": matches,
+                "best": (best_k, best_iou),
+                "near": near,
+                "distractor": distractor,
+                "occluder": occluder,
             });
             println!("{row}");
         }
@@ -213,18 +281,7 @@ fn false_positives(detector: &str, seeds: u64, first: u64, shown: f64) {
         let mut matched = vec![false; r.scene.targets.len()];
         for o in &outs {
             let t = o.last_seen.as_secs_f64();
-            let (best, k) = r
-                .scene
-                .targets
-                .iter()
-                .enumerate()
-                .map(|(k, gt)| {
-                    (
-                        visible_box(&r.scene, gt, t).map_or(0.0, |b| b.iou(&o.bbox)),
-                        k,
-                    )
-                })
-                .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+            let (best, k) = best_truth(&r.scene, &o.bbox, t);
             let kind = if best >= 0.5 && !matched[k] {
                 matched[k] = true;
                 "hit"

@@ -17,6 +17,11 @@ use saccade::engine::default_renderer;
 use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use std::io::Write;
 
+/// Frames on each distractor: most spurious targets that outranked hits
+/// lay on them. Of 4, 12 and 20, 20 gave the best AP in the search
+/// (docs/RESULTS.md, "Hard negatives").
+const DISTRACTOR_LOOKS: usize = 20;
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let out = std::path::PathBuf::from(args.get(1).expect("OUT_DIR"));
@@ -60,7 +65,7 @@ fn main() {
         // Car-coloured distractors are the hard negatives.
         for d in &r.scene.distractors {
             let centre = d.shape.bounds().centre();
-            for _ in 0..4 {
+            for _ in 0..DISTRACTOR_LOOKS {
                 let jitter = DVec2::new(
                     rng.random_range(-0.6..0.6) * half_deg.x,
                     rng.random_range(-0.6..0.6) * half_deg.y,

@@ -18,8 +18,8 @@ log-variance each; the edges are learnt by Gaussian negative
 log-likelihood (Gaussian YOLOv3) plus a GIoU term, so σ is large where an
 edge is hard to place: cut by the frame, behind an occluder, faint. Labels
 are the visible extent of each target, not clipped to the frame. CPU only
-and seeded (two threads may still reorder float sums), about 16 minutes on
-two cores; the last 10 % of the frames are held out and scored (AP@0.5,
+and seeded (two threads may still reorder float sums), about 26 minutes on
+two cores for the 29 372 frames; the last 10 % of the frames are held out and scored (AP@0.5,
 recall) after every epoch.
 """
 
