@@ -198,30 +198,28 @@ fn dump_outputs(detector: &str, seeds: u64, first: u64) {
         );
         for o in search.targets() {
             let t = o.last_seen.as_secs_f64();
-            let matches: Vec<(usize, f64)> = r
+            let visible: Vec<Option<saccade::components::GazeBox>> = r
                 .scene
                 .targets
                 .iter()
-                .enumerate()
-                .filter_map(|(k, gt)| {
-                    let iou = visible_box(&r.scene, gt, t).map_or(0.0, |b| b.iou(&o.bbox));
-                    (iou >= 0.5).then_some((k, iou))
-                })
+                .map(|gt| visible_box(&r.scene, gt, t))
                 .collect();
-            let (best_iou, best_k) = best_truth(&r.scene, &o.bbox, t);
-            let near = r
-                .scene
-                .targets
+            let ious: Vec<f64> = visible
                 .iter()
-                .filter_map(|gt| {
-                    visible_box(&r.scene, gt, t).map(|b| {
-                        (
-                            (b.centre() - o.bbox.centre()).length(),
-                            gt.motion.speed_dps(),
-                        )
-                    })
-                })
-                .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
+                .map(|v| v.map_or(0.0, |b| b.iou(&o.bbox)))
+                .collect();
+            let matches: Vec<(usize, f64)> = ious
+                .iter()
+                .copied()
+                .enumerate()
+                .filter(|(_, iou)| *iou >= 0.5)
+                .collect();
+            let best_iou = ious.iter().copied().fold(0.0, f64::max);
+            let near = visible
+                .iter()
+                .flatten()
+                .map(|b| (b.centre() - o.bbox.centre()).length())
+                .fold(f64::INFINITY, f64::min);
             let c = o.bbox.centre();
             let distractor = r
                 .scene
@@ -258,7 +256,7 @@ fn dump_outputs(detector: &str, seeds: u64, first: u64) {
                 "t": t,
                 "speed": o.velocity.length(),
                 "matches": matches,
-                "best": (best_k, best_iou),
+                "best_iou": best_iou,
                 "near": near,
                 "distractor": distractor,
                 "occluder": occluder,

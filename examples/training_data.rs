@@ -18,8 +18,8 @@ use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use std::io::Write;
 
 /// Frames on each distractor: most spurious targets that outranked hits
-/// lay on them. Of 4, 12 and 20, 20 gave the best AP in the search
-/// (docs/RESULTS.md, "Hard negatives").
+/// lay on them. 12 and 20 both gave AP +0.03 in the search over 4, level
+/// with each other (docs/RESULTS.md, "Hard negatives").
 const DISTRACTOR_LOOKS: usize = 20;
 
 fn main() {

@@ -12,29 +12,23 @@ rank above the scene's lowest-scored hit, and how much the mean AP per
 scene would gain without them.
 """
 
-import json
 import sys
 from collections import Counter
 
 import numpy as np
 
-from ranking_study import average_precision, load
+from ranking_study import average_precision, first_matches, load
 
 FAST_DPS = 8.0
 
 
-def kind(o, speeds, used):
-    """`hit`, or why the output is a false positive."""
-    free = [(k, iou) for k, iou in o["matches"] if k not in used]
-    if free:
-        used.add(max(free, key=lambda m: m[1])[0])
-        return "hit"
+def false_positive_kind(o, speeds):
+    """Why an output that is no truth's first match counts against AP."""
     if o["matches"]:
-        k = max(o["matches"], key=lambda m: m[1])[0]
-        v = speeds[k]
+        v = speeds[max(o["matches"], key=lambda m: m[1])[0]]
         return "duplicate: " + ("fast" if v >= FAST_DPS else "slow" if v > 0 else "still") + " truth"
     looks = "0 looks" if o["obs"] == 0 else "1 look" if o["obs"] == 1 else "2+ looks"
-    if o["near"][0] < 2.0:
+    if o["near"] < 2.0:
         under = "a truth's edge"
     elif o["distractor"][0] < 1.5:
         under = "a distractor"
@@ -46,17 +40,14 @@ def kind(o, speeds, used):
 
 
 def main(path):
-    truths, outputs = load(path)
-    speeds = {d["seed"]: d["speeds"] for d in map(json.loads, open(path)) if "truths" in d}
+    truths, outputs, scenes = load(path)
+    score = lambda o: o["score"]
     kinds = {}
     for s, outs in outputs.items():
-        order = sorted(range(len(outs)), key=lambda i: (-outs[i]["score"], i))
-        used = set()
         kinds[s] = [None] * len(outs)
-        for i in order:
-            kinds[s][i] = kind(outs[i], speeds[s], used)
+        for i, k in first_matches(outs, score):
+            kinds[s][i] = "hit" if k is not None else false_positive_kind(outs[i], scenes[s]["speeds"])
     seeds = sorted(truths)
-    score = lambda o: o["score"]
     base = np.mean([average_precision(truths[s], outputs[s], score) for s in seeds])
     print(f"{len(seeds)} scenes, mean AP {base:.4f}")
     count, above = Counter(), Counter()

@@ -21,23 +21,35 @@ import numpy as np
 
 
 def load(path):
-    truths, outputs = {}, defaultdict(list)
+    """Truths per scene, outputs per scene, and each scene's own line."""
+    truths, outputs, scenes = {}, defaultdict(list), {}
     for line in open(path):
         d = json.loads(line)
         if "truths" in d:
             truths[d["seed"]] = d["truths"]
+            scenes[d["seed"]] = d
         else:
             outputs[d["seed"]].append(d)
-    return truths, outputs
+    return truths, outputs, scenes
+
+
+def first_matches(outs, key):
+    """In `key` order, each output's index with the truth it is the first
+    match of (its best-overlapping one not yet taken), or None."""
+    order = sorted(range(len(outs)), key=lambda i: (-key(outs[i]), i))
+    used = set()
+    for i in order:
+        free = [(k, iou) for k, iou in outs[i]["matches"] if k not in used]
+        k = max(free, key=lambda m: m[1])[0] if free else None
+        if k is not None:
+            used.add(k)
+        yield i, k
 
 
 def average_precision(n, outs, key):
-    order = sorted(range(len(outs)), key=lambda i: (-key(outs[i]), i))
-    used, tp, fp, points = set(), 0, 0, []
-    for i in order:
-        free = [(k, iou) for k, iou in outs[i]["matches"] if k not in used]
-        if free:
-            used.add(max(free, key=lambda m: m[1])[0])
+    tp, fp, points = 0, 0, []
+    for _, k in first_matches(outs, key):
+        if k is not None:
             tp += 1
         else:
             fp += 1
@@ -86,7 +98,7 @@ def fit(outputs, seeds):
 
 
 def main(path):
-    truths, outputs = load(path)
+    truths, outputs, _ = load(path)
     mark_best_matches(outputs)
     seeds = sorted(truths)
     halves = [seeds[: len(seeds) // 2], seeds[len(seeds) // 2 :]]

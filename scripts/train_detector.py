@@ -19,8 +19,8 @@ log-likelihood (Gaussian YOLOv3) plus a GIoU term, so σ is large where an
 edge is hard to place: cut by the frame, behind an occluder, faint. Labels
 are the visible extent of each target, not clipped to the frame. CPU only
 and seeded (two threads may still reorder float sums), about 26 minutes on
-two cores for the 29 372 frames; the last 10 % of the frames are held out and scored (AP@0.5,
-recall) after every epoch.
+two cores for the 29 372 frames; the last 10 % of the frames are held out
+and scored (AP@0.5, recall) after every epoch.
 """
 
 import math
