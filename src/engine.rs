@@ -26,7 +26,7 @@ use saccade_components::{
     WideCamera,
 };
 use saccade_systems::stages::{
-    Associations, StageSet, detect_stage, forget_targets, map_panorama, refine_stage,
+    Associations, StageSet, Vacated, detect_stage, forget_targets, map_panorama, refine_stage,
     reweight_stage, sample_stage, steer_stage,
 };
 use std::sync::Arc;
@@ -66,6 +66,7 @@ impl Plugin for SearchCorePlugin {
             .init_resource::<ScanCursor>()
             .init_resource::<StageLog>()
             .init_resource::<Associations>()
+            .init_resource::<Vacated>()
             .init_resource::<History>()
             .init_resource::<RigClock>()
             .init_resource::<SetClock>();

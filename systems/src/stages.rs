@@ -112,11 +112,18 @@ type MapEntities = Or<(With<Region>, With<ObjectRegion>)>;
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct Associations(pub Vec<(u32, u32)>);
 
+/// Targets the latest panorama showed had left their place (no panorama
+/// box held them), by id, with that panorama's time.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Vacated(pub BTreeMap<u32, RigTime>);
+
 // ----- Map ---------------------------------------------------------------
 
 /// Segments a fresh panorama into regions, computes `F(S_r, T)`, the
 /// object sub-regions `S_ro` and the stage-0 allocation, and fills the
-/// sampling grid. Panorama objects become targets (found before any gaze).
+/// sampling grid. Panorama objects become targets (found before any gaze);
+/// targets none of them holds are noted as having left their place
+/// (`Vacated`), so that a later track of the same car can absorb them.
 #[allow(clippy::too_many_arguments)]
 pub fn map_panorama(
     cfg: Res<SearchConfig>,
@@ -127,7 +134,8 @@ pub fn map_panorama(
     mut log: ResMut<StageLog>,
     mut progress: ResMut<Progress>,
     old: Query<Entity, MapEntities>,
-    mut targets: Query<&mut Target>,
+    mut targets: Query<(Entity, &mut Target)>,
+    mut vacated: ResMut<Vacated>,
     clock: Res<RigClock>,
     mut cache: Local<Option<MapCells>>,
     mut commands: Commands,
@@ -295,17 +303,28 @@ pub fn map_panorama(
     grid.prior = prior_mass;
     grid.half_cell_deg = 0.5 * map.cell as f64 * deg_per_px;
     // Panorama objects as targets, unless one is already known there.
+    // Targets no panorama box holds have left their place: one tracked
+    // again elsewhere since is joined to its later track.
     if cfg.method.uses_objects() {
         let now = frame.exposure_start;
-        for o in &seg.objects {
-            let b = GazeBox::new(geom.wide.wide_to_gaze(o.min), geom.wide.wide_to_gaze(o.max));
+        let boxes: Vec<GazeBox> = seg
+            .objects
+            .iter()
+            .map(|o| GazeBox::new(geom.wide.wide_to_gaze(o.min), geom.wide.wide_to_gaze(o.max)))
+            .collect();
+        let mut es: Vec<(Entity, Mut<Target>)> = targets.iter_mut().collect();
+        es.sort_by_key(|(_, t)| t.id);
+        vacated.0 = es
+            .iter()
+            .filter(|(_, t)| has_left(t, &boxes, now))
+            .map(|(_, t)| (t.id, now))
+            .collect();
+        join_tracks(&mut es, &vacated, &mut commands);
+        for (o, &b) in seg.objects.iter().zip(&boxes) {
             if !geom.field.contains(b.centre()) {
                 continue;
             }
-            let known = targets
-                .iter_mut()
-                .any(|t| t.predicted_box(now).iou(&b) >= 0.3);
-            if known {
+            if es.iter().any(|(_, t)| holds(&b, t, now)) {
                 continue;
             }
             log.next_target_id += 1;
@@ -330,6 +349,86 @@ pub fn map_panorama(
         }
     }
     grid.updated = grid.updated.max(clock.now().min(frame.exposure_start));
+}
+
+/// Whether a panorama box taken at `now` holds target `t`: it overlaps the
+/// target's predicted box (IoU ≥ 0.3).
+fn holds(b: &GazeBox, t: &Target, now: RigTime) -> bool {
+    t.predicted_box(now).iou(b) >= 0.3
+}
+
+/// A target seen before the panorama of `now` that none of its boxes
+/// holds has left its place (or is hidden from the wide camera).
+fn has_left(t: &Target, boxes: &[GazeBox], now: RigTime) -> bool {
+    t.last_seen < now && !boxes.iter().any(|b| holds(b, t, now))
+}
+
+/// Folds each target that has left its place into the later track that
+/// continues it: one car, one output. The later track keeps its box (the
+/// car's latest) and takes the better confidence and the looks.
+fn join_tracks(es: &mut Vec<(Entity, Mut<Target>)>, vacated: &Vacated, commands: &mut Commands) {
+    let ts: Vec<&Target> = es.iter().map(|(_, t)| &**t).collect();
+    let joins = track_joins(&ts, vacated);
+    let mut gone = Vec::with_capacity(joins.len());
+    for (old, young) in joins {
+        let (confidence, looks) = (es[old].1.confidence, es[old].1.observations);
+        let y = &mut es[young].1;
+        y.confidence = y.confidence.max(confidence);
+        y.observations += looks;
+        commands.entity(es[old].0).despawn();
+        gone.push(old);
+    }
+    gone.sort_unstable();
+    for k in gone.into_iter().rev() {
+        es.remove(k);
+    }
+}
+
+/// Pairs (old, young) of one car tracked twice: the old target has left its
+/// place and not been seen since, the young one was first seen after it,
+/// has been seen twice and moves, and its motion traced back lands on the
+/// old target's box. Best pairs first; each target in one pair at most.
+fn track_joins(ts: &[&Target], vacated: &Vacated) -> Vec<(usize, usize)> {
+    let left = |t: &Target| vacated.0.get(&t.id).is_some_and(|&at| t.last_seen < at);
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, old) in ts.iter().enumerate().filter(|(_, t)| left(t)) {
+        for (k, young) in ts.iter().enumerate() {
+            let tracked = young.observations >= 2 && young.velocity.length() >= 0.5;
+            if young.first_seen <= old.last_seen || !tracked {
+                continue;
+            }
+            let s = traces_back_to(young, old);
+            if s > 0.0 {
+                pairs.push((s, i, k));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut used = vec![false; ts.len()];
+    let mut out = Vec::new();
+    for (_, i, k) in pairs {
+        if !used[i] && !used[k] {
+            used[i] = true;
+            used[k] = true;
+            out.push((i, k));
+        }
+    }
+    out
+}
+
+/// How well `young`'s motion, traced back to when `old` was last seen,
+/// lands on `old`'s box: 1 on its centre, falling to 0 at half its size
+/// plus (0.3·speed + 0.5 °/s) per second traced back (the speed's error).
+/// Zero when the two differ in size by more than 1.5× on either axis.
+fn traces_back_to(young: &Target, old: &Target) -> f64 {
+    let ratio = young.bbox.size() / old.bbox.size().max(DVec2::splat(1e-6));
+    if ratio.min_element() < 1.0 / 1.5 || ratio.max_element() > 1.5 {
+        return 0.0;
+    }
+    let dt = (young.last_seen.0 as f64 - old.last_seen.0 as f64) * 1e-9;
+    let reach = 0.5 * old.bbox.size().max_element() + (0.3 * young.velocity.length() + 0.5) * dt;
+    let d = (young.predicted_box(old.last_seen).centre() - old.bbox.centre()).length();
+    if d < reach { 1.0 - d / reach } else { 0.0 }
 }
 
 // ----- Sample ------------------------------------------------------------
@@ -748,14 +847,16 @@ struct StageObject {
 
 /// Search pixels → gaze, NMS (with variance voting for probability
 /// searching, or MPF's merging), then targets created or updated; targets a
-/// gaze should have seen but did not lose confidence.
+/// gaze should have seen but did not lose confidence. First, targets that
+/// left their place join the later tracks that continue them.
 #[allow(clippy::too_many_arguments)]
 pub fn refine_stage(
     cfg: Res<SearchConfig>,
     policy: Res<RefinePolicy>,
     geom: Res<RigGeometry>,
     particles: Query<(&Particle, &Observation, Option<&Detections>)>,
-    mut targets: Query<&mut Target>,
+    mut targets: Query<(Entity, &mut Target)>,
+    vacated: Res<Vacated>,
     mut log: ResMut<StageLog>,
     mut assoc: ResMut<Associations>,
     mut commands: Commands,
@@ -805,8 +906,10 @@ pub fn refine_stage(
         })
         .collect();
     objects.sort_by(|a, b| b.score.total_cmp(&a.score));
-    let mut ts: Vec<Mut<Target>> = targets.iter_mut().collect();
-    ts.sort_by_key(|t| t.id);
+    let mut es: Vec<(Entity, Mut<Target>)> = targets.iter_mut().collect();
+    es.sort_by_key(|(_, t)| t.id);
+    join_tracks(&mut es, &vacated, &mut commands);
+    let mut ts: Vec<Mut<Target>> = es.into_iter().map(|(_, t)| t).collect();
     let mut touched = vec![false; ts.len()];
     for o in objects {
         let best = ts
@@ -1196,5 +1299,64 @@ mod tests {
         let mut m = target(0.6, DVec2::new(0.5, 0.0), 1.0);
         update_target(&mut m, &look(0.03, 0.5, 2.0), DVec2::ZERO);
         assert!((m.bbox.centre().x - 19.5).abs() < 1e-9);
+    }
+
+    /// A second track of the car held at 19° (0.4° square, last seen at
+    /// 1 s): at `x` when last seen at 2 s, moving at 2 °/s along x.
+    fn later_track(x: f64) -> Target {
+        Target {
+            id: 2,
+            bbox: GazeBox::from_centre_size(DVec2::new(x, 0.0), DVec2::splat(0.4)),
+            first_seen: RigTime::from_secs_f64(1.5),
+            last_seen: RigTime::from_secs_f64(2.0),
+            observations: 2,
+            ..target(0.8, DVec2::new(2.0, 0.0), 2.0)
+        }
+    }
+
+    #[test]
+    fn a_later_track_traced_back_onto_a_target_continues_it() {
+        let old = target(0.6, DVec2::ZERO, 1.0);
+        // 21° − 2 °/s · 1 s lands on 19°: a full match.
+        assert!((traces_back_to(&later_track(21.0), &old) - 1.0).abs() < 1e-9);
+        // Landing on 19.3°, within 0.2° + (0.3 · 2 + 0.5) °/s · 1 s = 1.3°:
+        // 1 − 0.3 / 1.3.
+        let s = traces_back_to(&later_track(21.3), &old);
+        assert!((s - (1.0 - 0.3 / 1.3)).abs() < 1e-9, "{s}");
+        // Landing 1.4° away, or twice the size: another car.
+        assert_eq!(traces_back_to(&later_track(22.4), &old), 0.0);
+        let big = Target {
+            bbox: GazeBox::from_centre_size(DVec2::new(21.0, 0.0), DVec2::new(0.8, 0.4)),
+            ..later_track(21.0)
+        };
+        assert_eq!(traces_back_to(&big, &old), 0.0);
+    }
+
+    #[test]
+    fn only_a_target_that_left_its_place_joins_a_later_track() {
+        let old = target(0.6, DVec2::ZERO, 1.0);
+        let young = later_track(21.0);
+        let left_at = |at: f64| Vacated(BTreeMap::from([(1, RigTime::from_secs_f64(at))]));
+        assert_eq!(track_joins(&[&old, &young], &left_at(1.2)), vec![(0, 1)]);
+        // Still held by the panorama, or seen again after it: no join.
+        assert!(track_joins(&[&old, &young], &Vacated::default()).is_empty());
+        assert!(track_joins(&[&old, &young], &left_at(0.9)).is_empty());
+        // A later target seen once, one that stays put, or one first seen
+        // before the old one was last seen is not a track of the same car.
+        let once = Target {
+            observations: 1,
+            ..later_track(21.0)
+        };
+        let still = Target {
+            velocity: DVec2::ZERO,
+            ..later_track(19.0)
+        };
+        let early = Target {
+            first_seen: RigTime::from_secs_f64(0.5),
+            ..later_track(21.0)
+        };
+        for y in [once, still, early] {
+            assert!(track_joins(&[&old, &y], &left_at(1.2)).is_empty());
+        }
     }
 }
