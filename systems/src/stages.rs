@@ -367,6 +367,9 @@ fn has_left(t: &Target, boxes: &[GazeBox], now: RigTime) -> bool {
 /// continues it: one car, one output. The later track keeps its box (the
 /// car's latest) and takes the better confidence and the looks.
 fn join_tracks(es: &mut Vec<(Entity, Mut<Target>)>, vacated: &Vacated, commands: &mut Commands) {
+    if vacated.0.is_empty() {
+        return;
+    }
     let ts: Vec<&Target> = es.iter().map(|(_, t)| &**t).collect();
     let joins = track_joins(&ts, vacated);
     let mut gone = Vec::with_capacity(joins.len());
