@@ -67,6 +67,7 @@ impl Plugin for SearchCorePlugin {
             .init_resource::<StageLog>()
             .init_resource::<Associations>()
             .init_resource::<Vacated>()
+            .init_resource::<LearnedSigma>()
             .init_resource::<History>()
             .init_resource::<RigClock>()
             .init_resource::<SetClock>();
@@ -606,6 +607,7 @@ pub fn build_with(
     let segmenter = models.registry.segmenter(&models.segmenter, &ctx)?;
     let mut app = App::empty();
     app.insert_resource(models.config.clone());
+    app.insert_resource(LearnedSigma(detector.learned_sigma()));
     app.insert_resource(ActiveDetector(Box::new(TimedDetector {
         inner: detector,
         times: times.clone(),

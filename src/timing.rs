@@ -54,6 +54,10 @@ impl Detector for TimedDetector {
         self.inner.name()
     }
 
+    fn learned_sigma(&self) -> bool {
+        self.inner.learned_sigma()
+    }
+
     fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
         let t = Instant::now();
         let out = self.inner.detect(frames);

@@ -49,6 +49,8 @@ fn yolov8_output_is_letterboxed_back_filtered_and_deduplicated() {
     let path = model("yolov8.onnx");
     let mut det = load(&format!("model={},class=2", path.display()));
     assert_eq!(det.layout(), Layout::YoloV8);
+    // The fallback σ is a rule, not the model's estimate.
+    assert!(!det.learned_sigma());
     let fs = frames(2);
     let refs: Vec<&Frame> = fs.iter().collect();
     let out = det.detect(&refs).unwrap();
@@ -103,6 +105,8 @@ fn yolo_nas_batch_and_flat_exports_decode() {
 fn the_gaussian_layout_reports_its_own_sigma() {
     let mut det = load(&format!("model={}", model("gaussian.onnx").display()));
     assert_eq!(det.layout(), Layout::Gaussian);
+    // Its σ is the model's own: the search may follow moving targets on it.
+    assert!(det.learned_sigma());
     let fs = frames(3);
     let refs: Vec<&Frame> = fs.iter().collect();
     let out = det.detect(&refs).unwrap();

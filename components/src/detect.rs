@@ -57,4 +57,10 @@ pub trait Detector: Send + Sync {
     /// Detects in every frame of a stage at once (batched); returns one list
     /// per frame, in order.
     fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError>;
+    /// Whether each detection's `sigma` is the model's own estimate of its
+    /// edges' error (a variance head trained with the boxes), not a rule or
+    /// a fallback. The search follows moving targets only on such a σ.
+    fn learned_sigma(&self) -> bool {
+        false
+    }
 }

@@ -494,6 +494,14 @@ pub struct StageLog {
 #[derive(Resource)]
 pub struct ActiveDetector(pub Box<dyn crate::detect::Detector>);
 
+/// Whether the active detector's σ is its own estimate (a variance head
+/// trained with its boxes, `Detector::learned_sigma`). Only such a σ says
+/// that a look is placed well enough for Map and Refine to follow a target
+/// that moved on to it; a hand rule's or a fallback's σ does not, and a
+/// detector that misses often would move targets onto other cars.
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LearnedSigma(pub bool);
+
 /// The active segmenter.
 #[derive(Resource)]
 pub struct ActiveSegmenter(pub Box<dyn crate::segment::Segmenter>);

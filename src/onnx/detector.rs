@@ -495,6 +495,12 @@ impl Detector for OnnxDetector {
         &self.name
     }
 
+    /// A `gaussian` model's σ is its trained log-variance head; the YOLO
+    /// layouts' is the fallback.
+    fn learned_sigma(&self) -> bool {
+        self.layout == Layout::Gaussian
+    }
+
     fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
         let name = self.name.clone();
         let fail = |message| DetectError {

@@ -24,7 +24,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade_components::search::*;
 use saccade_components::segment::LabelMap;
-use saccade_components::{CameraTiming, FieldOfRegard, Gaze, GazeBox, RigClock, RigTime};
+use saccade_components::{
+    CameraTiming, FieldOfRegard, Gaze, GazeBox, RigClock, RigTime, SearchOptics,
+};
 use std::collections::BTreeMap;
 
 /// The named, chained system sets of one stage.
@@ -136,6 +138,7 @@ pub fn map_panorama(
     old: Query<Entity, MapEntities>,
     mut targets: Query<(Entity, &mut Target)>,
     mut vacated: ResMut<Vacated>,
+    learned_sigma: Res<LearnedSigma>,
     clock: Res<RigClock>,
     mut cache: Local<Option<MapCells>>,
     mut commands: Commands,
@@ -304,7 +307,8 @@ pub fn map_panorama(
     grid.half_cell_deg = 0.5 * map.cell as f64 * deg_per_px;
     // Panorama objects as targets, unless one is already known there.
     // Targets no panorama box holds have left their place: one tracked
-    // again elsewhere since is joined to its later track.
+    // again elsewhere since is joined to its later track, and (with a
+    // learned σ) one that could have moved to an unheld box follows it.
     if cfg.method.uses_objects() {
         let now = frame.exposure_start;
         let boxes: Vec<GazeBox> = seg
@@ -319,9 +323,22 @@ pub fn map_panorama(
             .filter(|(_, t)| has_left(t, &boxes, now))
             .map(|(_, t)| (t.id, now))
             .collect();
-        join_tracks(&mut es, &vacated, &mut commands);
-        for (o, &b) in seg.objects.iter().zip(&boxes) {
-            if !geom.field.contains(b.centre()) {
+        join_tracks(&mut es, &vacated, learned_sigma.0, &mut commands);
+        let in_field: Vec<usize> = (0..boxes.len())
+            .filter(|&i| geom.field.contains(boxes[i].centre()))
+            .collect();
+        let moves = if learned_sigma.0 {
+            let ts: Vec<&Target> = es.iter().map(|(_, t)| &**t).collect();
+            let unheld: Vec<GazeBox> = in_field.iter().map(|&i| boxes[i]).collect();
+            panorama_moves(&ts, &unheld, now)
+        } else {
+            vec![None; in_field.len()]
+        };
+        for (&i, moved) in in_field.iter().zip(moves) {
+            let (o, b) = (&seg.objects[i], boxes[i]);
+            let sigma = DVec2::splat(deg_per_px * (1.0 + 3.0 * object_sigma(o.confidence)));
+            if let Some(k) = moved {
+                follow_to_panorama(&mut es[k].1, b, sigma, now);
                 continue;
             }
             if es.iter().any(|(_, t)| holds(&b, t, now)) {
@@ -332,7 +349,6 @@ pub fn map_panorama(
             if progress.stage == 0 {
                 log.panorama_targets.push((id, b, o.confidence));
             }
-            let sigma = DVec2::splat(deg_per_px * (1.0 + 3.0 * object_sigma(o.confidence)));
             commands.spawn(Target {
                 id,
                 bbox: b,
@@ -364,20 +380,22 @@ fn has_left(t: &Target, boxes: &[GazeBox], now: RigTime) -> bool {
 }
 
 /// Folds each target that has left its place into the later track that
-/// continues it: one car, one output. The later track keeps its box (the
-/// car's latest) and takes the better confidence and the looks.
-fn join_tracks(es: &mut Vec<(Entity, Mut<Target>)>, vacated: &Vacated, commands: &mut Commands) {
+/// continues it: one car, one output (`track_joins`, `absorb`).
+fn join_tracks(
+    es: &mut Vec<(Entity, Mut<Target>)>,
+    vacated: &Vacated,
+    learned_sigma: bool,
+    commands: &mut Commands,
+) {
     if vacated.0.is_empty() {
         return;
     }
     let ts: Vec<&Target> = es.iter().map(|(_, t)| &**t).collect();
-    let joins = track_joins(&ts, vacated);
+    let joins = track_joins(&ts, vacated, learned_sigma);
     let mut gone = Vec::with_capacity(joins.len());
     for (old, young) in joins {
-        let (confidence, looks) = (es[old].1.confidence, es[old].1.observations);
-        let y = &mut es[young].1;
-        y.confidence = y.confidence.max(confidence);
-        y.observations += looks;
+        let old_target = es[old].1.clone();
+        absorb(&mut es[young].1, &old_target);
         commands.entity(es[old].0).despawn();
         gone.push(old);
     }
@@ -387,20 +405,41 @@ fn join_tracks(es: &mut Vec<(Entity, Mut<Target>)>, vacated: &Vacated, commands:
     }
 }
 
-/// Pairs (old, young) of one car tracked twice: the old target has left its
-/// place and not been seen since, the young one was first seen after it,
-/// has been seen twice and moves, and its motion traced back lands on the
-/// old target's box. Best pairs first; each target in one pair at most.
-fn track_joins(ts: &[&Target], vacated: &Vacated) -> Vec<(usize, usize)> {
+/// The later track of a car takes the earlier target's looks and the better
+/// confidence and keeps its own box (the car's latest). One not yet seen
+/// moving takes the motion from the earlier box to its own.
+fn absorb(young: &mut Target, old: &Target) {
+    if young.velocity.length() < 0.5 {
+        let dt = (young.last_seen.0 as f64 - old.last_seen.0 as f64) * 1e-9;
+        let moved = young.bbox.centre() - old.bbox.centre();
+        young.velocity = (moved / dt.max(1e-3)).clamp_length_max(MAX_TARGET_DPS);
+    }
+    young.confidence = young.confidence.max(old.confidence);
+    young.observations += old.observations;
+}
+
+/// Pairs (old, young) of one car tracked twice. The old target has left its
+/// place and not been seen since; the young one was first seen after it and
+/// either has been seen twice and moves, with its motion traced back
+/// landing on the old target's box, or (with a learned σ) has not been seen
+/// moving and lies within a slow car's reach of the old one
+/// (`SLOW_DPS`). Best pairs first; each target in one pair at most.
+fn track_joins(ts: &[&Target], vacated: &Vacated, learned_sigma: bool) -> Vec<(usize, usize)> {
     let left = |t: &Target| vacated.0.get(&t.id).is_some_and(|&at| t.last_seen < at);
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, old) in ts.iter().enumerate().filter(|(_, t)| left(t)) {
         for (k, young) in ts.iter().enumerate() {
-            let tracked = young.observations >= 2 && young.velocity.length() >= 0.5;
-            if young.first_seen <= old.last_seen || !tracked {
+            if young.first_seen <= old.last_seen || young.observations == 0 {
                 continue;
             }
-            let s = traces_back_to(young, old);
+            let tracked = young.observations >= 2 && young.velocity.length() >= 0.5;
+            let s = if tracked {
+                traces_back_to(young, old)
+            } else if learned_sigma && young.velocity.length() < 0.5 {
+                strayed_match_score(old, &young.bbox, young.last_seen, SLOW_DPS)
+            } else {
+                0.0
+            };
             if s > 0.0 {
                 pairs.push((s, i, k));
             }
@@ -432,6 +471,101 @@ fn traces_back_to(young: &Target, old: &Target) -> f64 {
     let reach = 0.5 * old.bbox.size().max_element() + (0.3 * young.velocity.length() + 0.5) * dt;
     let d = (young.predicted_box(old.last_seen).centre() - old.bbox.centre()).length();
     if d < reach { 1.0 - d / reach } else { 0.0 }
+}
+
+/// Which target each panorama box continues, if any: a box that holds no
+/// target, and a target that no box holds (it has left its place) and that
+/// could have moved there (`motion_match_score`). Pairs are taken best
+/// first, each box and target once.
+fn panorama_moves(ts: &[&Target], boxes: &[GazeBox], now: RigTime) -> Vec<Option<usize>> {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, b) in boxes.iter().enumerate() {
+        if ts.iter().any(|t| holds(b, t, now)) {
+            continue;
+        }
+        for (k, t) in ts.iter().enumerate() {
+            if !has_left(t, boxes, now) {
+                continue;
+            }
+            let s = motion_match_score(t, b, now);
+            if s > 0.0 {
+                pairs.push((s, i, k));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut moved = vec![None; boxes.len()];
+    let mut taken = vec![false; ts.len()];
+    for (_, i, k) in pairs {
+        if moved[i].is_none() && !taken[k] {
+            moved[i] = Some(k);
+            taken[k] = true;
+        }
+    }
+    moved
+}
+
+/// A target that moved takes the panorama's box and σ, and the velocity
+/// that brought it there; with no look of its own there yet, it is due a
+/// gaze (like a fresh panorama target).
+fn follow_to_panorama(t: &mut Target, b: GazeBox, sigma: DVec2, now: RigTime) {
+    let dt = (now.0 as f64 - t.last_seen.0 as f64) * 1e-9;
+    t.velocity = ((b.centre() - t.bbox.centre()) / dt).clamp_length_max(MAX_TARGET_DPS);
+    t.bbox = b;
+    t.sigma = sigma;
+    t.last_seen = now;
+    t.last_offset_px = None;
+}
+
+/// The fastest a target is expected to move, degrees per second.
+const MAX_TARGET_DPS: f64 = 12.0;
+/// Up to this gap a target that left its place may have moved at any speed
+/// up to `MAX_TARGET_DPS`; beyond it only `SLOW_DPS` from its prediction:
+/// a slow car, or one whose velocity is known.
+const MOTION_GAP_S: f64 = 0.5;
+const SLOW_DPS: f64 = 4.0;
+/// A box whose centre σ is below this (degrees) is placed well enough to
+/// follow a moving target from it.
+const PLACED_SIGMA_DEG: f64 = 0.05;
+
+/// How well a box seen at `time` continues a target that has left its
+/// place: the same size (within 1.5×) and its centre no farther from the
+/// prediction than the target could have strayed since last seen; nearer
+/// is better (at most 0.3). Zero when it cannot be the same target.
+fn motion_match_score(t: &Target, bbox: &GazeBox, time: RigTime) -> f64 {
+    let dt = (time.0 as f64 - t.last_seen.0 as f64) * 1e-9;
+    let stray = if dt <= MOTION_GAP_S {
+        MAX_TARGET_DPS
+    } else {
+        SLOW_DPS
+    };
+    strayed_match_score(t, bbox, time, stray)
+}
+
+/// `motion_match_score` for a target that strays at most `stray` °/s.
+fn strayed_match_score(t: &Target, bbox: &GazeBox, time: RigTime, stray: f64) -> f64 {
+    let dt = (time.0 as f64 - t.last_seen.0 as f64) * 1e-9;
+    if dt < 0.0 {
+        return 0.0;
+    }
+    // A loosely placed box (a fragment, a half-hidden car) does not say
+    // where the car went, and a car seen still twice is parked: a miss
+    // there is the detector's, not the car's.
+    let parked = t.observations >= 2 && t.velocity.length() < 0.5;
+    if t.sigma.max_element() > PLACED_SIGMA_DEG || parked {
+        return 0.0;
+    }
+    let ratio = bbox.size() / t.bbox.size().max(DVec2::splat(1e-6));
+    if ratio.min_element() < 1.0 / 1.5 || ratio.max_element() > 1.5 {
+        return 0.0;
+    }
+    let reach = stray * dt + 0.5 * t.bbox.size().max_element();
+    let d = (t.predicted_box(time).centre() - bbox.centre()).length();
+    if d < reach {
+        0.3 * (1.0 - d / reach)
+    } else {
+        0.0
+    }
 }
 
 // ----- Sample ------------------------------------------------------------
@@ -860,6 +994,7 @@ pub fn refine_stage(
     particles: Query<(&Particle, &Observation, Option<&Detections>)>,
     mut targets: Query<(Entity, &mut Target)>,
     vacated: Res<Vacated>,
+    learned_sigma: Res<LearnedSigma>,
     mut log: ResMut<StageLog>,
     mut assoc: ResMut<Associations>,
     mut commands: Commands,
@@ -911,33 +1046,48 @@ pub fn refine_stage(
     objects.sort_by(|a, b| b.score.total_cmp(&a.score));
     let mut es: Vec<(Entity, Mut<Target>)> = targets.iter_mut().collect();
     es.sort_by_key(|(_, t)| t.id);
-    join_tracks(&mut es, &vacated, &mut commands);
-    let mut ts: Vec<Mut<Target>> = es.into_iter().map(|(_, t)| t).collect();
+    let (entities, mut ts): (Vec<Entity>, Vec<Mut<Target>>) = es.into_iter().unzip();
     let mut touched = vec![false; ts.len()];
+    let mut unmatched = Vec::new();
     for o in objects {
-        let best = ts
-            .iter()
-            .enumerate()
-            .filter(|(k, _)| !touched[*k])
-            .map(|(k, t)| (k, match_score(t, &o)))
-            .filter(|(_, s)| *s > 0.0)
-            .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
-        let offset = (o.bbox.centre() - o.theta) / geom.optics.alpha_deg_per_px;
-        match best {
-            Some((k, _)) => {
+        match best_target(&ts, &touched, |_, t| match_score(t, &o)) {
+            Some(k) => {
                 touched[k] = true;
-                let t = &mut ts[k];
-                update_target(t, &o, offset);
-                for &p in &o.particles {
-                    assoc.0.push((p, t.id));
-                }
+                let offset = (o.bbox.centre() - o.theta) / geom.optics.alpha_deg_per_px;
+                update_target(&mut ts[k], &o, offset);
+                assoc.0.extend(o.particles.iter().map(|&p| (p, ts[k].id)));
+            }
+            None => unmatched.push(o),
+        }
+    }
+    // A target missed where it was expected and an unmatched look of its
+    // size within reach of its speed are one target that moved, when the
+    // detector's σ is learned and says the look is well placed.
+    let missed: Vec<bool> = ts
+        .iter()
+        .enumerate()
+        .map(|(k, t)| !touched[k] && was_missed(t, &ps, &geom.optics))
+        .collect();
+    for o in unmatched {
+        let placed = learned_sigma.0 && o.sigma.max_element() <= PLACED_SIGMA_DEG;
+        let moved = |k: usize, t: &Target| {
+            if placed && missed[k] {
+                motion_match_score(t, &o.bbox, o.time)
+            } else {
+                0.0
+            }
+        };
+        let offset = (o.bbox.centre() - o.theta) / geom.optics.alpha_deg_per_px;
+        match best_target(&ts, &touched, moved) {
+            Some(k) => {
+                touched[k] = true;
+                continue_moved_target(&mut ts[k], &o, offset);
+                assoc.0.extend(o.particles.iter().map(|&p| (p, ts[k].id)));
             }
             None => {
                 log.next_target_id += 1;
                 let id = log.next_target_id;
-                for &p in &o.particles {
-                    assoc.0.push((p, id));
-                }
+                assoc.0.extend(o.particles.iter().map(|&p| (p, id)));
                 commands.spawn(Target {
                     id,
                     bbox: o.bbox,
@@ -957,26 +1107,57 @@ pub fn refine_stage(
     // Misses: a target whose predicted centre lay well inside a frame that
     // found nothing there loses confidence.
     for (k, t) in ts.iter_mut().enumerate() {
-        if touched[k] {
-            continue;
-        }
-        for (p, obs, _) in &ps {
-            if obs.frame.is_none() {
-                continue;
-            }
-            let fp = geom
-                .optics
-                .footprint(p.gaze)
-                .expanded(-0.25 * t.bbox.size().max_element().min(0.8));
-            if fp.contains(t.predicted_box(obs.trigger).centre()) {
-                t.confidence *= 0.5;
-                break;
-            }
+        if missed[k] && !touched[k] {
+            t.confidence *= 0.5;
         }
     }
+    let mut es: Vec<(Entity, Mut<Target>)> = entities.into_iter().zip(ts).collect();
+    join_tracks(&mut es, &vacated, learned_sigma.0, &mut commands);
     if let Some(row) = log.rows.last_mut() {
         row.detections = dets.len() as u32;
     }
+}
+
+/// The untouched target that a look scores best for (above 0), the
+/// first one on a tie.
+fn best_target(
+    ts: &[Mut<Target>],
+    touched: &[bool],
+    score: impl Fn(usize, &Target) -> f64,
+) -> Option<usize> {
+    ts.iter()
+        .enumerate()
+        .filter(|(k, _)| !touched[*k])
+        .map(|(k, t)| (k, score(k, t)))
+        .filter(|(_, s)| *s > 0.0)
+        .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
+        .map(|(k, _)| k)
+}
+
+/// Whether a frame of this stage held the target's predicted centre well
+/// inside it (and so should have seen it).
+fn was_missed(
+    t: &Target,
+    ps: &[(&Particle, &Observation, Option<&Detections>)],
+    optics: &SearchOptics,
+) -> bool {
+    ps.iter().any(|(p, obs, _)| {
+        obs.frame.is_some()
+            && optics
+                .footprint(p.gaze)
+                .expanded(-0.25 * t.bbox.size().max_element().min(0.8))
+                .contains(t.predicted_box(obs.trigger).centre())
+    })
+}
+
+/// A missed target takes the look that continues it: the look's box, not
+/// the one held (it moved), and a speed of at most `MAX_TARGET_DPS`.
+fn continue_moved_target(t: &mut Target, o: &StageObject, offset: DVec2) {
+    take_box(t, o, offset);
+    t.velocity = t.velocity.clamp_length_max(MAX_TARGET_DPS);
+    t.confidence = t.confidence.max(o.score);
+    t.last_seen = t.last_seen.max(o.time);
+    t.observations += 1;
 }
 
 /// How well a stage object matches a target: IoU with the target's
@@ -1127,7 +1308,8 @@ pub fn reweight_stage(
     }
     for t in &ts {
         let fed = fed.get(&t.id).copied();
-        let fresh_panorama = t.observations == 0;
+        // Not yet looked at: a panorama target, or one moved to a panorama box.
+        let fresh_panorama = t.last_offset_px.is_none();
         if fed.is_none() && !fresh_panorama && t.velocity.length() < 0.5 {
             continue;
         }
@@ -1340,10 +1522,13 @@ mod tests {
         let old = target(0.6, DVec2::ZERO, 1.0);
         let young = later_track(21.0);
         let left_at = |at: f64| Vacated(BTreeMap::from([(1, RigTime::from_secs_f64(at))]));
-        assert_eq!(track_joins(&[&old, &young], &left_at(1.2)), vec![(0, 1)]);
+        assert_eq!(
+            track_joins(&[&old, &young], &left_at(1.2), false),
+            vec![(0, 1)]
+        );
         // Still held by the panorama, or seen again after it: no join.
-        assert!(track_joins(&[&old, &young], &Vacated::default()).is_empty());
-        assert!(track_joins(&[&old, &young], &left_at(0.9)).is_empty());
+        assert!(track_joins(&[&old, &young], &Vacated::default(), false).is_empty());
+        assert!(track_joins(&[&old, &young], &left_at(0.9), false).is_empty());
         // A later target seen once, one that stays put, or one first seen
         // before the old one was last seen is not a track of the same car.
         let once = Target {
@@ -1359,7 +1544,157 @@ mod tests {
             ..later_track(21.0)
         };
         for y in [once, still, early] {
-            assert!(track_joins(&[&old, &y], &left_at(1.2)).is_empty());
+            assert!(track_joins(&[&old, &y], &left_at(1.2), false).is_empty());
         }
+    }
+
+    /// The car held at 19° (0.4° square, σ 0.01°), seen once at 1 s.
+    fn seen_once() -> Target {
+        Target {
+            observations: 1,
+            ..target(0.6, DVec2::ZERO, 1.0)
+        }
+    }
+
+    fn square_at(x: f64) -> GazeBox {
+        GazeBox::from_centre_size(DVec2::new(x, 0.0), DVec2::splat(0.4))
+    }
+
+    fn look_at(x: f64, at: f64) -> StageObject {
+        StageObject {
+            bbox: square_at(x),
+            sigma: DVec2::splat(0.01),
+            raw_sigma: DVec2::splat(0.01),
+            score: 0.8,
+            time: RigTime::from_secs_f64(at),
+            theta: DVec2::new(x, 0.0),
+            particles: vec![],
+        }
+    }
+
+    #[test]
+    fn a_box_within_reach_of_a_targets_speed_may_continue_it() {
+        let t = seen_once();
+        let at = RigTime::from_secs_f64;
+        // 0.2 s later: within 12 °/s · 0.2 s + 0.5 · 0.4° = 2.6°. 1.3° away
+        // is halfway: 0.3 · (1 − 1.3 / 2.6) = 0.15; 2.7° is out of reach.
+        let s = motion_match_score(&t, &square_at(20.3), at(1.2));
+        assert!((s - 0.15).abs() < 1e-9, "{s}");
+        assert_eq!(motion_match_score(&t, &square_at(21.7), at(1.2)), 0.0);
+        // 0.5 s later the reach is 6.2°: 0.3 · (1 − 2.7 / 6.2). Past the
+        // 0.5 s gap only 4 °/s: 4 · 0.6 + 0.2 = 2.6° at 0.6 s.
+        let s = motion_match_score(&t, &square_at(21.7), at(1.5));
+        assert!((s - 0.3 * (1.0 - 2.7 / 6.2)).abs() < 1e-9, "{s}");
+        assert_eq!(motion_match_score(&t, &square_at(21.7), at(1.6)), 0.0);
+        // At a slow car's 4 °/s, 0.2 s gives 1.0°: 1.3° is out of reach.
+        assert_eq!(
+            strayed_match_score(&t, &square_at(20.3), at(1.2), SLOW_DPS),
+            0.0
+        );
+        // Twice the size, before the last look, a car seen still twice
+        // (parked) or a loosely placed one (σ 0.06°): never.
+        let wide = GazeBox::from_centre_size(DVec2::new(20.3, 0.0), DVec2::new(0.8, 0.4));
+        assert_eq!(motion_match_score(&t, &wide, at(1.2)), 0.0);
+        assert_eq!(motion_match_score(&t, &square_at(19.1), at(0.9)), 0.0);
+        let parked = Target {
+            observations: 2,
+            ..seen_once()
+        };
+        let loose = Target {
+            sigma: DVec2::splat(0.06),
+            ..seen_once()
+        };
+        for t in [parked, loose] {
+            assert_eq!(motion_match_score(&t, &square_at(20.3), at(1.2)), 0.0);
+        }
+    }
+
+    #[test]
+    fn a_missed_target_continued_by_a_look_takes_its_box_and_speed() {
+        let mut t = seen_once();
+        continue_moved_target(&mut t, &look_at(20.3, 1.2), DVec2::ZERO);
+        // 1.3° in 0.2 s: 6.5 °/s, under the 12 °/s cap.
+        assert!((t.bbox.centre().x - 20.3).abs() < 1e-9);
+        assert!((t.velocity.x - 6.5).abs() < 1e-6, "{}", t.velocity);
+        assert_eq!((t.confidence, t.observations), (0.8, 2));
+        assert_eq!(t.last_seen, RigTime::from_secs_f64(1.2));
+    }
+
+    #[test]
+    fn a_panorama_box_no_target_holds_moves_a_target_that_left() {
+        let now = RigTime::from_secs_f64(1.2);
+        let gone = seen_once();
+        let held = Target {
+            id: 2,
+            bbox: square_at(10.0),
+            ..seen_once()
+        };
+        // The box at 10° holds target 2; the one at 20.3° holds none and
+        // target 1 left 19° and can reach it (score 0.15).
+        let boxes = [square_at(10.0), square_at(20.3)];
+        assert_eq!(
+            panorama_moves(&[&gone, &held], &boxes, now),
+            vec![None, Some(0)]
+        );
+        // A box on 19° still holds it: it has not left.
+        let boxes = [square_at(19.0), square_at(20.3)];
+        assert_eq!(
+            panorama_moves(&[&gone, &held], &boxes, now),
+            vec![None, None]
+        );
+        // A parked car does not move.
+        let parked = Target {
+            observations: 2,
+            ..seen_once()
+        };
+        let boxes = [square_at(10.0), square_at(20.3)];
+        assert_eq!(
+            panorama_moves(&[&parked, &held], &boxes, now),
+            vec![None, None]
+        );
+        // Following takes the box, 1.3° / 0.2 s = 6.5 °/s, and awaits a look.
+        let mut t = seen_once();
+        follow_to_panorama(&mut t, square_at(20.3), DVec2::splat(0.02), now);
+        assert!((t.velocity.x - 6.5).abs() < 1e-6, "{}", t.velocity);
+        assert_eq!((t.last_seen, t.last_offset_px), (now, None));
+    }
+
+    /// A target of the car's size seen once, still, at `x` at 2 s.
+    fn seen_once_later(x: f64) -> Target {
+        Target {
+            id: 2,
+            bbox: square_at(x),
+            confidence: 0.8,
+            first_seen: RigTime::from_secs_f64(2.0),
+            last_seen: RigTime::from_secs_f64(2.0),
+            observations: 1,
+            ..target(0.8, DVec2::ZERO, 2.0)
+        }
+    }
+
+    #[test]
+    fn with_a_learned_sigma_a_later_look_in_a_slow_cars_reach_joins() {
+        let old = seen_once();
+        let left = Vacated(BTreeMap::from([(1, RigTime::from_secs_f64(1.2))]));
+        // 1 s later a slow car reaches 4 °/s · 1 s + 0.2° = 4.2°: 2° away
+        // joins (with a learned σ only), 4.5° away does not.
+        let near = seen_once_later(21.0);
+        assert_eq!(track_joins(&[&old, &near], &left, true), vec![(0, 1)]);
+        assert!(track_joins(&[&old, &near], &left, false).is_empty());
+        assert!(track_joins(&[&old, &seen_once_later(23.5)], &left, true).is_empty());
+        // The later target takes the motion 2° / 1 s, the better
+        // confidence and the looks; its box stays.
+        let mut y = near.clone();
+        absorb(&mut y, &old);
+        assert!(
+            (y.velocity - DVec2::new(2.0, 0.0)).length() < 1e-9,
+            "{}",
+            y.velocity
+        );
+        assert_eq!((y.confidence, y.observations, y.bbox), (0.8, 2, near.bbox));
+        // A track already moving keeps its own velocity.
+        let mut moving = later_track(21.0);
+        absorb(&mut moving, &old);
+        assert_eq!(moving.velocity, DVec2::new(2.0, 0.0));
     }
 }

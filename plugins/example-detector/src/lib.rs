@@ -98,6 +98,10 @@ impl Detector for ContrastDetector {
     fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
         Ok(frames.iter().map(|f| self.detect_frame(f)).collect())
     }
+
+    // `learned_sigma` keeps its default, false: this σ is a rule. A model
+    // with a trained variance head returns true, and the search then
+    // follows moving targets on its well-placed looks.
 }
 
 /// The per-channel median colour of a frame.
