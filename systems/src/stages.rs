@@ -329,8 +329,8 @@ pub fn map_panorama(
             .collect();
         let moves = if learned_sigma.0 {
             let ts: Vec<&Target> = es.iter().map(|(_, t)| &**t).collect();
-            let unheld: Vec<GazeBox> = in_field.iter().map(|&i| boxes[i]).collect();
-            panorama_moves(&ts, &unheld, now)
+            let field_boxes: Vec<GazeBox> = in_field.iter().map(|&i| boxes[i]).collect();
+            panorama_moves(&ts, &field_boxes, now)
         } else {
             vec![None; in_field.len()]
         };
@@ -445,17 +445,35 @@ fn track_joins(ts: &[&Target], vacated: &Vacated, learned_sigma: bool) -> Vec<(u
             }
         }
     }
-    pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
     let mut used = vec![false; ts.len()];
-    let mut out = Vec::new();
-    for (_, i, k) in pairs {
-        if !used[i] && !used[k] {
+    best_first(pairs, |i, k| {
+        let free = !used[i] && !used[k];
+        if free {
             used[i] = true;
             used[k] = true;
-            out.push((i, k));
         }
-    }
-    out
+        free
+    })
+}
+
+/// Scored pairs `(score, a, b)` taken best first (ties in index order)
+/// while `claim(a, b)` says both are still free and takes them.
+fn best_first(
+    mut pairs: Vec<(f64, usize, usize)>,
+    mut claim: impl FnMut(usize, usize) -> bool,
+) -> Vec<(usize, usize)> {
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    pairs
+        .into_iter()
+        .filter(|&(_, a, b)| claim(a, b))
+        .map(|(_, a, b)| (a, b))
+        .collect()
+}
+
+/// Whether two boxes are of one size: within 1.5× on each axis.
+fn same_size(a: &GazeBox, b: &GazeBox) -> bool {
+    let ratio = a.size() / b.size().max(DVec2::splat(1e-6));
+    ratio.min_element() >= 1.0 / 1.5 && ratio.max_element() <= 1.5
 }
 
 /// How well `young`'s motion, traced back to when `old` was last seen,
@@ -463,8 +481,7 @@ fn track_joins(ts: &[&Target], vacated: &Vacated, learned_sigma: bool) -> Vec<(u
 /// plus (0.3·speed + 0.5 °/s) per second traced back (the speed's error).
 /// Zero when the two differ in size by more than 1.5× on either axis.
 fn traces_back_to(young: &Target, old: &Target) -> f64 {
-    let ratio = young.bbox.size() / old.bbox.size().max(DVec2::splat(1e-6));
-    if ratio.min_element() < 1.0 / 1.5 || ratio.max_element() > 1.5 {
+    if !same_size(&young.bbox, &old.bbox) {
         return 0.0;
     }
     let dt = (young.last_seen.0 as f64 - old.last_seen.0 as f64) * 1e-9;
@@ -478,30 +495,29 @@ fn traces_back_to(young: &Target, old: &Target) -> f64 {
 /// could have moved there (`motion_match_score`). Pairs are taken best
 /// first, each box and target once.
 fn panorama_moves(ts: &[&Target], boxes: &[GazeBox], now: RigTime) -> Vec<Option<usize>> {
+    let left: Vec<bool> = ts.iter().map(|t| has_left(t, boxes, now)).collect();
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, b) in boxes.iter().enumerate() {
         if ts.iter().any(|t| holds(b, t, now)) {
             continue;
         }
-        for (k, t) in ts.iter().enumerate() {
-            if !has_left(t, boxes, now) {
-                continue;
-            }
+        for (k, t) in ts.iter().enumerate().filter(|&(k, _)| left[k]) {
             let s = motion_match_score(t, b, now);
             if s > 0.0 {
                 pairs.push((s, i, k));
             }
         }
     }
-    pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
     let mut moved = vec![None; boxes.len()];
     let mut taken = vec![false; ts.len()];
-    for (_, i, k) in pairs {
-        if moved[i].is_none() && !taken[k] {
+    best_first(pairs, |i, k| {
+        let free = moved[i].is_none() && !taken[k];
+        if free {
             moved[i] = Some(k);
             taken[k] = true;
         }
-    }
+        free
+    });
     moved
 }
 
@@ -555,8 +571,7 @@ fn strayed_match_score(t: &Target, bbox: &GazeBox, time: RigTime, stray: f64) ->
     if t.sigma.max_element() > PLACED_SIGMA_DEG || parked {
         return 0.0;
     }
-    let ratio = bbox.size() / t.bbox.size().max(DVec2::splat(1e-6));
-    if ratio.min_element() < 1.0 / 1.5 || ratio.max_element() > 1.5 {
+    if !same_size(bbox, &t.bbox) {
         return 0.0;
     }
     let reach = stray * dt + 0.5 * t.bbox.size().max_element();
@@ -984,7 +999,7 @@ struct StageObject {
 
 /// Search pixels → gaze, NMS (with variance voting for probability
 /// searching, or MPF's merging), then targets created or updated; targets a
-/// gaze should have seen but did not lose confidence. First, targets that
+/// gaze should have seen but did not lose confidence. Last, targets that
 /// left their place join the later tracks that continue them.
 #[allow(clippy::too_many_arguments)]
 pub fn refine_stage(
