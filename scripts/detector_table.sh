@@ -3,14 +3,17 @@
 # Table II: recall and AP at 200 and 400 gazes and host gazes per second,
 # mean over scene seeds 0..N-1 of paper-outdoor. "With PPM" is ppm-ps,
 # "without" the MPF baseline (uniform global sampling). `onnx+learned` is
-# the learned detector with the learned panorama segmenter.
+# the learned detector with the learned panorama segmenter; a detector may
+# carry arguments (`onnx:mirror=on+learned`).
 # Recall and AP have three decimals, so that 0.945 does not read as 0.95.
-# Usage: bash scripts/detector_table.sh [SEEDS=11]
+# Usage: bash scripts/detector_table.sh [SEEDS=11 [DETECTOR[+SEGMENTER]...]]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-11}
+dets=("${@:2}")
+[ ${#dets[@]} -gt 0 ] || dets=(builtin onnx onnx+learned)
 cargo build --release --quiet
-for d in builtin onnx onnx+learned; do
+for d in "${dets[@]}"; do
   det=${d%%+*}
   seg=builtin
   [[ $d == *+* ]] && seg=${d#*+}
@@ -23,6 +26,7 @@ for d in builtin onnx onnx+learned; do
   done
 done | python3 -c '
 import collections, json, sys
+order = sys.argv[1:]
 rows = collections.defaultdict(list)
 for line in sys.stdin:
     d, m, b, js = line.split(" ", 3)
@@ -30,7 +34,7 @@ for line in sys.stdin:
 mean = lambda v: sum(v) / len(v)
 print("| detector | PPM | recall @200 | AP @200 | recall @400 | AP @400 | host gazes/s @400 | detector ms/frame |")
 print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-for d in ["builtin", "onnx", "onnx+learned"]:
+for d in order:
     for m, ppm in [("ppm-ps", "yes (ppm-ps)"), ("mpf", "no (mpf)")]:
         r2, r4 = rows[(d, m, 200)], rows[(d, m, 400)]
         gps = mean([x["particles_used"] / x["compute_time_s"] for x in r4])
@@ -38,4 +42,4 @@ for d in ["builtin", "onnx", "onnx+learned"]:
         print("| %s | %s | %.3f | %.3f | %.3f | %.3f | %.0f | %.2f |" % (
             d, ppm, mean([x["recall"] for x in r2]), mean([x["ap"] for x in r2]),
             mean([x["recall"] for x in r4]), mean([x["ap"] for x in r4]), gps, ms))
-'
+' "${dets[@]}"

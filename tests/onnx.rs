@@ -119,6 +119,119 @@ fn the_gaussian_layout_reports_its_own_sigma() {
     }
 }
 
+/// `frame` mirrored left-right.
+fn mirrored(frame: &Frame) -> Frame {
+    let w = frame.width as usize;
+    let mut rgb = Vec::with_capacity(frame.rgb.len());
+    for row in frame.rgb.chunks_exact(3 * w) {
+        rgb.extend(row.chunks_exact(3).rev().flatten());
+    }
+    Frame {
+        rgb,
+        ..frame.clone()
+    }
+}
+
+#[test]
+fn the_shipped_detector_sees_a_frame_and_its_mirror_alike() {
+    use saccade::components::{CameraTiming, MirrorMove};
+    let scene =
+        saccade::sim::generate(saccade::sim::Preset::PaperOutdoor, 0, &Default::default()).unwrap();
+    let car = saccade::sim::visible_box(&scene, &scene.targets[0], 0.0)
+        .unwrap()
+        .centre();
+    let r = saccade::engine::default_renderer(scene);
+    // The car a quarter of the frame left of its centre, where a cell and
+    // its mirror cell are far apart.
+    let half_deg = r.optics.half_size() * r.optics.alpha_deg_per_px;
+    let gaze = car + glam::DVec2::new(0.5 * half_deg.x, 0.0);
+    let frame = r.render_search(
+        &MirrorMove::still(gaze, RigTime::ZERO),
+        RigTime::ZERO,
+        CameraTiming::SEARCH.exposure(),
+        0,
+    );
+    let flipped = mirrored(&frame);
+    let w = frame.width as f64;
+    // Each frame's detections, the mirrored frame's mirrored back, by x.
+    let both = |args: &str| {
+        let out = load(args).detect(&[&frame, &flipped]).unwrap();
+        let sorted = |mut d: Vec<([f64; 4], f64)>| {
+            d.sort_by(|a, b| a.0[0].total_cmp(&b.0[0]));
+            d
+        };
+        let own = out[0]
+            .iter()
+            .map(|d| ([d.min.x, d.min.y, d.max.x, d.max.y], d.score));
+        let back = out[1]
+            .iter()
+            .map(|d| ([w - d.max.x, d.min.y, w - d.min.x, d.max.y], d.score));
+        (sorted(own.collect()), sorted(back.collect()))
+    };
+    let (own, back) = both("mirror=on");
+    let (plain, _) = both("");
+    // The car's box is about where one view alone puts it.
+    let best = |d: &[([f64; 4], f64)]| d.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0;
+    let iou = |a: [f64; 4], b: [f64; 4]| {
+        let i =
+            (a[2].min(b[2]) - a[0].max(b[0])).max(0.0) * (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+        i / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - i)
+    };
+    assert!(!own.is_empty(), "the car is found");
+    assert!(
+        best(&own)[2] < 0.6 * w,
+        "the car is left of the centre: {own:?}"
+    );
+    assert!(
+        iou(best(&own), best(&plain)) > 0.8,
+        "{own:?} against {plain:?}"
+    );
+    assert_eq!(own.len(), back.len(), "{own:?} against {back:?}");
+    for ((a, sa), (b, sb)) in own.iter().zip(&back) {
+        assert!((sa - sb).abs() < 1e-5, "{own:?} against {back:?}");
+        for (u, v) in a.iter().zip(b) {
+            assert!((u - v).abs() < 1e-3, "{own:?} against {back:?}");
+        }
+    }
+    // Without the averaging (the default) the two views differ.
+    let (own, back) = both("");
+    let apart = own
+        .iter()
+        .zip(&back)
+        .map(|((a, _), (b, _))| (a[0] - b[0]).abs().max((a[2] - b[2]).abs()))
+        .fold(0.0, f64::max);
+    assert!(
+        own.len() != back.len() || apart > 0.01,
+        "{own:?} against {back:?}"
+    );
+}
+
+#[test]
+fn mirror_averaging_needs_a_gaussian_model_on_a_grid() {
+    let refused = |args: String| {
+        let spec = OnnxSpec::parse(&args).unwrap();
+        OnnxDetector::load(&spec, None)
+            .err()
+            .unwrap_or_else(|| panic!("{args} loaded"))
+    };
+    let e = refused(format!(
+        "model={},mirror=on",
+        model("yolov8.onnx").display()
+    ));
+    assert!(
+        e.contains("mirror=on averages the cells of a `gaussian` model"),
+        "{e}"
+    );
+    assert!(e.contains("YOLOv8"), "{e}");
+    // Two cells do not tile a 224 × 224 input.
+    let e = refused(format!(
+        "model={},mirror=on",
+        model("gaussian.onnx").display()
+    ));
+    assert!(e.contains("A square cells tiling the 224×224 input"), "{e}");
+    assert!(e.contains("leave mirror out"), "{e}");
+}
+
 #[test]
 fn a_search_runs_with_an_onnx_detector_and_repeats_itself() {
     let arg = format!("onnx:model={},class=2", model("yolov8.onnx").display());

@@ -179,6 +179,58 @@ pub fn decode_gaussian(boxes: &[f32], scores: &[f32], log_var: &[f32]) -> Vec<Ca
         .collect()
 }
 
+/// A batch's `gaussian` outputs, frame after frame: per cell a box (x1, y1,
+/// x2, y2, input pixels), a score and the four edges' log σ².
+#[derive(Clone, Debug, PartialEq)]
+pub struct GaussianOutputs {
+    pub boxes: Vec<f32>,
+    pub scores: Vec<f32>,
+    pub log_var: Vec<f32>,
+}
+
+/// The columns and rows of square cells that `cells` cells make over a
+/// `w`×`h` input (14 × 14 for saccade's detector), if they tile it.
+pub fn cell_grid(cells: usize, (w, h): (u32, u32)) -> Option<(usize, usize)> {
+    let (w, h) = (w as usize, h as usize);
+    let cols = ((cells * w) as f64 / h as f64).sqrt().round() as usize;
+    let rows = cells.checked_div(cols)?;
+    (cols * rows == cells && cols * h == rows * w).then_some((cols, rows))
+}
+
+/// Mirror averaging (test-time augmentation): `mirrored` are the model's
+/// outputs on the left-right mirror of the input that gave `own`, on a grid
+/// `cols` cells wide over an input `w` px wide. Each cell takes the mean of
+/// its own outputs and its mirror cell's, mirrored back (the x edges swap
+/// and reflect, and so do their log σ²). A box that only one view gives
+/// scores half in the mean.
+pub fn average_mirror_views(
+    own: &mut GaussianOutputs,
+    mirrored: &GaussianOutputs,
+    cols: usize,
+    w: f32,
+) {
+    for i in 0..own.scores.len() {
+        let x = i % cols;
+        let j = i - x + (cols - 1 - x);
+        let (b, m) = (
+            &mut own.boxes[4 * i..4 * i + 4],
+            &mirrored.boxes[4 * j..4 * j + 4],
+        );
+        let mirrored_box = [w - m[2], m[1], w - m[0], m[3]];
+        for (v, u) in b.iter_mut().zip(mirrored_box) {
+            *v = (*v + u) * 0.5;
+        }
+        let (l, m) = (
+            &mut own.log_var[4 * i..4 * i + 4],
+            &mirrored.log_var[4 * j..4 * j + 4],
+        );
+        for (v, u) in l.iter_mut().zip([m[2], m[1], m[0], m[3]]) {
+            *v = (*v + u) * 0.5;
+        }
+        own.scores[i] = (own.scores[i] + mirrored.scores[j]) * 0.5;
+    }
+}
+
 /// σ of each edge for a model that reports no variance: a twentieth of the
 /// box's side for a sure detection, growing to a quarter as the score falls
 /// to 0, and at least half a pixel.
@@ -382,5 +434,57 @@ mod tests {
         for (s, want) in dets[0].sigma.iter().zip([2.0, 3.0, 1.0, 4.0]) {
             assert!((s - want).abs() < 1e-6, "{:?}", dets[0].sigma);
         }
+    }
+
+    #[test]
+    fn square_cells_tiling_the_input_form_a_grid() {
+        assert_eq!(cell_grid(196, (224, 224)), Some((14, 14)));
+        assert_eq!(cell_grid(8, (64, 32)), Some((4, 2)));
+        assert_eq!(cell_grid(195, (224, 224)), None);
+        assert_eq!(cell_grid(0, (224, 224)), None);
+    }
+
+    #[test]
+    fn a_cell_averages_with_its_mirror_cell_mirrored_back() {
+        // Two frames of a 2 × 1 grid over an input 32 px wide.
+        let outputs = |boxes: [f32; 16], scores: [f32; 4], log_var: [f32; 16]| GaussianOutputs {
+            boxes: boxes.to_vec(),
+            scores: scores.to_vec(),
+            log_var: log_var.to_vec(),
+        };
+        let own = outputs(
+            [
+                2., 4., 10., 12., 20., 4., 30., 12., 0., 0., 8., 8., 16., 0., 24., 8.,
+            ],
+            [0.8, 0.2, 0.5, 0.1],
+            [
+                1., 2., 3., 4., 0., 0., 0., 0., 0., 0., 0., 0., 2., 2., 2., 2.,
+            ],
+        );
+        let mirrored = outputs(
+            [
+                4., 6., 14., 10., 22., 4., 28., 14., 0., 0., 0., 0., 8., 2., 16., 6.,
+            ],
+            [0.4, 0.6, 0.3, 0.7],
+            [
+                0., 0., 0., 0., 5., 6., 7., 8., 4., 0., 0., 0., 0., 0., 0., 0.,
+            ],
+        );
+        let mut avg = own.clone();
+        average_mirror_views(&mut avg, &mirrored, 2, 32.0);
+        // Frame 0, cell 0 with mirror cell 1: (22, 4, 28, 14) mirrored is
+        // (4, 4, 10, 14); the mean with (2, 4, 10, 12) is (3, 4, 10, 13).
+        assert_eq!(&avg.boxes[0..4], &[3., 4., 10., 13.]);
+        assert_eq!(avg.scores[0], (0.8 + 0.6) * 0.5);
+        // log σ² (5, 6, 7, 8) mirrored is (7, 6, 5, 8): mean (4, 4, 4, 6).
+        assert_eq!(&avg.log_var[0..4], &[4., 4., 4., 6.]);
+        // Cell 1 with cell 0: (4, 6, 14, 10) mirrored is (18, 6, 28, 10).
+        assert_eq!(&avg.boxes[4..8], &[19., 5., 29., 11.]);
+        // Frame 1 pairs with frame 1: cell 0 with (8, 2, 16, 6) → (16, 2, 24, 6).
+        assert_eq!(&avg.boxes[8..12], &[8., 1., 16., 7.]);
+        assert_eq!(avg.scores[2], (0.5 + 0.7) * 0.5);
+        // Cell 1 with (0, 0, 0, 0) → (32, 0, 32, 0); log σ² (4, 0, 0, 0) → (0, 0, 4, 0).
+        assert_eq!(&avg.boxes[12..16], &[24., 0., 28., 4.]);
+        assert_eq!(&avg.log_var[12..16], &[1., 1., 3., 1.]);
     }
 }

@@ -1,12 +1,18 @@
 //! The ONNX detector: `--detector onnx:model=FILE.onnx[,layout=…][,class=K]
-//! [,score=S][,iou=I][,threads=N]`.
+//! [,score=S][,iou=I][,threads=N][,mirror=on|off]`.
 //!
 //! A stage's frames go to the model as one batch (one at a time where the
 //! model's batch dimension is fixed at 1), letterboxed into its input and
 //! scaled to [0, 1] RGB, channels first, as ultralytics and super-gradients
 //! exports expect. One intra-op thread by default, so runs are deterministic.
+//! With `mirror=on` a `gaussian` model also sees each batch mirrored
+//! left-right, and each cell's outputs are averaged with its mirror cell's
+//! ([`decode::average_mirror_views`]), for twice the model's time: with the
+//! learned panorama the shipped detector then ranks cars above spurious
+//! boxes better, but without it the search finds fewer cars (README, "The
+//! learned detector"), so it is off by default.
 
-use super::decode::{self, Candidate, Keep, Layout, Letterbox};
+use super::decode::{self, Candidate, GaussianOutputs, Keep, Layout, Letterbox};
 use super::runtime;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
@@ -28,6 +34,8 @@ pub struct OnnxSpec {
     pub layout: Option<Layout>,
     pub keep: Keep,
     pub threads: usize,
+    /// Mirror averaging (test-time augmentation) of a `gaussian` model.
+    pub mirror: bool,
 }
 
 impl OnnxSpec {
@@ -44,8 +52,9 @@ impl OnnxSpec {
                 nms_iou: 0.5,
             },
             threads: 1,
+            mirror: false,
         };
-        let usage = "use onnx[:model=FILE.onnx][,layout=yolov8|yolo-nas|yolo-nas-flat|gaussian][,class=K][,score=S][,iou=I][,threads=N]";
+        let usage = "use onnx[:model=FILE.onnx][,layout=yolov8|yolo-nas|yolo-nas-flat|gaussian][,class=K][,score=S][,iou=I][,threads=N][,mirror=on|off]";
         for pair in args.split(',').filter(|p| !p.is_empty()) {
             let (k, v) = pair
                 .split_once('=')
@@ -81,6 +90,13 @@ impl OnnxSpec {
                         .filter(|n: &usize| *n >= 1)
                         .ok_or_else(|| number("a thread count ≥ 1"))?
                 }
+                "mirror" => {
+                    spec.mirror = match v {
+                        "on" => true,
+                        "off" => false,
+                        _ => return Err(number("on or off")),
+                    }
+                }
                 _ => return Err(format!("onnx detector: unknown argument `{k}`; {usage}")),
             }
         }
@@ -105,6 +121,8 @@ pub struct OnnxDetector {
     single: bool,
     layout: Layout,
     keep: Keep,
+    /// The grid's columns where each batch is also run mirrored.
+    mirror_cols: Option<usize>,
 }
 
 /// Each of a model's inputs or outputs as `` `name` [shape] type``.
@@ -165,6 +183,7 @@ impl OnnxDetector {
         let (session, input, size, single) =
             load_session(&env, &bytes, spec.threads).map_err(at)?;
         let layout = pick_layout(&session, spec.layout).map_err(at)?;
+        let mirror_cols = mirror_columns(&session, layout, size, spec.mirror).map_err(at)?;
         Ok(OnnxDetector {
             name: format!("onnx {shown}"),
             session,
@@ -173,6 +192,7 @@ impl OnnxDetector {
             single,
             layout,
             keep: spec.keep,
+            mirror_cols,
         })
     }
 
@@ -182,60 +202,85 @@ impl OnnxDetector {
 
     /// Runs the model on `frames` (one batch) and decodes each frame.
     fn run_batch(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, String> {
+        let n = frames.len();
+        let (tensor, fits) = self.input(frames, false)?;
+        let per_frame = if self.layout == Layout::Gaussian {
+            let mut own = self.run_gaussian(tensor, n)?;
+            if let Some(cols) = self.mirror_cols {
+                let (tensor, _) = self.input(frames, true)?;
+                let mirrored = self.run_gaussian(tensor, n)?;
+                decode::average_mirror_views(&mut own, &mirrored, cols, self.size.0 as f32);
+            }
+            split_gaussian(&own, n)
+        } else {
+            self.run_yolo(tensor, n)?
+        };
+        Ok(per_frame
+            .into_iter()
+            .zip(frames.iter().zip(&fits))
+            .map(|(c, (f, fit))| decode::finish(c, &self.keep, fit, (f.width, f.height)))
+            .collect())
+    }
+
+    /// The model's input for `frames`, each letterboxed (and mirrored
+    /// left-right if `mirrored`), and how each was fitted.
+    fn input(
+        &self,
+        frames: &[&Frame],
+        mirrored: bool,
+    ) -> Result<(Tensor<f32>, Vec<Letterbox>), String> {
         let (w, h) = self.size;
         let plane = (w * h) as usize;
         let mut data = vec![0f32; frames.len() * 3 * plane];
         let mut fits = Vec::with_capacity(frames.len());
-        for (i, f) in frames.iter().enumerate() {
+        for (f, input) in frames.iter().zip(data.chunks_exact_mut(3 * plane)) {
             let fit = Letterbox::fit(f.width, f.height, w, h);
-            letterbox_into(
-                f,
-                &fit,
-                (w, h),
-                &mut data[i * 3 * plane..(i + 1) * 3 * plane],
-            );
+            letterbox_into(f, &fit, (w, h), input);
+            if mirrored {
+                input
+                    .chunks_exact_mut(w as usize)
+                    .for_each(|row| row.reverse());
+            }
             fits.push(fit);
         }
         let shape = [frames.len() as i64, 3, h as i64, w as i64];
         let tensor = Tensor::from_array((shape, data)).map_err(|e| e.to_string())?;
+        Ok((tensor, fits))
+    }
+
+    /// A `gaussian` model's outputs on a batch of `n`.
+    fn run_gaussian(&mut self, tensor: Tensor<f32>, n: usize) -> Result<GaussianOutputs, String> {
         let outputs = self
             .session
             .run(ort::inputs![self.input.as_str() => tensor])
             .map_err(|e| e.to_string())?;
-        let f32s = |name: &str| {
-            outputs
-                .get(name)
-                .ok_or_else(|| format!("the model gave no output `{name}`"))?
-                .try_extract_tensor::<f32>()
-                .map(|(s, d)| (s.to_vec(), d))
-                .map_err(|e| format!("output `{name}`: {e}"))
-        };
-        let n = frames.len();
-        // Every length the decoders slice by, checked against the batch.
-        let dim = |shape: &[i64], k: usize, name: &str| -> Result<usize, String> {
-            shape
-                .get(k)
-                .and_then(|&d| usize::try_from(d).ok())
-                .ok_or_else(|| {
-                    format!("output `{name}` has shape {shape:?}, with no dimension {k}")
-                })
-        };
-        let enough = |len: usize, want: usize, name: &str| {
-            if len < want {
-                Err(format!(
-                    "output `{name}` holds {len} values, and a batch of {n} needs {want}"
-                ))
-            } else {
-                Ok(())
-            }
-        };
+        let (bs, boxes) = f32_output(&outputs, "boxes")?;
+        let (_, scores) = f32_output(&outputs, "scores")?;
+        let (_, log_var) = f32_output(&outputs, "log_var")?;
+        let a = dim(&bs, 1, "boxes")?;
+        enough(boxes.len(), n * 4 * a, "boxes", n)?;
+        enough(scores.len(), n * a, "scores", n)?;
+        enough(log_var.len(), n * 4 * a, "log_var", n)?;
+        Ok(GaussianOutputs {
+            boxes: boxes[..n * 4 * a].to_vec(),
+            scores: scores[..n * a].to_vec(),
+            log_var: log_var[..n * 4 * a].to_vec(),
+        })
+    }
+
+    /// A YOLO layout's candidates per frame of a batch of `n`.
+    fn run_yolo(&mut self, tensor: Tensor<f32>, n: usize) -> Result<Vec<Vec<Candidate>>, String> {
+        let outputs = self
+            .session
+            .run(ort::inputs![self.input.as_str() => tensor])
+            .map_err(|e| e.to_string())?;
         let mut per_frame: Vec<Vec<Candidate>> = Vec::with_capacity(n);
         match self.layout {
             Layout::YoloV8 => {
                 let name = outputs.keys().next().unwrap_or_default().to_string();
-                let (shape, d) = f32s(&name)?;
+                let (shape, d) = f32_output(&outputs, &name)?;
                 let (c, a) = (dim(&shape, 1, &name)?, dim(&shape, 2, &name)?);
-                enough(d.len(), n * c * a, &name)?;
+                enough(d.len(), n * c * a, &name, n)?;
                 for i in 0..n {
                     per_frame.push(decode::decode_yolov8(&d[i * c * a..(i + 1) * c * a], c, a));
                 }
@@ -249,13 +294,13 @@ impl OnnxDetector {
                     .try_extract_tensor::<i64>()
                     .map_err(|e| format!("output `pred_classes`: {e}"))?
                     .1;
-                let (bs, boxes) = f32s("pred_boxes")?;
-                let (_, scores) = f32s("pred_scores")?;
+                let (bs, boxes) = f32_output(&outputs, "pred_boxes")?;
+                let (_, scores) = f32_output(&outputs, "pred_scores")?;
                 let k = dim(&bs, 1, "pred_boxes")?;
-                enough(count.len(), n, "num_predictions")?;
-                enough(boxes.len(), n * 4 * k, "pred_boxes")?;
-                enough(scores.len(), n * k, "pred_scores")?;
-                enough(classes.len(), n * k, "pred_classes")?;
+                enough(count.len(), n, "num_predictions", n)?;
+                enough(boxes.len(), n * 4 * k, "pred_boxes", n)?;
+                enough(scores.len(), n * k, "pred_scores", n)?;
+                enough(classes.len(), n * k, "pred_classes", n)?;
                 for i in 0..n {
                     per_frame.push(decode::decode_yolo_nas(
                         count[i].max(0) as usize,
@@ -267,33 +312,96 @@ impl OnnxDetector {
             }
             Layout::YoloNasFlat => {
                 let name = outputs.keys().next().unwrap_or_default().to_string();
-                let (_, rows) = f32s(&name)?;
+                let (_, rows) = f32_output(&outputs, &name)?;
                 for i in 0..n {
                     per_frame.push(decode::decode_yolo_nas_flat(rows, i));
                 }
             }
-            Layout::Gaussian => {
-                let (bs, boxes) = f32s("boxes")?;
-                let (_, scores) = f32s("scores")?;
-                let (_, log_var) = f32s("log_var")?;
-                let a = dim(&bs, 1, "boxes")?;
-                enough(boxes.len(), n * 4 * a, "boxes")?;
-                enough(scores.len(), n * a, "scores")?;
-                enough(log_var.len(), n * 4 * a, "log_var")?;
-                for i in 0..n {
-                    per_frame.push(decode::decode_gaussian(
-                        &boxes[i * 4 * a..(i + 1) * 4 * a],
-                        &scores[i * a..(i + 1) * a],
-                        &log_var[i * 4 * a..(i + 1) * 4 * a],
-                    ));
-                }
-            }
+            Layout::Gaussian => unreachable!("run_batch runs gaussian models by run_gaussian"),
         }
-        Ok(per_frame
-            .into_iter()
-            .zip(frames.iter().zip(&fits))
-            .map(|(c, (f, fit))| decode::finish(c, &self.keep, fit, (f.width, f.height)))
-            .collect())
+        Ok(per_frame)
+    }
+}
+
+/// Each frame's candidates of a batch of `n`.
+fn split_gaussian(out: &GaussianOutputs, n: usize) -> Vec<Vec<Candidate>> {
+    let a = out.scores.len() / n.max(1);
+    (0..n)
+        .map(|i| {
+            decode::decode_gaussian(
+                &out.boxes[i * 4 * a..(i + 1) * 4 * a],
+                &out.scores[i * a..(i + 1) * a],
+                &out.log_var[i * 4 * a..(i + 1) * 4 * a],
+            )
+        })
+        .collect()
+}
+
+/// A float output's shape and values.
+fn f32_output<'a>(
+    outputs: &'a ort::session::SessionOutputs<'_>,
+    name: &str,
+) -> Result<(Vec<i64>, &'a [f32]), String> {
+    outputs
+        .get(name)
+        .ok_or_else(|| format!("the model gave no output `{name}`"))?
+        .try_extract_tensor::<f32>()
+        .map(|(s, d)| (s.to_vec(), d))
+        .map_err(|e| format!("output `{name}`: {e}"))
+}
+
+/// Dimension `k` of an output's shape: every length the decoders slice by
+/// is checked against the batch.
+fn dim(shape: &[i64], k: usize, name: &str) -> Result<usize, String> {
+    shape
+        .get(k)
+        .and_then(|&d| usize::try_from(d).ok())
+        .ok_or_else(|| format!("output `{name}` has shape {shape:?}, with no dimension {k}"))
+}
+
+fn enough(len: usize, want: usize, name: &str, n: usize) -> Result<(), String> {
+    if len < want {
+        Err(format!(
+            "output `{name}` holds {len} values, and a batch of {n} needs {want}"
+        ))
+    } else {
+        Ok(())
+    }
+}
+
+/// The grid's columns if each batch is also to be run mirrored
+/// (`mirror`): only a `gaussian` model with square cells tiling its input.
+fn mirror_columns(
+    session: &Session,
+    layout: Layout,
+    size: (u32, u32),
+    mirror: bool,
+) -> Result<Option<usize>, String> {
+    if !mirror {
+        return Ok(None);
+    }
+    if layout != Layout::Gaussian {
+        return Err(format!(
+            "mirror=on averages the cells of a `gaussian` model, and this model's layout is {} \
+             (no grid of cells); leave mirror out",
+            layout_help(layout)
+        ));
+    }
+    let cells = session
+        .outputs()
+        .iter()
+        .find(|o| o.name() == "boxes")
+        .and_then(|o| tensor_shape(o.dtype()))
+        .and_then(|(_, s)| usize::try_from(*s.get(1)?).ok());
+    match cells.and_then(|c| decode::cell_grid(c, size)) {
+        Some((cols, _)) => Ok(Some(cols)),
+        None => Err(format!(
+            "mirror=on needs `boxes` [batch, A, 4] with A fixed and A square cells tiling the \
+             {}×{} input, found {}; leave mirror out",
+            size.0,
+            size.1,
+            describe_outlets(session.outputs())
+        )),
     }
 }
 
@@ -540,9 +648,13 @@ mod tests {
             None,
             "the shipped model"
         );
+        assert!(!OnnxSpec::parse("").unwrap().mirror, "off by default");
+        assert!(OnnxSpec::parse("mirror=on").unwrap().mirror);
+        assert!(!OnnxSpec::parse("mirror=off").unwrap().mirror);
         for bad in [
             "model=",
             "model=m.onnx,score=2",
+            "mirror=yes",
             "model=m.onnx,layout=ssd",
             "model",
         ] {
