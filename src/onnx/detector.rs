@@ -14,8 +14,8 @@
 
 use super::decode::{self, Candidate, GaussianOutputs, Keep, Layout, Letterbox};
 use super::runtime;
-use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
+use ort::session::{Session, SessionOutputs};
 use ort::value::{Tensor, TensorElementType, ValueType};
 use saccade_components::Frame;
 use saccade_components::detect::{DetectError, Detection, Detector};
@@ -200,20 +200,20 @@ impl OnnxDetector {
         self.layout
     }
 
-    /// Runs the model on `frames` (one batch) and decodes each frame.
+    /// Runs the model on `frames` (one batch) and decodes each frame; with
+    /// mirror averaging, on their mirror images too.
     fn run_batch(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, String> {
         let n = frames.len();
-        let (tensor, fits) = self.input(frames, false)?;
-        let per_frame = if self.layout == Layout::Gaussian {
-            let mut own = self.run_gaussian(tensor, n)?;
-            if let Some(cols) = self.mirror_cols {
-                let (tensor, _) = self.input(frames, true)?;
-                let mirrored = self.run_gaussian(tensor, n)?;
-                decode::average_mirror_views(&mut own, &mirrored, cols, self.size.0 as f32);
+        let (data, fits) = self.input(frames);
+        let per_frame = match self.mirror_cols {
+            None => candidates(self.layout, &self.run(data, n)?, n)?,
+            Some(cols) => {
+                let mirrored = mirror_rows(&data, self.size.0 as usize);
+                let mut own = gaussian_outputs(&self.run(data, n)?, n)?;
+                let other = gaussian_outputs(&self.run(mirrored, n)?, n)?;
+                decode::average_mirror_views(&mut own, &other, cols, self.size.0 as f32);
+                split_gaussian(&own, n)
             }
-            split_gaussian(&own, n)
-        } else {
-            self.run_yolo(tensor, n)?
         };
         Ok(per_frame
             .into_iter()
@@ -222,13 +222,9 @@ impl OnnxDetector {
             .collect())
     }
 
-    /// The model's input for `frames`, each letterboxed (and mirrored
-    /// left-right if `mirrored`), and how each was fitted.
-    fn input(
-        &self,
-        frames: &[&Frame],
-        mirrored: bool,
-    ) -> Result<(Tensor<f32>, Vec<Letterbox>), String> {
+    /// The model's input for `frames`, each letterboxed, and how each was
+    /// fitted.
+    fn input(&self, frames: &[&Frame]) -> (Vec<f32>, Vec<Letterbox>) {
         let (w, h) = self.size;
         let plane = (w * h) as usize;
         let mut data = vec![0f32; frames.len() * 3 * plane];
@@ -236,91 +232,97 @@ impl OnnxDetector {
         for (f, input) in frames.iter().zip(data.chunks_exact_mut(3 * plane)) {
             let fit = Letterbox::fit(f.width, f.height, w, h);
             letterbox_into(f, &fit, (w, h), input);
-            if mirrored {
-                input
-                    .chunks_exact_mut(w as usize)
-                    .for_each(|row| row.reverse());
-            }
             fits.push(fit);
         }
-        let shape = [frames.len() as i64, 3, h as i64, w as i64];
+        (data, fits)
+    }
+
+    /// The model's outputs on the input `data` of `n` frames.
+    fn run(&mut self, data: Vec<f32>, n: usize) -> Result<SessionOutputs<'_>, String> {
+        let (w, h) = self.size;
+        let shape = [n as i64, 3, h as i64, w as i64];
         let tensor = Tensor::from_array((shape, data)).map_err(|e| e.to_string())?;
-        Ok((tensor, fits))
-    }
-
-    /// A `gaussian` model's outputs on a batch of `n`.
-    fn run_gaussian(&mut self, tensor: Tensor<f32>, n: usize) -> Result<GaussianOutputs, String> {
-        let outputs = self
-            .session
+        self.session
             .run(ort::inputs![self.input.as_str() => tensor])
-            .map_err(|e| e.to_string())?;
-        let (bs, boxes) = f32_output(&outputs, "boxes")?;
-        let (_, scores) = f32_output(&outputs, "scores")?;
-        let (_, log_var) = f32_output(&outputs, "log_var")?;
-        let a = dim(&bs, 1, "boxes")?;
-        enough(boxes.len(), n * 4 * a, "boxes", n)?;
-        enough(scores.len(), n * a, "scores", n)?;
-        enough(log_var.len(), n * 4 * a, "log_var", n)?;
-        Ok(GaussianOutputs {
-            boxes: boxes[..n * 4 * a].to_vec(),
-            scores: scores[..n * a].to_vec(),
-            log_var: log_var[..n * 4 * a].to_vec(),
-        })
+            .map_err(|e| e.to_string())
     }
+}
 
-    /// A YOLO layout's candidates per frame of a batch of `n`.
-    fn run_yolo(&mut self, tensor: Tensor<f32>, n: usize) -> Result<Vec<Vec<Candidate>>, String> {
-        let outputs = self
-            .session
-            .run(ort::inputs![self.input.as_str() => tensor])
-            .map_err(|e| e.to_string())?;
-        let mut per_frame: Vec<Vec<Candidate>> = Vec::with_capacity(n);
-        match self.layout {
-            Layout::YoloV8 => {
-                let name = outputs.keys().next().unwrap_or_default().to_string();
-                let (shape, d) = f32_output(&outputs, &name)?;
-                let (c, a) = (dim(&shape, 1, &name)?, dim(&shape, 2, &name)?);
-                enough(d.len(), n * c * a, &name, n)?;
-                for i in 0..n {
-                    per_frame.push(decode::decode_yolov8(&d[i * c * a..(i + 1) * c * a], c, a));
-                }
+/// The model's input `data` mirrored left-right, rows `w` wide.
+fn mirror_rows(data: &[f32], w: usize) -> Vec<f32> {
+    let mut out = data.to_vec();
+    out.chunks_exact_mut(w).for_each(|row| row.reverse());
+    out
+}
+
+/// A `gaussian` model's outputs on a batch of `n`.
+fn gaussian_outputs(outputs: &SessionOutputs<'_>, n: usize) -> Result<GaussianOutputs, String> {
+    let (bs, boxes) = f32_output(outputs, "boxes")?;
+    let (_, scores) = f32_output(outputs, "scores")?;
+    let (_, log_var) = f32_output(outputs, "log_var")?;
+    let a = dim(&bs, 1, "boxes")?;
+    enough(boxes.len(), n * 4 * a, "boxes", n)?;
+    enough(scores.len(), n * a, "scores", n)?;
+    enough(log_var.len(), n * 4 * a, "log_var", n)?;
+    Ok(GaussianOutputs {
+        boxes: boxes[..n * 4 * a].to_vec(),
+        scores: scores[..n * a].to_vec(),
+        log_var: log_var[..n * 4 * a].to_vec(),
+    })
+}
+
+/// Each frame's candidates, decoded from a batch of `n` in `layout`.
+fn candidates(
+    layout: Layout,
+    outputs: &SessionOutputs<'_>,
+    n: usize,
+) -> Result<Vec<Vec<Candidate>>, String> {
+    let mut per_frame: Vec<Vec<Candidate>> = Vec::with_capacity(n);
+    match layout {
+        Layout::YoloV8 => {
+            let name = outputs.keys().next().unwrap_or_default().to_string();
+            let (shape, d) = f32_output(outputs, &name)?;
+            let (c, a) = (dim(&shape, 1, &name)?, dim(&shape, 2, &name)?);
+            enough(d.len(), n * c * a, &name, n)?;
+            for i in 0..n {
+                per_frame.push(decode::decode_yolov8(&d[i * c * a..(i + 1) * c * a], c, a));
             }
-            Layout::YoloNasBatch => {
-                let count = outputs["num_predictions"]
-                    .try_extract_tensor::<i64>()
-                    .map_err(|e| format!("output `num_predictions`: {e}"))?
-                    .1;
-                let classes = outputs["pred_classes"]
-                    .try_extract_tensor::<i64>()
-                    .map_err(|e| format!("output `pred_classes`: {e}"))?
-                    .1;
-                let (bs, boxes) = f32_output(&outputs, "pred_boxes")?;
-                let (_, scores) = f32_output(&outputs, "pred_scores")?;
-                let k = dim(&bs, 1, "pred_boxes")?;
-                enough(count.len(), n, "num_predictions", n)?;
-                enough(boxes.len(), n * 4 * k, "pred_boxes", n)?;
-                enough(scores.len(), n * k, "pred_scores", n)?;
-                enough(classes.len(), n * k, "pred_classes", n)?;
-                for i in 0..n {
-                    per_frame.push(decode::decode_yolo_nas(
-                        count[i].max(0) as usize,
-                        &boxes[i * 4 * k..(i + 1) * 4 * k],
-                        &scores[i * k..(i + 1) * k],
-                        &classes[i * k..(i + 1) * k],
-                    ));
-                }
-            }
-            Layout::YoloNasFlat => {
-                let name = outputs.keys().next().unwrap_or_default().to_string();
-                let (_, rows) = f32_output(&outputs, &name)?;
-                for i in 0..n {
-                    per_frame.push(decode::decode_yolo_nas_flat(rows, i));
-                }
-            }
-            Layout::Gaussian => unreachable!("run_batch runs gaussian models by run_gaussian"),
         }
-        Ok(per_frame)
+        Layout::YoloNasBatch => {
+            let count = outputs["num_predictions"]
+                .try_extract_tensor::<i64>()
+                .map_err(|e| format!("output `num_predictions`: {e}"))?
+                .1;
+            let classes = outputs["pred_classes"]
+                .try_extract_tensor::<i64>()
+                .map_err(|e| format!("output `pred_classes`: {e}"))?
+                .1;
+            let (bs, boxes) = f32_output(outputs, "pred_boxes")?;
+            let (_, scores) = f32_output(outputs, "pred_scores")?;
+            let k = dim(&bs, 1, "pred_boxes")?;
+            enough(count.len(), n, "num_predictions", n)?;
+            enough(boxes.len(), n * 4 * k, "pred_boxes", n)?;
+            enough(scores.len(), n * k, "pred_scores", n)?;
+            enough(classes.len(), n * k, "pred_classes", n)?;
+            for i in 0..n {
+                per_frame.push(decode::decode_yolo_nas(
+                    count[i].max(0) as usize,
+                    &boxes[i * 4 * k..(i + 1) * 4 * k],
+                    &scores[i * k..(i + 1) * k],
+                    &classes[i * k..(i + 1) * k],
+                ));
+            }
+        }
+        Layout::YoloNasFlat => {
+            let name = outputs.keys().next().unwrap_or_default().to_string();
+            let (_, rows) = f32_output(outputs, &name)?;
+            for i in 0..n {
+                per_frame.push(decode::decode_yolo_nas_flat(rows, i));
+            }
+        }
+        Layout::Gaussian => return Ok(split_gaussian(&gaussian_outputs(outputs, n)?, n)),
     }
+    Ok(per_frame)
 }
 
 /// Each frame's candidates of a batch of `n`.
@@ -339,7 +341,7 @@ fn split_gaussian(out: &GaussianOutputs, n: usize) -> Vec<Vec<Candidate>> {
 
 /// A float output's shape and values.
 fn f32_output<'a>(
-    outputs: &'a ort::session::SessionOutputs<'_>,
+    outputs: &'a SessionOutputs<'_>,
     name: &str,
 ) -> Result<(Vec<i64>, &'a [f32]), String> {
     outputs
