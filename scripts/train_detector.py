@@ -3,7 +3,7 @@ simulator renders, and exports it to ONNX (IR 9, opset 17) in the
 `gaussian` layout the ONNX backend reads: boxes [N, A, 4] (x1, y1, x2, y2,
 input pixels), scores [N, A], log_var [N, A, 4] (log σ² of each edge, px²).
 
-    cargo run --release --example training_data -- /tmp/train 120 1000
+    cargo run --release --example training_data -- /tmp/train 240 1000
     python3 -m pip install torch==2.15.0 onnx==1.23.0
     python3 scripts/train_detector.py /tmp/train models/detector.onnx 16
 
@@ -18,8 +18,10 @@ log-variance each; the edges are learnt by Gaussian negative
 log-likelihood (Gaussian YOLOv3) plus a GIoU term, so σ is large where an
 edge is hard to place: cut by the frame, behind an occluder, faint. Labels
 are the visible extent of each target, not clipped to the frame. CPU only
-and seeded (two threads may still reorder float sums), about 26 minutes on
-two cores for the 29 372 frames; the last 10 % of the frames are held out
+and seeded (two threads may still reorder float sums), about 48 minutes on
+two cores for the 58 756 frames of 240 scenes (twice the 120 scenes of the
+model before, which had 0.026 less AP in the search: docs/RESULTS.md,
+"Twice the training scenes"); the last 10 % of the frames are held out
 and scored (AP@0.5, recall) after every epoch.
 """
 

@@ -257,9 +257,9 @@ fn mirror_rows(data: &[f32], w: usize) -> Vec<f32> {
 
 /// A `gaussian` model's outputs on a batch of `n`.
 fn gaussian_outputs(outputs: &SessionOutputs<'_>, n: usize) -> Result<GaussianOutputs, String> {
-    let (bs, boxes) = f32_output(outputs, "boxes")?;
-    let (_, scores) = f32_output(outputs, "scores")?;
-    let (_, log_var) = f32_output(outputs, "log_var")?;
+    let (bs, boxes) = output::<f32>(outputs, "boxes")?;
+    let (_, scores) = output::<f32>(outputs, "scores")?;
+    let (_, log_var) = output::<f32>(outputs, "log_var")?;
     let a = dim(&bs, 1, "boxes")?;
     enough(boxes.len(), n * 4 * a, "boxes", n)?;
     enough(scores.len(), n * a, "scores", n)?;
@@ -281,7 +281,7 @@ fn candidates(
     match layout {
         Layout::YoloV8 => {
             let name = outputs.keys().next().unwrap_or_default().to_string();
-            let (shape, d) = f32_output(outputs, &name)?;
+            let (shape, d) = output::<f32>(outputs, &name)?;
             let (c, a) = (dim(&shape, 1, &name)?, dim(&shape, 2, &name)?);
             enough(d.len(), n * c * a, &name, n)?;
             for i in 0..n {
@@ -289,16 +289,10 @@ fn candidates(
             }
         }
         Layout::YoloNasBatch => {
-            let count = outputs["num_predictions"]
-                .try_extract_tensor::<i64>()
-                .map_err(|e| format!("output `num_predictions`: {e}"))?
-                .1;
-            let classes = outputs["pred_classes"]
-                .try_extract_tensor::<i64>()
-                .map_err(|e| format!("output `pred_classes`: {e}"))?
-                .1;
-            let (bs, boxes) = f32_output(outputs, "pred_boxes")?;
-            let (_, scores) = f32_output(outputs, "pred_scores")?;
+            let (_, count) = output::<i64>(outputs, "num_predictions")?;
+            let (_, classes) = output::<i64>(outputs, "pred_classes")?;
+            let (bs, boxes) = output::<f32>(outputs, "pred_boxes")?;
+            let (_, scores) = output::<f32>(outputs, "pred_scores")?;
             let k = dim(&bs, 1, "pred_boxes")?;
             enough(count.len(), n, "num_predictions", n)?;
             enough(boxes.len(), n * 4 * k, "pred_boxes", n)?;
@@ -315,7 +309,7 @@ fn candidates(
         }
         Layout::YoloNasFlat => {
             let name = outputs.keys().next().unwrap_or_default().to_string();
-            let (_, rows) = f32_output(outputs, &name)?;
+            let (_, rows) = output::<f32>(outputs, &name)?;
             for i in 0..n {
                 per_frame.push(decode::decode_yolo_nas_flat(rows, i));
             }
@@ -339,15 +333,16 @@ fn split_gaussian(out: &GaussianOutputs, n: usize) -> Vec<Vec<Candidate>> {
         .collect()
 }
 
-/// A float output's shape and values.
-fn f32_output<'a>(
+/// An output's shape and values, or an error naming it: the model's
+/// outputs were checked at load time, so this is a guard, not a panic.
+fn output<'a, T: ort::value::PrimitiveTensorElementType + std::fmt::Debug + 'a>(
     outputs: &'a SessionOutputs<'_>,
     name: &str,
-) -> Result<(Vec<i64>, &'a [f32]), String> {
+) -> Result<(Vec<i64>, &'a [T]), String> {
     outputs
         .get(name)
         .ok_or_else(|| format!("the model gave no output `{name}`"))?
-        .try_extract_tensor::<f32>()
+        .try_extract_tensor::<T>()
         .map(|(s, d)| (s.to_vec(), d))
         .map_err(|e| format!("output `{name}`: {e}"))
 }

@@ -1170,9 +1170,7 @@ fn was_missed(
 fn continue_moved_target(t: &mut Target, o: &StageObject, offset: DVec2) {
     take_box(t, o, offset);
     t.velocity = t.velocity.clamp_length_max(MAX_TARGET_DPS);
-    t.confidence = t.confidence.max(o.score);
-    t.last_seen = t.last_seen.max(o.time);
-    t.observations += 1;
+    count_look(t, o);
 }
 
 /// How well a stage object matches a target: IoU with the target's
@@ -1208,6 +1206,11 @@ fn update_target(t: &mut Target, o: &StageObject, offset: DVec2) {
     if !keeps_box {
         take_box(t, o, offset);
     }
+    count_look(t, o);
+}
+
+/// A look confirms the target: the best score so far, the latest time.
+fn count_look(t: &mut Target, o: &StageObject) {
     t.confidence = t.confidence.max(o.score);
     t.last_seen = t.last_seen.max(o.time);
     t.observations += 1;
