@@ -335,7 +335,7 @@ fn split_gaussian(out: &GaussianOutputs, n: usize) -> Vec<Vec<Candidate>> {
 
 /// An output's shape and values, or an error naming it: the model's
 /// outputs were checked at load time, so this is a guard, not a panic.
-fn output<'a, T: ort::value::PrimitiveTensorElementType + std::fmt::Debug + 'a>(
+fn output<'a, T: ort::value::PrimitiveTensorElementType + 'a>(
     outputs: &'a SessionOutputs<'_>,
     name: &str,
 ) -> Result<(Vec<i64>, &'a [T]), String> {
