@@ -49,18 +49,32 @@ fn parse_pair<T: std::str::FromStr>(s: &str, sep: char, what: &str) -> Result<(T
 pub fn calibrate_command(args: CalibrateArgs) -> Result<()> {
     let (cols, rows): (usize, usize) = parse_pair(&args.grid, 'x', "--grid")?;
     let (sh, sv): (f64, f64) = parse_pair(&args.span, ',', "--span")?;
-    if cols * rows < 6 {
-        return Err(Error::Usage("--grid needs at least 6 gazes".into()));
+    if !(1..=100).contains(&cols) || !(1..=100).contains(&rows) || cols * rows < 6 {
+        return Err(Error::Usage(
+            "--grid needs at least 6 gazes, at most 100 a side".into(),
+        ));
     }
     let mut rig = RigFile::load(&args.rig).map_err(Error::Usage)?;
+    let problems = rig.problems();
+    if !problems.is_empty() {
+        return Err(Error::Usage(format!(
+            "rig file {}: {}",
+            args.rig.display(),
+            problems.join("; ")
+        )));
+    }
     let devices = crate::rig_cli::open_rig(&rig).map_err(Error::Usage)?;
     // Simulated cameras are the paper's rig whatever the file says, so that
     // the fit can be checked against a known lens; the scene is painted
     // only if a camera is simulated.
     let renderer = if devices.search_camera.is_none() || devices.wide_camera.is_none() {
+        let scene = args.source.load()?;
+        let wide = WideCalibration::default();
+        crate::sim::check_world(&scene.field, &wide, &rig.search_optics)
+            .map_err(|e| Error::Usage(format!("the scene on this rig: {e}")))?;
         Some(std::sync::Arc::new(SceneRenderer::new(
-            args.source.load()?,
-            WideCalibration::default(),
+            scene,
+            wide,
             rig.search_optics,
         )))
     } else {

@@ -180,17 +180,51 @@ pub fn run_with(cli: Cli, registry: crate::registry::ModelRegistry) -> Result<()
 /// The whole `saccade` program with `registry`'s models: what a plugin's
 /// own binary calls from `main`
 /// (`saccade::cli::main_with(ModelRegistry::with_plugins(MyPlugin))`).
+///
+/// Exit codes: 0 done, 1 the rig or a replay failed, 2 bad input (flags,
+/// files, recordings), [`PANIC_EXIT`] a bug.
 pub fn main_with(registry: crate::registry::ModelRegistry) -> std::process::ExitCode {
     crate::keep_freed_memory();
     crate::die_quietly_on_closed_pipe();
+    panic_as_one_line();
     let cli = <Cli as clap::Parser>::parse();
-    match run_with(cli, registry) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
+    // The backstop: input is checked where it enters, so a panic is a bug;
+    // it still ends in one line and an exit code, not a backtrace.
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_with(cli, registry))) {
+        Ok(Ok(())) => std::process::ExitCode::SUCCESS,
+        Ok(Err(e)) => {
             eprintln!("error: {e}");
             std::process::ExitCode::from(e.exit_code())
         }
+        Err(_) => std::process::ExitCode::from(PANIC_EXIT),
     }
+}
+
+/// The exit code of a panic (as Rust's own).
+pub const PANIC_EXIT: u8 = 101;
+
+/// Makes a panic print one line (where, and what), unless `RUST_BACKTRACE`
+/// asks for the whole story.
+fn panic_as_one_line() {
+    if std::env::var_os("RUST_BACKTRACE").is_some() {
+        return;
+    }
+    std::panic::set_hook(Box::new(|info| {
+        let what = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".into());
+        let at = info
+            .location()
+            .map_or(String::new(), |l| format!(" at {}:{}", l.file(), l.line()));
+        eprintln!(
+            "error: internal error{at}: {}; this is a bug in saccade, please report it with the \
+             command that made it (RUST_BACKTRACE=1 shows more)",
+            what.replace('\n', " ")
+        );
+    }));
 }
 
 fn inspect_command(args: InspectArgs) -> Result<()> {
@@ -198,7 +232,7 @@ fn inspect_command(args: InspectArgs) -> Result<()> {
         path: args.file.clone(),
         message,
     };
-    let buf = std::fs::read(&args.file).map_err(|e| fail(format!("cannot read it: {e}")))?;
+    let buf = crate::files::read(&args.file, crate::files::FileKind::Recording).map_err(fail)?;
     let inv = crate::recording::inspect(&buf).map_err(fail)?;
     if args.json {
         println!(
@@ -208,7 +242,14 @@ fn inspect_command(args: InspectArgs) -> Result<()> {
     } else {
         print!("{}", inv.report(&args.file.display().to_string()));
     }
-    Ok(())
+    // A cut file is reported as such (a crash leaves one); a damaged one
+    // is an error once what survived is shown.
+    match &inv.stopped {
+        Some(why) if inv.damaged => Err(fail(format!(
+            "damaged: {why}; what comes before the damage is reported above"
+        ))),
+        _ => Ok(()),
+    }
 }
 
 fn scene_command(args: SceneArgs) -> Result<()> {
@@ -239,6 +280,12 @@ fn scene_command(args: SceneArgs) -> Result<()> {
     if args.wide.is_none() && args.search.is_none() && !args.stats {
         return Ok(());
     }
+    crate::sim::check_world(
+        &scene.field,
+        &WideCalibration::default(),
+        &SearchOptics::default(),
+    )
+    .map_err(Error::Usage)?;
     let renderer = Arc::new(SceneRenderer::new(
         scene,
         WideCalibration::default(),

@@ -36,6 +36,10 @@ pub struct MirrorEmulatorArgs {
     /// Latch an axis fault at the Nth move.
     #[arg(long, value_name = "N")]
     pub fault_at_move: Option<u32>,
+    /// With --tcp: let a client go after this many milliseconds without a
+    /// request, so that the next one can connect.
+    #[arg(long, value_name = "MS", default_value_t = crate::devices::emulate::IDLE_TIMEOUT.as_millis() as u64)]
+    pub idle_timeout_ms: u64,
 }
 
 pub fn emulate_command(cmd: EmulateCommand) -> Result<()> {
@@ -49,6 +53,10 @@ pub fn emulate_command(cmd: EmulateCommand) -> Result<()> {
         fault_at_move: args.fault_at_move,
     };
     let mut controller = Controller::new(config, faults);
+    if args.idle_timeout_ms == 0 {
+        return Err(Error::Usage("--idle-timeout-ms must be at least 1".into()));
+    }
+    let idle = std::time::Duration::from_millis(args.idle_timeout_ms);
     let stop = crate::run_cli::interrupt_on_signal();
     // The first line of stdout is the port, for scripts and tests to read.
     let announce = |port: &str| {
@@ -57,7 +65,7 @@ pub fn emulate_command(cmd: EmulateCommand) -> Result<()> {
         eprintln!("mirror controller emulator on {port}; SIGINT or SIGTERM stops it");
     };
     let served = match &args.tcp {
-        Some(addr) => serve_tcp(&mut controller, addr, &stop, |a| {
+        Some(addr) => serve_tcp(&mut controller, addr, idle, &stop, |a| {
             announce(&format!("tcp:{a}"))
         }),
         None => serve_pty(&mut controller, &stop, |p| announce(&format!("serial:{p}"))),

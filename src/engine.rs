@@ -714,6 +714,9 @@ pub struct RunReport {
     pub steer_saving: f64,
     /// What each device did and how often it failed.
     pub devices: DevicesReport,
+    /// Detections and panorama objects dropped for numbers the search
+    /// cannot use (not finite, a score outside [0, 1]).
+    pub invalid_outputs: u64,
     pub error: Option<String>,
     pub per_stage: Vec<StageRow>,
 }
@@ -910,6 +913,7 @@ fn make_report(
             1.0
         },
         devices,
+        invalid_outputs: progress.invalid_outputs,
         error: progress.error,
         per_stage: log.rows,
     }

@@ -17,6 +17,8 @@ pub mod emulate_cli;
 pub mod engine;
 pub mod error;
 pub mod eval;
+pub mod files;
+pub mod fuzz;
 pub mod onnx;
 pub mod plot;
 pub mod recording;

@@ -27,6 +27,15 @@ pub struct ReplayArgs {
     /// frames the recording did not keep.
     #[arg(long)]
     pub without_scene: bool,
+    /// The detector to replay with, instead of the recorded one. A replay
+    /// loads no model file a recording names: a run recorded with
+    /// `onnx:model=FILE` replays only with `--detector onnx:model=PATH`.
+    #[arg(long, value_name = "NAME[:ARGS]")]
+    pub detector: Option<String>,
+    /// The segmenter to replay with, instead of the recorded one (as
+    /// `--detector`).
+    #[arg(long, value_name = "NAME[:ARGS]")]
+    pub segmenter: Option<String>,
     /// Where ONNX Runtime is, for a run recorded with an ONNX model.
     #[arg(long, value_name = "PATH")]
     pub onnxruntime: Option<PathBuf>,
@@ -43,7 +52,7 @@ pub fn replay_command(args: ReplayArgs, registry: crate::registry::ModelRegistry
         path: args.file.clone(),
         message,
     };
-    let bytes = std::fs::read(&args.file).map_err(|e| fail(format!("cannot read it: {e}")))?;
+    let bytes = crate::files::read(&args.file, crate::files::FileKind::Recording).map_err(fail)?;
     let recording = Arc::new(Recording::read(&bytes).map_err(fail)?);
     drop(bytes);
     if !args.quiet && !recording.complete {
@@ -62,8 +71,13 @@ pub fn replay_command(args: ReplayArgs, registry: crate::registry::ModelRegistry
         without_scene: args.without_scene,
         onnxruntime: args.onnxruntime.clone(),
         registry,
+        detector: args.detector.clone(),
+        segmenter: args.segmenter.clone(),
     };
     let quiet = args.quiet;
+    let damage = recording
+        .damaged
+        .then(|| recording.stopped.clone().unwrap_or_default());
     let (report, mut search) = replay(recording, &options, |row| {
         if !quiet {
             crate::run_cli::print_stage(row);
@@ -89,6 +103,12 @@ pub fn replay_command(args: ReplayArgs, registry: crate::registry::ModelRegistry
     }
     if let Some(d) = report.diverged {
         return Err(failed(format!("the replay left the recording: {d}")));
+    }
+    if let Some(why) = damage {
+        return Err(fail(format!(
+            "damaged: {why}; the {} complete stages before the damage replayed",
+            report.stages
+        )));
     }
     Ok(())
 }

@@ -44,9 +44,18 @@ pub fn open_mirror(
         return Ok(None);
     }
     let link = MirrorPort::parse(&entry.port).and_then(|p| p.open())?;
+    // Within the caps even when the file's figures are not (they are
+    // reported as problems): `rig check` must not wait for hours.
     let policy = LinkPolicy {
-        timeout: Duration::from_millis(entry.timeout_ms),
-        attempts: entry.attempts,
+        timeout: Duration::from_millis(
+            entry
+                .timeout_ms
+                .clamp(1, crate::rig_file::MIRROR_TIMEOUT_MS_MAX),
+        ),
+        attempts: entry
+            .attempts
+            .clamp(1, crate::rig_file::MIRROR_ATTEMPTS_MAX),
+        ..LinkPolicy::default()
     };
     let mirror = SerialMirror::connect(link, entry.dac, policy).map_err(|e| {
         format!(

@@ -37,6 +37,13 @@ pub struct CameraEntry {
     pub packet_size: Option<u32>,
 }
 
+/// The longest wait for one controller reply a rig file may set, ms.
+pub const MIRROR_TIMEOUT_MS_MAX: u64 = 1_000;
+/// The most sends of one request a rig file may set.
+pub const MIRROR_ATTEMPTS_MAX: u32 = 10;
+/// The longest wait for one camera frame a rig file may set, ms.
+pub const CAMERA_TIMEOUT_MS_MAX: u64 = 10_000;
+
 /// The mirror controller and its DAC.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -91,8 +98,8 @@ impl Default for RigFile {
 
 impl RigFile {
     pub fn load(path: &Path) -> Result<RigFile, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read rig file {}: {e}", path.display()))?;
+        let text = crate::files::read_text(path, crate::files::FileKind::Rig)
+            .map_err(|e| format!("rig file {}: {e}", path.display()))?;
         toml::from_str(&text).map_err(|e| {
             format!(
                 "rig file {}: {} (`saccade rig default` prints a complete one)",
@@ -102,7 +109,10 @@ impl RigFile {
         })
     }
 
-    /// What is wrong with the file itself, before any device is opened.
+    /// What is wrong with the file itself, before any device is opened:
+    /// the checks every rig description passes (the optics, the wide
+    /// calibration, the field and the world they make), then what only a
+    /// file can get wrong.
     pub fn problems(&self) -> Vec<String> {
         let mut out = Vec::new();
         let mut check = |r: Result<(), String>| {
@@ -110,9 +120,20 @@ impl RigFile {
                 out.push(e);
             }
         };
-        check(self.wide_calibration.validate());
+        let wide = self.wide_calibration.validate();
+        let optics = self.search_optics.validate();
+        let limits = self.mirror.limits.validate();
+        if wide.is_ok() && optics.is_ok() && limits.is_ok() {
+            check(crate::sim::check_world(
+                &self.mirror.limits,
+                &self.wide_calibration,
+                &self.search_optics,
+            ));
+        }
+        check(wide);
+        check(optics);
+        check(limits);
         check(self.mirror.dac.validate());
-        check(self.mirror.limits.validate());
         let lim = self.mirror.limits;
         for (h, v) in [(lim.h[0], lim.v[0]), (lim.h[1], lim.v[1])] {
             if self.mirror.dac.codes(glam::DVec2::new(h, v)).is_none() {
@@ -131,10 +152,12 @@ impl RigFile {
                 )));
             }
         }
-        if self.mirror.attempts == 0 || self.mirror.timeout_ms == 0 {
-            check(Err(
-                "mirror attempts and timeout_ms must be at least 1".into()
-            ));
+        let (t, a) = (self.mirror.timeout_ms, self.mirror.attempts);
+        if !(1..=MIRROR_TIMEOUT_MS_MAX).contains(&t) || !(1..=MIRROR_ATTEMPTS_MAX).contains(&a) {
+            check(Err(format!(
+                "mirror timeout_ms must be 1 to {MIRROR_TIMEOUT_MS_MAX} and attempts 1 to \
+                 {MIRROR_ATTEMPTS_MAX}, found {t} and {a}"
+            )));
         }
         let (sw, sh) = (self.search_optics.width, self.search_optics.height);
         if let Some(size) = frame_size(&self.search_camera)
@@ -165,6 +188,7 @@ impl RigFile {
                     "{role}: trigger {t:?}; use software, free-run or line:NAME"
                 )));
             }
+            check(c.validate(role));
             if let (Some(fps), Some(e)) = (c.fps, c.exposure_us)
                 && !(fps > 0.0 && e > 0.0 && e * 1e-6 <= 1.0 / fps)
             {
@@ -190,6 +214,42 @@ impl RigFile {
             )));
         }
         out
+    }
+}
+
+impl CameraEntry {
+    /// Checks what sizes the camera's buffers and waits: region, crop,
+    /// frame rate, exposure and timeout within the caps.
+    fn validate(&self, role: &str) -> Result<(), String> {
+        use saccade_components::limits::{FPS_MAX, WIDE_PIXELS_MAX, WIDE_SIDE_MAX, positive};
+        for (what, size) in [
+            ("region", self.region.map(|r| [r[2], r[3]])),
+            ("crop", self.crop),
+        ] {
+            if let Some([w, h]) = size {
+                saccade_components::limits::image_size(
+                    &format!("{role}: {what}"),
+                    w,
+                    h,
+                    WIDE_SIDE_MAX,
+                    WIDE_PIXELS_MAX,
+                )?;
+            }
+        }
+        if let Some(fps) = self.fps {
+            positive(&format!("{role}: fps"), fps, FPS_MAX)?;
+        }
+        if let Some(e) = self.exposure_us {
+            positive(&format!("{role}: exposure_us"), e, 1e7)?;
+        }
+        if let Some(t) = self.timeout_ms
+            && !(1..=CAMERA_TIMEOUT_MS_MAX).contains(&t)
+        {
+            return Err(format!(
+                "{role}: timeout_ms must be 1 to {CAMERA_TIMEOUT_MS_MAX}, found {t}"
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -92,8 +92,8 @@ pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
 }
 
 fn load_priors(path: &Path) -> Result<Priors> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::Usage(format!("cannot read priors {}: {e}", path.display())))?;
+    let text = crate::files::read_text(path, crate::files::FileKind::Priors)
+        .map_err(|e| Error::Usage(format!("priors {}: {e}", path.display())))?;
     let priors: Priors = toml::from_str(&text)
         .map_err(|e| Error::Usage(format!("priors {}: {}", path.display(), e.message().trim())))?;
     let mut all = Priors::default();
@@ -146,6 +146,8 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
             .map_or("the rig".into(), |p| format!("rig file {}", p.display()));
         return Err(Error::Usage(format!("{file}: {}", problems.join("; "))));
     }
+    crate::sim::check_world(&scene.field, &rig.wide_calibration, &rig.search_optics)
+        .map_err(|e| Error::Usage(format!("the scene on this rig: {e}")))?;
     let renderer = std::sync::Arc::new(crate::sim::SceneRenderer::new(
         scene,
         rig.wide_calibration.clone(),
@@ -290,6 +292,13 @@ fn print_summary(r: &RunReport) {
         println!("deviation   {d:.1} px mean offset of found targets from the frame centre");
     }
     println!("devices     {}", devices_line(&r.devices));
+    if r.invalid_outputs > 0 {
+        println!(
+            "models      {} detections or panorama objects dropped: not finite, or a score \
+             outside [0, 1]",
+            r.invalid_outputs
+        );
+    }
 }
 
 /// What each device did, and what went wrong, in one line.

@@ -34,9 +34,11 @@ fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
 }
 
 pub fn load_scene(path: &Path) -> Result<Scene> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::SceneFile {
-        path: path.to_owned(),
-        message: format!("cannot read it ({e}); check the path"),
+    let text = crate::files::read_text(path, crate::files::FileKind::Scene).map_err(|e| {
+        Error::SceneFile {
+            path: path.to_owned(),
+            message: e,
+        }
     })?;
     parse_scene(&text).map_err(|message| Error::SceneFile {
         path: path.to_owned(),

@@ -3,14 +3,12 @@
 //! searches driven through `saccade emulate mirror`, recorded and replayed.
 
 mod common;
-use common::{saccade, scratch};
+use common::{emulator, saccade, scratch, stop};
 use glam::DVec2;
 use saccade::devices::emulate::PtyEmulator;
 use saccade::devices::{Controller, ControllerConfig, ControllerFaults, LinkPolicy, SerialMirror};
 use saccade_components::calibration::MirrorDac;
 use saccade_components::{DeviceError, Mirror, MirrorModel, RigTime};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 /// The emulated controller on the master end of a pty pair, in a thread;
@@ -38,6 +36,7 @@ fn quick() -> LinkPolicy {
     LinkPolicy {
         timeout: Duration::from_millis(30),
         attempts: 4,
+        ..LinkPolicy::default()
     }
 }
 
@@ -138,29 +137,6 @@ fn a_latched_axis_fault_is_cleared_and_the_move_retried() {
             .expect("the fault is cleared");
     }
     assert_eq!(b.mirror.health().faults, 1);
-}
-
-/// `saccade emulate mirror` with `args`, and the port it printed.
-fn emulator(args: &[&str]) -> (Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_saccade"))
-        .args(["emulate", "mirror"])
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("the emulator starts");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    (child, line.trim().to_string())
-}
-
-fn stop(mut child: Child) -> std::process::ExitStatus {
-    let _ = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
-    child.wait().unwrap()
 }
 
 #[test]

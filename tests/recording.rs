@@ -79,6 +79,11 @@ fn a_recording_cut_anywhere_reads_up_to_the_cut() {
             "cut at {cut} of {} reads as complete",
             bytes.len()
         );
+        assert!(
+            !inv.damaged,
+            "a cut at {cut} reads as damage: {:?}",
+            inv.stopped
+        );
         assert!(inv.stopped.is_some());
         assert!(inv.messages >= last, "fewer messages after a later cut");
         assert!(inv.messages <= whole);
@@ -132,4 +137,64 @@ fn an_interrupted_run_finishes_its_recording() {
     let inv = inspect(&std::fs::read(&path).unwrap()).unwrap();
     assert!(inv.complete, "{:?}", inv.stopped);
     assert!(count(&inv, "/search/image") < 4000);
+}
+
+#[test]
+fn a_run_killed_at_any_moment_keeps_every_finished_stage() {
+    // SIGKILL while the first, a middle and a late stage are written: the
+    // file is cut, not damaged, `inspect` says so with exit 0, and a
+    // replay verifies every stage that was finished.
+    for (k, bytes) in [2_000_000u64, 9_000_000, 20_000_000]
+        .into_iter()
+        .enumerate()
+    {
+        let path = temp(&format!("killed-{k}.mcap"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_saccade"))
+            .args(["run", "--budget", "4000", "--quiet", "--record"])
+            .arg(&path)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        while std::fs::metadata(&path).map_or(0, |m| m.len()) < bytes {
+            assert!(start.elapsed().as_secs() < 60, "the run wrote nothing");
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let file = std::fs::read(&path).unwrap();
+        let inv = inspect(&file).unwrap();
+        assert!(!inv.complete && !inv.damaged, "{:?}", inv.stopped);
+        let out = saccade(&["inspect", path.to_str().unwrap()]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let stages = saccade::recording::replay::Recording::read(&file)
+            .unwrap()
+            .complete_stages();
+        let out = saccade(&[
+            "replay",
+            path.to_str().unwrap(),
+            "--verify",
+            "--quiet",
+            "--json",
+        ]);
+        if stages == 0 {
+            // Killed before the first stage was written: nothing to replay.
+            assert_eq!(k, 0, "{bytes} bytes hold no finished stage");
+            assert_eq!(out.status.code(), Some(2));
+            assert!(String::from_utf8_lossy(&out.stderr).contains("no complete stage"));
+            continue;
+        }
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(r["verified_stages"], stages, "{r}");
+    }
 }

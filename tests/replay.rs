@@ -96,33 +96,23 @@ fn twenty_recorded_runs_verify_bit_for_bit() {
 
 /// Copies a recording with one message's JSON changed by `edit`.
 fn rewrite(bytes: &[u8], out: &Path, topic: &str, edit: impl Fn(&mut serde_json::Value) -> bool) {
-    let inv = saccade::recording::inspect(bytes).unwrap();
-    let file = std::io::BufWriter::new(std::fs::File::create(out).unwrap());
-    let mut w = mcap::WriteOptions::new()
-        .profile(inv.profile.clone())
-        .create(file)
-        .unwrap();
-    for (name, m) in &inv.metadata {
-        w.write_metadata(&mcap::records::Metadata {
-            name: name.clone(),
-            metadata: m.clone(),
-        })
-        .unwrap();
-    }
     let mut done = false;
-    for m in mcap::MessageStream::new(bytes).unwrap() {
-        let mut m = m.unwrap();
-        if !done && m.channel.topic == topic {
-            let mut v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            if edit(&mut v) {
-                m.data = serde_json::to_vec(&v).unwrap().into();
-                done = true;
+    let copy = common::rewrite_recording(
+        bytes,
+        true,
+        |_, _| {},
+        |m| {
+            if !done && m.channel.topic == topic {
+                let mut v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                if edit(&mut v) {
+                    m.data = serde_json::to_vec(&v).unwrap().into();
+                    done = true;
+                }
             }
-        }
-        w.write(&m).unwrap();
-    }
-    w.finish().unwrap();
+        },
+    );
     assert!(done, "nothing on {topic} to change");
+    std::fs::write(out, copy).unwrap();
 }
 
 #[test]

@@ -2,23 +2,7 @@
 //! (emulated) devices and missing ones, and `saccade run --rig`.
 
 mod common;
-use common::{saccade, scratch};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
-
-fn emulator() -> (Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_saccade"))
-        .args(["emulate", "mirror", "--pty"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    (child, line.trim().to_string())
-}
+use common::{emulator, saccade, scratch};
 
 fn write_rig(name: &str, text: &str) -> std::path::PathBuf {
     let path = scratch("rig", name);
@@ -40,7 +24,7 @@ fn the_default_rig_checks_clean() {
 
 #[test]
 fn a_rig_with_the_emulated_controller_checks_and_runs() {
-    let (mut child, port) = emulator();
+    let (mut child, port) = emulator(&["--pty"]);
     let path = write_rig(
         "emulated.toml",
         &format!(

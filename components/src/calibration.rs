@@ -153,18 +153,22 @@ impl WideCalibration {
     /// Checks the calibration is usable: positive sizes and a distortion
     /// that stays one-to-one over the whole image.
     pub fn validate(&self) -> Result<(), String> {
-        if self.width == 0 || self.height == 0 {
-            return Err(format!(
-                "wide image size must be positive, found {}×{}",
-                self.width, self.height
-            ));
-        }
-        if !(self.px_per_deg.is_finite() && self.px_per_deg > 0.0) {
-            return Err(format!("px_per_deg must be > 0, found {}", self.px_per_deg));
-        }
-        if !(self.norm_deg.is_finite() && self.norm_deg > 0.0 && self.k1.is_finite()) {
-            return Err("norm_deg must be > 0 and k1 finite".into());
-        }
+        use crate::limits::{FIELD_MAX_DEG, WIDE_PIXELS_MAX, WIDE_SIDE_MAX, bounded, positive};
+        crate::limits::image_size(
+            "the wide image",
+            self.width,
+            self.height,
+            WIDE_SIDE_MAX,
+            WIDE_PIXELS_MAX,
+        )?;
+        positive("wide px_per_deg", self.px_per_deg, 1.0e4)?;
+        positive("wide norm_deg", self.norm_deg, 1.0e3)?;
+        bounded("wide k1", self.k1, 10.0)?;
+        let side = WIDE_SIDE_MAX as f64;
+        bounded("wide principal_px[0]", self.principal_px[0], 4.0 * side)?;
+        bounded("wide principal_px[1]", self.principal_px[1], 4.0 * side)?;
+        bounded("wide axis_gaze[0]", self.axis_gaze[0], FIELD_MAX_DEG)?;
+        bounded("wide axis_gaze[1]", self.axis_gaze[1], FIELD_MAX_DEG)?;
         let corner = (DVec2::new(self.width as f64, self.height as f64)
             - DVec2::from(self.principal_px))
         .abs()
@@ -176,6 +180,20 @@ impl WideCalibration {
             return Err(format!(
                 "k1 = {} folds the image over at its corners; use a smaller |k1|",
                 self.k1
+            ));
+        }
+        // What the image sees must be a place the rig can look at: the
+        // simulator paints it, at search resolution.
+        let seen = self.visible_gaze_box();
+        let reach = 4.0 * FIELD_MAX_DEG;
+        if !(seen.min.is_finite() && seen.max.is_finite())
+            || seen.min.min_element() < -reach
+            || seen.max.max_element() > reach
+        {
+            return Err(format!(
+                "the wide camera would see from ({:.1}°, {:.1}°) to ({:.1}°, {:.1}°); it must see \
+                 within ±{reach}° (check px_per_deg, principal_px and k1)",
+                seen.min.x, seen.min.y, seen.max.x, seen.max.y
             ));
         }
         Ok(())
@@ -220,6 +238,31 @@ impl Default for SearchOptics {
 }
 
 impl SearchOptics {
+    /// Checks the frame size against the caps of [`crate::limits`] and that
+    /// α makes a frame span between 0.01° and the widest field.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::limits::{FIELD_MAX_DEG, SEARCH_PIXELS_MAX, SEARCH_SIDE_MAX};
+        crate::limits::image_size(
+            "the search frame",
+            self.width,
+            self.height,
+            SEARCH_SIDE_MAX,
+            SEARCH_PIXELS_MAX,
+        )?;
+        let a = self.alpha_deg_per_px;
+        crate::limits::positive("search alpha_deg_per_px", a, 1.0)?;
+        let span = self.width.max(self.height) as f64 * a;
+        if !(0.01..=2.0 * FIELD_MAX_DEG).contains(&span) {
+            return Err(format!(
+                "a search frame of {}×{} px at α = {a}°/px spans {span}°; it must span 0.01° to {}°",
+                self.width,
+                self.height,
+                2.0 * FIELD_MAX_DEG
+            ));
+        }
+        Ok(())
+    }
+
     /// The paper's coordinate refinement `ĝ = θ + α·(t − (W/2, H/2))`: where a
     /// point `t` of a frame taken at mirror gaze `θ` lies in gaze space.
     pub fn refine_to_gaze(&self, theta: Gaze, t: DVec2) -> Gaze {
@@ -391,6 +434,21 @@ impl DacAxis {
             return Err(format!(
                 "{axis} DAC bits must be 1 to 16, found {}",
                 self.bits
+            ));
+        }
+        let finite = self.volts.iter().all(|v| v.is_finite() && v.abs() <= 1e3)
+            && self.deg_per_volt.is_finite()
+            && self.deg_per_volt.abs() <= 1e3
+            && self.zero_deg.is_finite()
+            && self.zero_deg.abs() <= crate::limits::FIELD_MAX_DEG;
+        if !finite {
+            return Err(format!(
+                "{axis} DAC needs finite volts within ±1000 V, deg_per_volt within ±1000 and \
+                 zero_deg within ±{}°, found {:?}, {}, {}",
+                crate::limits::FIELD_MAX_DEG,
+                self.volts,
+                self.deg_per_volt,
+                self.zero_deg
             ));
         }
         if !(self.volts[1] > self.volts[0] && self.deg_per_volt != 0.0) {

@@ -31,6 +31,17 @@ impl Detection {
     pub fn centre_sigma(&self) -> DVec2 {
         centre_sigma(self.sigma)
     }
+
+    /// Whether the search can use it: a finite box with `min ≤ max`, a
+    /// score in [0, 1] and finite σ ≥ 0. A detector is a device like any
+    /// other: the Detect stage drops (and counts) what fails this.
+    pub fn is_valid(&self) -> bool {
+        self.min.is_finite()
+            && self.max.is_finite()
+            && self.min.cmple(self.max).all()
+            && (0.0..=1.0).contains(&self.score)
+            && self.sigma.iter().all(|s| s.is_finite() && *s >= 0.0)
+    }
 }
 
 /// σ of a box's centre per axis from the σ of its edges `(x_min, y_min,

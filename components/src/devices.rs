@@ -62,11 +62,23 @@ impl MirrorModel {
         })
     }
 
+    /// Checks the ramp is finite and within the caps of
+    /// [`crate::limits`] (a step of at least 10⁻⁴°, so that a move takes a
+    /// bounded number of steps), and the limits.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.step_deg > 0.0 && self.step_ms > 0.0 && self.settle_ms >= 0.0) {
+        use crate::limits::{FIELD_MAX_DEG, MIRROR_MS_MAX};
+        let ok = (1e-4..=2.0 * FIELD_MAX_DEG).contains(&self.step_deg)
+            && self.step_ms > 0.0
+            && self.step_ms <= MIRROR_MS_MAX
+            && (0.0..=MIRROR_MS_MAX).contains(&self.settle_ms);
+        if !ok {
             return Err(format!(
-                "mirror step_deg and step_ms must be > 0 and settle_ms ≥ 0, found {}, {}, {}",
-                self.step_deg, self.step_ms, self.settle_ms
+                "mirror step_deg must be 0.0001 to {}°, step_ms > 0 and settle_ms ≥ 0, both at \
+                 most {MIRROR_MS_MAX} ms; found {}, {}, {}",
+                2.0 * FIELD_MAX_DEG,
+                self.step_deg,
+                self.step_ms,
+                self.settle_ms
             ));
         }
         self.limits.validate()
@@ -101,12 +113,16 @@ impl CameraTiming {
         RigDuration::from_ms(self.exposure_ms)
     }
 
+    /// Checks `0 < fps ≤` [`FPS_MAX`](crate::limits::FPS_MAX) and an exposure
+    /// of at least a microsecond that fits the frame period.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.fps > 0.0 && self.exposure_ms > 0.0 && self.exposure_ms * 1e-3 <= 1.0 / self.fps)
-        {
+        let fps_ok = self.fps > 0.0 && self.fps <= crate::limits::FPS_MAX;
+        if !(fps_ok && self.exposure_ms >= 1e-3 && self.exposure_ms * 1e-3 <= 1.0 / self.fps) {
             return Err(format!(
-                "camera needs fps > 0 and 0 < exposure ≤ frame period, found {} fps, {} ms",
-                self.fps, self.exposure_ms
+                "camera needs 0 < fps ≤ {} and 1 µs ≤ exposure ≤ frame period, found {} fps, {} ms",
+                crate::limits::FPS_MAX,
+                self.fps,
+                self.exposure_ms
             ));
         }
         Ok(())

@@ -124,12 +124,19 @@ impl FieldOfRegard {
         self.as_box().area()
     }
 
-    /// Checks the bounds are finite and ordered; says which is wrong.
+    /// Checks the bounds are finite, ordered and within
+    /// ±[`FIELD_MAX_DEG`](crate::limits::FIELD_MAX_DEG); says which is wrong.
     pub fn validate(&self) -> Result<(), String> {
+        let max = crate::limits::FIELD_MAX_DEG;
         for (name, [lo, hi]) in [("h", self.h), ("v", self.v)] {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
                 return Err(format!(
                     "field.{name} must be [min, max] with min < max, found [{lo}, {hi}]"
+                ));
+            }
+            if lo < -max || hi > max {
+                return Err(format!(
+                    "field.{name} is [{lo}, {hi}]; a field of regard lies within ±{max}°"
                 ));
             }
         }

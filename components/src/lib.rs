@@ -12,6 +12,7 @@ pub mod detect;
 pub mod devices;
 pub mod frame;
 pub mod geometry;
+pub mod limits;
 pub mod scene;
 pub mod search;
 pub mod segment;

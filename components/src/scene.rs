@@ -602,9 +602,26 @@ pub struct Scene {
 }
 
 impl Scene {
-    /// Checks what serde cannot: finite numbers, positive sizes, unique ids.
+    /// Checks what serde cannot: finite numbers everywhere, positive sizes,
+    /// unique ids, and the caps of [`crate::limits`] on counts and
+    /// coordinates. Errors name the field (`targets[3].motion.speed_dps`).
     pub fn validate(&self) -> Result<(), String> {
+        use crate::limits::{SHAPES_MAX, TARGETS_MAX, count};
         self.field.validate()?;
+        count("regions", self.regions.len(), SHAPES_MAX)?;
+        count("targets", self.targets.len(), TARGETS_MAX)?;
+        count("occluders", self.occluders.len(), SHAPES_MAX)?;
+        count("distractors", self.distractors.len(), SHAPES_MAX)?;
+        let points: usize = self.regions.iter().map(|r| r.polygon.len()).sum::<usize>()
+            + self
+                .targets
+                .iter()
+                .map(|t| match &t.motion {
+                    Motion::Path { points, .. } => points.len(),
+                    _ => 1,
+                })
+                .sum::<usize>();
+        count("polygon and path points", points, crate::limits::POINTS_MAX)?;
         for (i, r) in self.regions.iter().enumerate() {
             if r.polygon.len() < 3 {
                 return Err(format!(
@@ -613,11 +630,7 @@ impl Scene {
                     r.polygon.len()
                 ));
             }
-            if r.polygon.iter().flatten().any(|c| !c.is_finite()) {
-                return Err(format!(
-                    "regions[{i}] has a coordinate that is not a number"
-                ));
-            }
+            points_within(&format!("regions[{i}].polygon"), &r.polygon)?;
         }
         let mut ids: Vec<u32> = self.targets.iter().map(|t| t.id).collect();
         ids.sort_unstable();
@@ -625,46 +638,363 @@ impl Scene {
             return Err(format!("targets: id {} is used twice", w[0]));
         }
         for (i, t) in self.targets.iter().enumerate() {
-            if !(t.scale.is_finite() && t.scale > 0.0) {
-                return Err(format!("targets[{i}].scale must be > 0, found {}", t.scale));
-            }
-            if !(t.shade.is_finite() && (0.0..=1.5).contains(&t.shade)) {
-                return Err(format!(
-                    "targets[{i}].shade must be in [0, 1.5], found {}",
-                    t.shade
-                ));
-            }
-            if let Motion::Path { points, .. } = &t.motion
-                && points.len() < 2
-            {
-                return Err(format!(
-                    "targets[{i}].motion: a path needs at least 2 points, found {}",
-                    points.len()
-                ));
-            }
+            t.validate(&format!("targets[{i}]"))?;
         }
-        let shapes = self
-            .occluders
-            .iter()
-            .map(|o| ("occluders", &o.shape))
-            .chain(self.distractors.iter().map(|d| ("distractors", &d.shape)));
+        let shapes = (self.occluders.iter().map(|o| &o.shape).enumerate())
+            .map(|(i, s)| (format!("occluders[{i}]"), s))
+            .chain(
+                (self.distractors.iter().map(|d| &d.shape).enumerate())
+                    .map(|(i, s)| (format!("distractors[{i}]"), s)),
+            );
         for (what, s) in shapes {
-            let ok = match *s {
-                Shape::Disc { radius, .. } => radius > 0.0,
-                Shape::Rect { length, width, .. } => length > 0.0 && width > 0.0,
-                Shape::Segment { width, .. } => width > 0.0,
-            };
-            if !ok {
-                return Err(format!("{what}: a shape has a size that is not positive"));
-            }
+            s.validate(&what)?;
         }
         Ok(())
+    }
+}
+
+/// Checks every point is finite and within ±[`COORD_MAX_DEG`](crate::limits::COORD_MAX_DEG).
+fn points_within(what: &str, points: &[[f64; 2]]) -> Result<(), String> {
+    let max = crate::limits::COORD_MAX_DEG;
+    match points
+        .iter()
+        .position(|p| !p.iter().all(|c| c.is_finite() && c.abs() <= max))
+    {
+        None => Ok(()),
+        Some(k) => Err(format!(
+            "{what}[{k}] must be two numbers within ±{max}°, found {:?}",
+            points[k]
+        )),
+    }
+}
+
+impl Target {
+    /// Checks scale, shade and motion; `what` names the target.
+    fn validate(&self, what: &str) -> Result<(), String> {
+        use crate::limits::{SIZE_MAX_DEG, positive};
+        positive(&format!("{what}.scale"), self.scale, SIZE_MAX_DEG)?;
+        if !(self.shade.is_finite() && (0.0..=1.5).contains(&self.shade)) {
+            return Err(format!(
+                "{what}.shade must be in [0, 1.5], found {}",
+                self.shade
+            ));
+        }
+        self.motion.validate(&format!("{what}.motion"))
+    }
+}
+
+/// The largest |angle| or arc length a motion may start from, degrees.
+const PHASE_MAX_DEG: f64 = 1.0e9;
+
+impl Motion {
+    /// Checks positions, speeds, radii and angles are finite and capped.
+    fn validate(&self, what: &str) -> Result<(), String> {
+        use crate::limits::{COORD_MAX_DEG, SPEED_MAX_DPS, bounded};
+        let at = |field: &str| format!("{what}.{field}");
+        match self {
+            Motion::Static {
+                position,
+                heading_deg,
+            } => {
+                points_within(&at("position"), std::slice::from_ref(position))?;
+                bounded(&at("heading_deg"), *heading_deg, PHASE_MAX_DEG)
+            }
+            Motion::Path {
+                points,
+                speed_dps,
+                start_deg,
+                ..
+            } => {
+                if points.len() < 2 {
+                    return Err(format!(
+                        "{what}: a path needs at least 2 points, found {}",
+                        points.len()
+                    ));
+                }
+                points_within(&at("points"), points)?;
+                bounded(&at("speed_dps"), *speed_dps, SPEED_MAX_DPS)?;
+                bounded(&at("start_deg"), *start_deg, PHASE_MAX_DEG)
+            }
+            Motion::Turn {
+                centre,
+                radius,
+                rate_dps,
+                phase_deg,
+            } => {
+                points_within(&at("centre"), std::slice::from_ref(centre))?;
+                bounded(&at("radius"), *radius, COORD_MAX_DEG)?;
+                if *radius < 0.0 {
+                    return Err(format!("{} must be ≥ 0, found {radius}", at("radius")));
+                }
+                bounded(&at("rate_dps"), *rate_dps, PHASE_MAX_DEG)?;
+                bounded(&at("phase_deg"), *phase_deg, PHASE_MAX_DEG)?;
+                bounded(
+                    &at("speed (radius × rate)"),
+                    self.speed_dps(),
+                    SPEED_MAX_DPS,
+                )
+            }
+        }
+    }
+}
+
+impl Shape {
+    /// Checks the shape's position is finite and its size positive.
+    fn validate(&self, what: &str) -> Result<(), String> {
+        use crate::limits::{SIZE_MAX_DEG, bounded, positive};
+        let at = |field: &str| format!("{what}.{field}");
+        match self {
+            Shape::Disc {
+                centre,
+                radius,
+                lumps,
+            } => {
+                points_within(&at("centre"), std::slice::from_ref(centre))?;
+                positive(&at("radius"), *radius, SIZE_MAX_DEG)?;
+                bounded(&at("lumps"), *lumps, 1.0)
+            }
+            Shape::Rect {
+                centre,
+                length,
+                width,
+                heading_deg,
+            } => {
+                points_within(&at("centre"), std::slice::from_ref(centre))?;
+                positive(&at("length"), *length, SIZE_MAX_DEG)?;
+                positive(&at("width"), *width, SIZE_MAX_DEG)?;
+                bounded(&at("heading_deg"), *heading_deg, PHASE_MAX_DEG)
+            }
+            Shape::Segment { a, b, width } => {
+                points_within(&at("a"), std::slice::from_ref(a))?;
+                points_within(&at("b"), std::slice::from_ref(b))?;
+                positive(&at("width"), *width, SIZE_MAX_DEG)
+            }
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    type Edit = Box<dyn FnOnce(&mut Scene)>;
+
+    /// A scene of one target of each motion, a disc, a rect and a
+    /// segment, with `edit` applied.
+    fn scene(edit: impl FnOnce(&mut Scene)) -> Result<(), String> {
+        let target = |id, motion| Target {
+            id,
+            class: TargetClass::Car,
+            size: SizeClass::Small,
+            scale: 1.0,
+            colour: Rgb([200, 20, 20]),
+            shade: 1.0,
+            motion,
+        };
+        let mut s = Scene {
+            name: "t".into(),
+            seed: 0,
+            field: FieldOfRegard::default(),
+            background: Label::Grass,
+            regions: vec![Region {
+                label: Label::Road,
+                polygon: vec![[-25.0, 0.0], [25.0, 0.0], [25.0, 3.0]],
+                tint: None,
+            }],
+            targets: vec![
+                target(
+                    1,
+                    Motion::Static {
+                        position: [1.0, 1.0],
+                        heading_deg: 0.0,
+                    },
+                ),
+                target(
+                    2,
+                    Motion::Path {
+                        points: vec![[0.0, 0.0], [5.0, 0.0]],
+                        speed_dps: 8.0,
+                        start_deg: 0.0,
+                        closed: false,
+                    },
+                ),
+                target(
+                    3,
+                    Motion::Turn {
+                        centre: [0.0, 0.0],
+                        radius: 2.0,
+                        rate_dps: 10.0,
+                        phase_deg: 0.0,
+                    },
+                ),
+            ],
+            occluders: vec![Occluder {
+                kind: OccluderKind::Tree,
+                shape: Shape::Disc {
+                    centre: [2.0, 2.0],
+                    radius: 0.5,
+                    lumps: 0.1,
+                },
+                colour: Rgb([40, 80, 40]),
+            }],
+            distractors: vec![
+                Distractor {
+                    kind: DistractorKind::Patch,
+                    shape: Shape::Rect {
+                        centre: [0.0, 0.0],
+                        length: 1.0,
+                        width: 0.5,
+                        heading_deg: 10.0,
+                    },
+                    colour: Rgb([0, 0, 0]),
+                },
+                Distractor {
+                    kind: DistractorKind::Patch,
+                    shape: Shape::Segment {
+                        a: [0.0, 0.0],
+                        b: [1.0, 1.0],
+                        width: 0.1,
+                    },
+                    colour: Rgb([0, 0, 0]),
+                },
+            ],
+        };
+        edit(&mut s);
+        s.validate()
+    }
+
+    #[test]
+    fn nan_infinite_and_huge_numbers_are_refused_wherever_they_are() {
+        assert_eq!(scene(|_| {}), Ok(()));
+        let bad = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300];
+        for x in bad {
+            let cases: Vec<(&str, Edit)> = vec![
+                ("field.h", Box::new(move |s: &mut Scene| s.field.h[1] = x)),
+                (
+                    "regions[0].polygon[1]",
+                    Box::new(move |s: &mut Scene| s.regions[0].polygon[1][0] = x),
+                ),
+                (
+                    "targets[0].scale",
+                    Box::new(move |s: &mut Scene| s.targets[0].scale = x),
+                ),
+                (
+                    "targets[0].motion.position",
+                    Box::new(move |s: &mut Scene| {
+                        s.targets[0].motion = Motion::Static {
+                            position: [x, 0.0],
+                            heading_deg: 0.0,
+                        }
+                    }),
+                ),
+                (
+                    "targets[0].motion.heading_deg",
+                    Box::new(move |s: &mut Scene| {
+                        s.targets[0].motion = Motion::Static {
+                            position: [0.0, 0.0],
+                            heading_deg: x,
+                        }
+                    }),
+                ),
+                (
+                    "targets[1].motion.speed_dps",
+                    Box::new(move |s: &mut Scene| {
+                        if let Motion::Path { speed_dps, .. } = &mut s.targets[1].motion {
+                            *speed_dps = x
+                        }
+                    }),
+                ),
+                (
+                    "targets[1].motion.points[0]",
+                    Box::new(move |s: &mut Scene| {
+                        if let Motion::Path { points, .. } = &mut s.targets[1].motion {
+                            points[0][1] = x
+                        }
+                    }),
+                ),
+                (
+                    "targets[2].motion.radius",
+                    Box::new(move |s: &mut Scene| {
+                        if let Motion::Turn { radius, .. } = &mut s.targets[2].motion {
+                            *radius = x
+                        }
+                    }),
+                ),
+                (
+                    "targets[2].motion.rate_dps",
+                    Box::new(move |s: &mut Scene| {
+                        if let Motion::Turn { rate_dps, .. } = &mut s.targets[2].motion {
+                            *rate_dps = x
+                        }
+                    }),
+                ),
+                (
+                    "occluders[0].radius",
+                    Box::new(move |s: &mut Scene| {
+                        s.occluders[0].shape = Shape::Disc {
+                            centre: [0.0, 0.0],
+                            radius: x,
+                            lumps: 0.0,
+                        }
+                    }),
+                ),
+                (
+                    "occluders[0].centre",
+                    Box::new(move |s: &mut Scene| {
+                        s.occluders[0].shape = Shape::Disc {
+                            centre: [x, 0.0],
+                            radius: 1.0,
+                            lumps: 0.0,
+                        }
+                    }),
+                ),
+                (
+                    "distractors[0].heading_deg",
+                    Box::new(move |s: &mut Scene| {
+                        s.distractors[0].shape = Shape::Rect {
+                            centre: [0.0, 0.0],
+                            length: 1.0,
+                            width: 1.0,
+                            heading_deg: x,
+                        }
+                    }),
+                ),
+                (
+                    "distractors[1].width",
+                    Box::new(move |s: &mut Scene| {
+                        s.distractors[1].shape = Shape::Segment {
+                            a: [0.0, 0.0],
+                            b: [1.0, 0.0],
+                            width: x,
+                        }
+                    }),
+                ),
+            ];
+            for (named, edit) in cases {
+                let e = scene(edit).unwrap_err();
+                assert!(e.contains(named), "{x} at {named}: {e}");
+            }
+        }
+        // Zero sizes and a field beyond the cap.
+        assert!(
+            scene(|s| s.targets[0].scale = 0.0)
+                .unwrap_err()
+                .contains("scale")
+        );
+        let e = scene(|s| s.field.h = [-200.0, 200.0]).unwrap_err();
+        assert!(e.contains("within ±60°"), "{e}");
+        let e = scene(|s| {
+            s.targets = (0..1001)
+                .map(|i| {
+                    let mut t = s.targets[0].clone();
+                    t.id = i;
+                    t
+                })
+                .collect()
+        })
+        .unwrap_err();
+        assert!(e.contains("1001 is more than the 1000"), "{e}");
+    }
 
     #[test]
     fn paper_sizes_in_degrees() {

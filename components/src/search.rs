@@ -174,17 +174,28 @@ impl SearchConfig {
         if self.budget == 0 {
             return Err("--budget must be at least 1 gaze".into());
         }
-        if self.first_stage == 0 || self.stage_size == 0 {
-            return Err("first_stage and stage_size must be at least 1".into());
-        }
-        if !(0.0..=1.0).contains(&self.exploration) {
+        let max = crate::limits::STAGE_PARTICLES_MAX;
+        if !((1..=max).contains(&self.first_stage) && (1..=max).contains(&self.stage_size)) {
             return Err(format!(
-                "exploration must be in [0, 1], found {}",
-                self.exploration
+                "first_stage and stage_size must be 1 to {max}, found {} and {}",
+                self.first_stage, self.stage_size
             ));
         }
-        if !(self.r > 0.0 && self.sigma_t > 0.0 && self.panorama_period_s > 0.0) {
-            return Err("r, sigma_t and panorama_period_s must be > 0".into());
+        for (what, x) in [
+            ("exploration", self.exploration),
+            ("min_score", self.min_score),
+        ] {
+            if !(0.0..=1.0).contains(&x) {
+                return Err(format!("{what} must be in [0, 1], found {x}"));
+            }
+        }
+        crate::limits::positive("r", self.r, 1.0e4)?;
+        crate::limits::positive("sigma_t", self.sigma_t, 10.0)?;
+        if !(1e-3..=1e6).contains(&self.panorama_period_s) {
+            return Err(format!(
+                "panorama_period_s must be 0.001 to 1000000 s, found {}",
+                self.panorama_period_s
+            ));
         }
         self.priors.validate()
     }
@@ -357,6 +368,9 @@ pub struct Progress {
     pub done: bool,
     /// Why the run stopped early, if it did.
     pub error: Option<String>,
+    /// Detections and panorama objects dropped because a model gave
+    /// numbers the search cannot use (not finite, a score outside [0, 1]).
+    pub invalid_outputs: u64,
 }
 
 /// The newest panorama, and whether Map has used it.

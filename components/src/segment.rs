@@ -27,6 +27,44 @@ impl LabelMap {
     }
 }
 
+impl Segmentation {
+    /// Checks the label map covers a `w`×`h` panorama as a grid can (at
+    /// most one cell over on each axis) and holds a label per cell; drops
+    /// the objects that are not finite boxes with a confidence in [0, 1].
+    /// Returns how many it dropped.
+    pub fn check(&mut self, w: u32, h: u32) -> Result<usize, String> {
+        let m = &self.map;
+        let fits = |n: usize, side: u32| {
+            n.checked_mul(m.cell)
+                .is_some_and(|px| px <= side as usize + m.cell)
+        };
+        if m.cell == 0 || !fits(m.cols, w) || !fits(m.rows, h) || m.labels.len() != m.cols * m.rows
+        {
+            return Err(format!(
+                "its label map is {}×{} cells of {} px with {} labels, which does not cover a \
+                 {w}×{h} panorama",
+                m.cols,
+                m.rows,
+                m.cell,
+                m.labels.len()
+            ));
+        }
+        let before = self.objects.len();
+        self.objects.retain(PanoramaObject::is_valid);
+        Ok(before - self.objects.len())
+    }
+}
+
+impl PanoramaObject {
+    /// A finite box with `min ≤ max` and a confidence in [0, 1].
+    pub fn is_valid(&self) -> bool {
+        self.min.is_finite()
+            && self.max.is_finite()
+            && self.min.cmple(self.max).all()
+            && (0.0..=1.0).contains(&self.confidence)
+    }
+}
+
 /// A target seen in the panorama: its box in wide pixels and the
 /// segmenter's confidence in it.
 #[derive(Clone, Debug, PartialEq)]
@@ -54,4 +92,50 @@ pub struct SegmentError {
 pub trait Segmenter: Send + Sync {
     fn name(&self) -> &str;
     fn segment(&mut self, panorama: &Frame) -> Result<Segmentation, SegmentError>;
+}
+
+#[cfg(test)]
+mod checks {
+    use super::*;
+
+    fn segmentation(cols: usize, rows: usize, labels: usize) -> Segmentation {
+        Segmentation {
+            map: LabelMap {
+                cols,
+                rows,
+                cell: 4,
+                labels: vec![Label::Road; labels],
+            },
+            objects: vec![
+                PanoramaObject {
+                    min: DVec2::ZERO,
+                    max: DVec2::splat(8.0),
+                    confidence: 0.9,
+                },
+                PanoramaObject {
+                    min: DVec2::ZERO,
+                    max: DVec2::new(f64::NAN, 8.0),
+                    confidence: 0.9,
+                },
+                PanoramaObject {
+                    min: DVec2::ZERO,
+                    max: DVec2::splat(8.0),
+                    confidence: 1.5,
+                },
+            ],
+        }
+    }
+
+    #[test]
+    fn a_map_must_cover_its_panorama_and_bad_objects_are_dropped() {
+        // 40×30 px in 4-px cells: 10×7 (floor) or 10×8 (one over) cells.
+        let mut s = segmentation(10, 7, 70);
+        assert_eq!(s.check(40, 30), Ok(2));
+        assert_eq!(s.objects.len(), 1);
+        assert!(segmentation(10, 8, 80).check(40, 30).is_ok());
+        let e = segmentation(10, 7, 69).check(40, 30).unwrap_err();
+        assert!(e.contains("10×7 cells of 4 px with 69 labels"), "{e}");
+        assert!(segmentation(12, 7, 84).check(40, 30).is_err());
+        assert!(segmentation(usize::MAX, 2, 0).check(40, 30).is_err());
+    }
 }

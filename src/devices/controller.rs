@@ -93,6 +93,9 @@ pub struct Controller {
     crc_errors: u16,
     fault: bool,
     replies: u64,
+    /// The session the last HELLO opened.
+    session: Option<u32>,
+    /// The last request's `seq` and the reply it got.
     last: Option<(u8, Reply)>,
     parser: Parser,
     /// Nothing is wired to the output unless a test or bench wires it.
@@ -110,6 +113,7 @@ impl Controller {
             crc_errors: 0,
             fault: false,
             replies: 0,
+            session: None,
             last: None,
             parser: Parser::default(),
             trigger_output: None,
@@ -141,11 +145,19 @@ impl Controller {
                 }
                 Parsed::Frame(f) => f,
             };
+            let request = Request::decode(f.kind, &f.payload);
             // A repeated seq is a retry: the last reply again, nothing done.
+            // A HELLO of another session is never a retry: a new host starts
+            // its seq again, and must not get the last session's reply.
+            let retry = self.last.is_some_and(|(seq, _)| seq == f.seq)
+                && match request {
+                    Ok(Request::Hello { session }) => self.session == Some(session),
+                    _ => true,
+                };
             let reply = match self.last {
-                Some((seq, r)) if seq == f.seq => r,
+                Some((_, r)) if retry => r,
                 _ => {
-                    let r = match Request::decode(f.kind, &f.payload) {
+                    let r = match request {
                         Ok(req) => self.handle(req),
                         Err(refusal) => Reply::Refused(refusal),
                     };
@@ -187,14 +199,18 @@ impl Controller {
     fn handle(&mut self, req: Request) -> Reply {
         let c = self.config;
         match req {
-            Request::Hello => Reply::Info {
-                version: VERSION,
-                dac_bits: c.dac_bits,
-                step_codes: c.step_codes,
-                step_us: c.step_us,
-                settle_us: c.settle_us,
-                limits: c.limits,
-            },
+            Request::Hello { session } => {
+                self.session = Some(session);
+                Reply::Info {
+                    version: VERSION,
+                    dac_bits: c.dac_bits,
+                    step_codes: c.step_codes,
+                    step_us: c.step_us,
+                    settle_us: c.settle_us,
+                    limits: c.limits,
+                    session,
+                }
+            }
             Request::Move { codes } => {
                 if self.fault {
                     return Reply::Refused(Refusal::Faulted);
@@ -292,6 +308,29 @@ mod tests {
             reply(&c.feed(&out)),
             Some(Reply::Refused(Refusal::OutOfRange))
         );
+    }
+
+    #[test]
+    fn a_new_session_is_never_answered_with_the_last_sessions_reply() {
+        let mut c = Controller::new(paper(), ControllerFaults::default());
+        // A session of 255 moves ends with seq 1 (seq counts 1, 2, …, 255,
+        // 0, 1 from its HELLO at 1), its last reply a MOVED.
+        let mut seq = 1u8;
+        reply(&c.feed(&Request::Hello { session: 7 }.encode(seq)));
+        for i in 0..256u32 {
+            seq = seq.wrapping_add(1);
+            let codes = [8192 + (i % 2) as u16 * 100, 8192];
+            let r = reply(&c.feed(&Request::Move { codes }.encode(seq)));
+            assert!(matches!(r, Some(Reply::Moved { .. })), "move {i}: {r:?}");
+        }
+        assert_eq!(seq, 1);
+        assert_eq!(c.moves(), 256, "seq wrapped without a false retry");
+        // The next host opens another session at seq 1: INFO, not MOVED.
+        let r = reply(&c.feed(&Request::Hello { session: 8 }.encode(1)));
+        assert!(matches!(r, Some(Reply::Info { session: 8, .. })), "{r:?}");
+        // Its HELLO retried is a retry: the same INFO, nothing new.
+        let again = reply(&c.feed(&Request::Hello { session: 8 }.encode(1)));
+        assert_eq!(again, r);
     }
 
     #[test]

@@ -1,6 +1,10 @@
 //! `saccade emulate mirror`: the emulated controller served over a
 //! pseudo-terminal (a serial port to every program that opens it) or a
 //! TCP socket, until SIGINT or SIGTERM.
+//!
+//! Over TCP it serves one client at a time, as a serial line would; a
+//! client that sends nothing for the idle timeout is let go, so one that
+//! connects and stalls cannot lock out the next.
 
 use super::controller::Controller;
 use std::io::{self, Read, Write};
@@ -11,17 +15,24 @@ use std::time::Duration;
 const POLL: Duration = Duration::from_millis(100);
 
 /// Feeds what `link` reads to the controller and writes its replies back,
-/// until `stop` is set or the link closes.
+/// until `stop` is set, the link closes, or (with `idle`) nothing has come
+/// for that long. The link's reads must time out (they are polled).
 pub fn serve_link(
     controller: &mut Controller,
     link: &mut (impl Read + Write + ?Sized),
     stop: &AtomicBool,
+    idle: Option<Duration>,
 ) -> io::Result<()> {
     let mut buf = [0u8; 256];
+    let mut heard = std::time::Instant::now();
     while !stop.load(Ordering::Relaxed) {
+        if idle.is_some_and(|d| heard.elapsed() >= d) {
+            return Ok(());
+        }
         match link.read(&mut buf) {
             Ok(0) => return Ok(()),
             Ok(n) => {
+                heard = std::time::Instant::now();
                 let out = controller.feed(&buf[..n]);
                 if !out.is_empty() {
                     link.write_all(&out)?;
@@ -60,7 +71,7 @@ pub fn serve_pty(
         .map_err(|e| format!("cannot set the pseudo-terminal's timeout: {e}"))?;
     ready(&path);
     loop {
-        match serve_link(controller, &mut master, stop) {
+        match serve_link(controller, &mut master, stop, None) {
             Ok(()) if stop.load(Ordering::Relaxed) => return Ok(()),
             // No client on the slave end reads as EOF, a hang-up (serialport
             // reports it as a broken pipe) or EIO: wait for the next one.
@@ -73,16 +84,32 @@ pub fn serve_pty(
     }
 }
 
-/// Listens on `addr` and serves one client at a time; `ready` gets the
-/// address bound (with the port chosen when `addr` asks for port 0).
+/// How long a TCP client may stay silent before the emulator lets it go:
+/// less than a host's HELLO waits ([`super::serial_mirror::HELLO_PATIENCE`]).
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Listens on `addr` and serves one client at a time, each until it
+/// closes or is silent for `idle`; `ready` gets the address bound (with
+/// the port chosen when `addr` asks for port 0). Binding an address other
+/// than loopback warns on stderr: anyone who can reach it can move the
+/// mirror.
 pub fn serve_tcp(
     controller: &mut Controller,
     addr: &str,
+    idle: Duration,
     stop: &AtomicBool,
     ready: impl FnOnce(&str),
 ) -> Result<(), String> {
     let listener =
         std::net::TcpListener::bind(addr).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    if let Ok(a) = listener.local_addr()
+        && !a.ip().is_loopback()
+    {
+        eprintln!(
+            "warning: the mirror emulator listens on {a}, which is not a loopback address: \
+             anyone who can reach it can move the mirror"
+        );
+    }
     listener
         .set_nonblocking(true)
         .map_err(|e| format!("{addr}: {e}"))?;
@@ -100,7 +127,7 @@ pub fn serve_tcp(
                     .and_then(|_| stream.set_nodelay(true))
                     .map_err(|e| format!("{bound}: {e}"))?;
                 // A client that drops its connection is not the emulator's error.
-                let _ = serve_link(controller, &mut stream, stop);
+                let _ = serve_link(controller, &mut stream, stop, Some(idle));
             }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => std::thread::sleep(POLL / 10),
             Err(e) => return Err(format!("{bound}: {e}")),
@@ -129,7 +156,7 @@ impl PtyEmulator {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let server = std::thread::spawn(move || {
-            let _ = serve_link(&mut controller, &mut master, &flag);
+            let _ = serve_link(&mut controller, &mut master, &flag, None);
             // The master is dropped only here, after the driver is done.
             controller
         });

@@ -10,6 +10,7 @@ pub mod emulate;
 pub mod genicam;
 pub mod pixels;
 pub mod protocol;
+pub mod replies;
 pub mod serial_mirror;
 
 pub use controller::{Controller, ControllerConfig, ControllerFaults};

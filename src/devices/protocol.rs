@@ -1,4 +1,4 @@
-//! The mirror controller's serial protocol, version 1 (documented for
+//! The mirror controller's serial protocol, version 2 (documented for
 //! firmware authors in `docs/mirror-protocol.md`).
 //!
 //! Every message is one frame:
@@ -10,12 +10,15 @@
 //! The CRC is CRC-16/CCITT-FALSE over `len`, `seq`, `type` and the payload.
 //! Integers are little-endian. A reply carries its request's `seq`; a
 //! request that repeats the last `seq` gets the last reply again without
-//! being acted on, so the host can retry a lost reply safely.
+//! being acted on, so the host can retry a lost reply safely. Version 2
+//! adds a session: HELLO carries a number the host draws for each
+//! connection and INFO echoes it, so a new host session is never taken
+//! for a retry of the last one (every session starts its `seq` at 1).
 
 /// The two bytes that open a frame.
 pub const SYNC: [u8; 2] = [0xA5, 0x5A];
-/// The protocol version HELLO reports.
-pub const VERSION: u8 = 1;
+/// The protocol version INFO reports.
+pub const VERSION: u8 = 2;
 /// Longest payload of any message.
 pub const MAX_PAYLOAD: usize = 32;
 
@@ -39,8 +42,10 @@ pub fn crc16(bytes: &[u8]) -> u16 {
 /// What the host asks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Request {
-    /// Who are you: answered by [`Reply::Info`].
-    Hello,
+    /// Who are you: answered by [`Reply::Info`]. `session` names the host
+    /// session that starts here (0 from a version-1 host, whose HELLO has
+    /// no payload).
+    Hello { session: u32 },
     /// Ramp to DAC codes `[h, v]`: answered by [`Reply::Moved`].
     Move { codes: [u16; 2] },
     /// Pulse the camera trigger line `delay_us` after the mirror is still:
@@ -96,6 +101,8 @@ pub enum Reply {
         settle_us: u16,
         /// Allowed codes per axis, `[h_min, h_max, v_min, v_max]`.
         limits: [u16; 4],
+        /// The HELLO's session, echoed.
+        session: u32,
     },
     /// The move was started: the codes it goes to and the time from the
     /// request to a still mirror.
@@ -150,7 +157,7 @@ fn u16s(v: &[u16]) -> Vec<u8> {
 impl Request {
     pub fn encode(&self, seq: u8) -> Vec<u8> {
         match *self {
-            Request::Hello => frame(seq, T_HELLO, &[]),
+            Request::Hello { session } => frame(seq, T_HELLO, &session.to_le_bytes()),
             Request::Move { codes } => frame(seq, T_MOVE, &u16s(&codes)),
             Request::Trigger { delay_us } => frame(seq, T_TRIGGER, &delay_us.to_le_bytes()),
             Request::Status => frame(seq, T_STATUS, &[]),
@@ -161,7 +168,10 @@ impl Request {
     /// The request a frame holds, or the refusal to send back.
     pub fn decode(kind: u8, p: &[u8]) -> Result<Request, Refusal> {
         match (kind, p.len()) {
-            (T_HELLO, 0) => Ok(Request::Hello),
+            (T_HELLO, 0) => Ok(Request::Hello { session: 0 }),
+            (T_HELLO, 4) => Ok(Request::Hello {
+                session: le32(p, 0),
+            }),
             (T_MOVE, 4) => Ok(Request::Move {
                 codes: [le16(p, 0), le16(p, 2)],
             }),
@@ -193,10 +203,12 @@ impl Reply {
                 step_us,
                 settle_us,
                 limits,
+                session,
             } => {
                 let mut p = vec![version, dac_bits];
                 p.extend(u16s(&[step_codes, step_us, settle_us]));
                 p.extend(u16s(&limits));
+                p.extend(session.to_le_bytes());
                 frame(seq, R_INFO, &p)
             }
             Reply::Moved { codes, duration_us } => {
@@ -225,13 +237,16 @@ impl Reply {
 
     pub fn decode(kind: u8, p: &[u8]) -> Option<Reply> {
         Some(match (kind, p.len()) {
-            (R_INFO, 16) => Reply::Info {
+            // Version 1's INFO has no session: decoded so that the host can
+            // say which version the controller speaks.
+            (R_INFO, 16 | 20) => Reply::Info {
                 version: p[0],
                 dac_bits: p[1],
                 step_codes: le16(p, 2),
                 step_us: le16(p, 4),
                 settle_us: le16(p, 6),
                 limits: [le16(p, 8), le16(p, 10), le16(p, 12), le16(p, 14)],
+                session: if p.len() == 20 { le32(p, 16) } else { 0 },
             },
             (R_MOVED, 8) => Reply::Moved {
                 codes: [le16(p, 0), le16(p, 2)],
@@ -350,7 +365,9 @@ mod tests {
     #[test]
     fn every_message_reads_back_as_itself() {
         let requests = [
-            Request::Hello,
+            Request::Hello {
+                session: 0xDEAD_BEEF,
+            },
             Request::Move { codes: [1, 16383] },
             Request::Trigger { delay_us: 70_000 },
             Request::Status,
@@ -364,6 +381,7 @@ mod tests {
                 step_us: 250,
                 settle_us: 0,
                 limits: [0, 16383, 3, 16380],
+                session: 0xDEAD_BEEF,
             },
             Reply::Moved {
                 codes: [5, 6],
@@ -402,7 +420,7 @@ mod tests {
     #[test]
     fn the_parser_skips_noise_and_drops_a_corrupt_frame() {
         let good = Request::Status.encode(3);
-        let mut bad = Request::Hello.encode(4);
+        let mut bad = Request::Hello { session: 1 }.encode(4);
         bad[5] ^= 0x10; // the CRC no longer matches
         let mut p = Parser::default();
         p.push(&[0x00, 0xA5, 0x13, 0x5A]);
@@ -416,6 +434,26 @@ mod tests {
             panic!("the good frame after the bad one")
         };
         assert_eq!((f.seq, f.kind), (3, T_STATUS));
+    }
+
+    #[test]
+    fn a_version_1_hello_reads_as_session_0() {
+        assert_eq!(
+            Request::decode(T_HELLO, &[]),
+            Ok(Request::Hello { session: 0 })
+        );
+        assert_eq!(Request::decode(T_HELLO, &[1, 2]), Err(Refusal::BadRequest));
+        let v1_info = [
+            1, 14, 164, 0, 250, 0, 0, 0, 0, 0, 0xFF, 0x3F, 0, 0, 0xFF, 0x3F,
+        ];
+        assert!(matches!(
+            Reply::decode(R_INFO, &v1_info),
+            Some(Reply::Info {
+                version: 1,
+                session: 0,
+                ..
+            })
+        ));
     }
 
     #[test]

@@ -4,12 +4,15 @@
 //! a timeout and is retried under the same sequence number, which the
 //! controller answers without acting twice. A reply that does not come
 //! after the retries is a [`DeviceError::Timeout`]: the device is down.
+//!
+//! The controller's replies are input like any other and pass
+//! [`super::replies`]' checks before they are used.
 
-use super::protocol::{Parsed, Parser, Refusal, Reply, Request, VERSION};
+use super::protocol::{Parsed, Parser, Refusal, Reply, Request};
+use super::replies::{Ramp, check_info};
 use saccade_components::calibration::MirrorDac;
 use saccade_components::{
-    DeviceError, DeviceHealth, FieldOfRegard, Gaze, Mirror, MirrorModel, MirrorMove, RigDuration,
-    RigTime,
+    DeviceError, DeviceHealth, Gaze, Mirror, MirrorModel, MirrorMove, RigDuration, RigTime,
 };
 use std::io::{self, Read, Write};
 use std::time::{Duration, Instant};
@@ -102,6 +105,8 @@ pub struct LinkPolicy {
     pub timeout: Duration,
     /// Sends of one request, the first included.
     pub attempts: u32,
+    /// How long HELLO goes on asking, whatever the attempts.
+    pub hello_patience: Duration,
 }
 
 impl Default for LinkPolicy {
@@ -109,8 +114,31 @@ impl Default for LinkPolicy {
         LinkPolicy {
             timeout: Duration::from_millis(50),
             attempts: 4,
+            hello_patience: HELLO_PATIENCE,
         }
     }
+}
+
+/// How long HELLO waits for INFO in all by default, whatever the attempts: a
+/// controller may still be starting, or (the emulator over TCP) letting go
+/// of a silent client first.
+pub const HELLO_PATIENCE: Duration = Duration::from_secs(3);
+
+/// A session number for HELLO: different for every connection of every
+/// process (the clock, the process and a count), never 0 (a version-1
+/// host's). It does not touch the search's determinism: the controller
+/// only compares it.
+fn new_session() -> u32 {
+    static COUNT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = COUNT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let mut x = t ^ ((std::process::id() as u64) << 32) ^ ((n as u64) << 48);
+    // splitmix64's finaliser spreads the bits.
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((x ^ (x >> 31)) as u32).max(1)
 }
 
 /// The mirror behind a controller.
@@ -119,9 +147,12 @@ pub struct SerialMirror {
     policy: LinkPolicy,
     dac: MirrorDac,
     model: MirrorModel,
+    ramp: Ramp,
     seq: u8,
     parser: Parser,
     position: Gaze,
+    /// The codes the mirror was last reported at.
+    codes: [u16; 2],
     health: DeviceHealth,
     /// Replies dropped for a bad CRC.
     pub corrupt_replies: u64,
@@ -139,44 +170,29 @@ impl SerialMirror {
             policy,
             dac,
             model: MirrorModel::default(),
+            ramp: Ramp {
+                step_codes: 1,
+                step_us: 1,
+                settle_us: 0,
+                limits: [0; 4],
+            },
             seq: 0,
             parser: Parser::default(),
             position: Gaze::ZERO,
+            codes: [0; 2],
             health: DeviceHealth::default(),
             corrupt_replies: 0,
         };
-        match m.request(Request::Hello)? {
-            Reply::Info {
-                version,
-                dac_bits,
-                step_codes,
-                step_us,
-                settle_us,
-                limits,
-            } => {
-                if version != VERSION || dac_bits as u32 != dac.h.bits {
-                    return Err(fault(format!(
-                        "the controller speaks protocol {version} with a {dac_bits}-bit DAC; \
-                         this driver speaks {VERSION} and the rig file says {} bits",
-                        dac.h.bits
-                    )));
-                }
-                let h = [dac.h.degrees(limits[0]), dac.h.degrees(limits[1])];
-                let v = [dac.v.degrees(limits[2]), dac.v.degrees(limits[3])];
-                m.model = MirrorModel {
-                    step_deg: step_codes as f64 * dac.h.resolution_deg().abs(),
-                    step_ms: step_us as f64 * 1e-3,
-                    settle_ms: settle_us as f64 * 1e-3,
-                    limits: FieldOfRegard {
-                        h: [h[0].min(h[1]), h[0].max(h[1])],
-                        v: [v[0].min(v[1]), v[0].max(v[1])],
-                    },
-                };
+        let session = new_session();
+        let patience = m.policy.hello_patience;
+        let info = m.request_within(Request::Hello { session }, patience)?;
+        (m.ramp, m.model) = check_info(&info, session, &dac)?;
+        match m.request(Request::Status)? {
+            Reply::Status { codes, .. } => {
+                m.codes = m.ramp.check_codes(codes, "STATUS")?;
+                m.position = dac.gaze(codes);
             }
-            other => return Err(fault(format!("HELLO answered with {other:?}"))),
-        }
-        if let Reply::Status { codes, .. } = m.request(Request::Status)? {
-            m.position = dac.gaze(codes);
+            other => return Err(fault(format!("STATUS answered with {other:?}"))),
         }
         Ok(m)
     }
@@ -184,10 +200,18 @@ impl SerialMirror {
     /// One request, its reply: retried on silence, a bad CRC or a stale
     /// sequence number.
     pub fn request(&mut self, req: Request) -> Result<Reply, DeviceError> {
+        self.request_within(req, Duration::ZERO)
+    }
+
+    /// [`Self::request`], retried until the policy's attempts are spent
+    /// and at least `patience` has passed.
+    fn request_within(&mut self, req: Request, patience: Duration) -> Result<Reply, DeviceError> {
         self.seq = self.seq.wrapping_add(1);
         let bytes = req.encode(self.seq);
         let started = Instant::now();
-        for _ in 0..self.policy.attempts.max(1) {
+        let mut sent = 0;
+        while sent < self.policy.attempts.max(1) || started.elapsed() < patience {
+            sent += 1;
             self.link
                 .write_all(&bytes)
                 .and_then(|_| self.link.flush())
@@ -277,7 +301,7 @@ impl SerialMirror {
 }
 
 /// A link or protocol failure: the controller cannot be relied on.
-fn fault(reason: String) -> DeviceError {
+pub(crate) fn fault(reason: String) -> DeviceError {
     DeviceError::Disconnected {
         device: "mirror",
         reason,
@@ -310,8 +334,14 @@ impl Mirror for SerialMirror {
             reply = self.request(Request::Move { codes })?;
         }
         match reply {
-            Reply::Moved { codes, duration_us } => {
-                let to = self.dac.gaze(codes);
+            Reply::Moved {
+                codes: moved,
+                duration_us,
+            } => {
+                self.ramp
+                    .check_moved(self.codes, codes, moved, duration_us)?;
+                self.codes = moved;
+                let to = self.dac.gaze(moved);
                 let mv = MirrorMove {
                     from: self.position,
                     to,

@@ -12,7 +12,8 @@
 //! boxes better, but without it the search finds fewer cars (README, "The
 //! learned detector"), so it is off by default.
 
-use super::decode::{self, Candidate, GaussianOutputs, Keep, Layout, Letterbox};
+use super::decode::{self, Keep, Layout, Letterbox};
+use super::outputs::{Outputs, Values, candidates, gaussian_outputs, split_gaussian};
 use super::runtime;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{Session, SessionOutputs};
@@ -84,11 +85,7 @@ impl OnnxSpec {
                         .ok_or_else(|| number("an IoU in [0, 1]"))?
                 }
                 "threads" => {
-                    spec.threads = v
-                        .parse()
-                        .ok()
-                        .filter(|n: &usize| *n >= 1)
-                        .ok_or_else(|| number("a thread count ≥ 1"))?
+                    spec.threads = super::parse_threads(v).ok_or_else(|| number(super::THREADS))?
                 }
                 "mirror" => {
                     spec.mirror = match v {
@@ -238,13 +235,15 @@ impl OnnxDetector {
     }
 
     /// The model's outputs on the input `data` of `n` frames.
-    fn run(&mut self, data: Vec<f32>, n: usize) -> Result<SessionOutputs<'_>, String> {
+    fn run(&mut self, data: Vec<f32>, n: usize) -> Result<Outputs, String> {
         let (w, h) = self.size;
         let shape = [n as i64, 3, h as i64, w as i64];
         let tensor = Tensor::from_array((shape, data)).map_err(|e| e.to_string())?;
-        self.session
+        let outputs = self
+            .session
             .run(ort::inputs![self.input.as_str() => tensor])
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string())?;
+        Ok(copy_outputs(&outputs))
     }
 }
 
@@ -255,115 +254,23 @@ fn mirror_rows(data: &[f32], w: usize) -> Vec<f32> {
     out
 }
 
-/// A `gaussian` model's outputs on a batch of `n`.
-fn gaussian_outputs(outputs: &SessionOutputs<'_>, n: usize) -> Result<GaussianOutputs, String> {
-    let (bs, boxes) = output::<f32>(outputs, "boxes")?;
-    let (_, scores) = output::<f32>(outputs, "scores")?;
-    let (_, log_var) = output::<f32>(outputs, "log_var")?;
-    let a = dim(&bs, 1, "boxes")?;
-    enough(boxes.len(), n * 4 * a, "boxes", n)?;
-    enough(scores.len(), n * a, "scores", n)?;
-    enough(log_var.len(), n * 4 * a, "log_var", n)?;
-    Ok(GaussianOutputs {
-        boxes: boxes[..n * 4 * a].to_vec(),
-        scores: scores[..n * a].to_vec(),
-        log_var: log_var[..n * 4 * a].to_vec(),
-    })
-}
-
-/// Each frame's candidates, decoded from a batch of `n` in `layout`.
-fn candidates(
-    layout: Layout,
-    outputs: &SessionOutputs<'_>,
-    n: usize,
-) -> Result<Vec<Vec<Candidate>>, String> {
-    let mut per_frame: Vec<Vec<Candidate>> = Vec::with_capacity(n);
-    match layout {
-        Layout::YoloV8 => {
-            let name = outputs.keys().next().unwrap_or_default().to_string();
-            let (shape, d) = output::<f32>(outputs, &name)?;
-            let (c, a) = (dim(&shape, 1, &name)?, dim(&shape, 2, &name)?);
-            enough(d.len(), n * c * a, &name, n)?;
-            for i in 0..n {
-                per_frame.push(decode::decode_yolov8(&d[i * c * a..(i + 1) * c * a], c, a));
-            }
+/// ONNX Runtime's outputs copied out as [`Outputs`] (float32 and int64
+/// tensors; others are left out, and a decoder that needs one names it).
+fn copy_outputs(outputs: &SessionOutputs<'_>) -> Outputs {
+    let mut out = Outputs::default();
+    for (name, value) in outputs.iter() {
+        let values = if let Ok((shape, d)) = value.try_extract_tensor::<f32>() {
+            Some((shape.to_vec(), Values::F32(d.to_vec())))
+        } else if let Ok((shape, d)) = value.try_extract_tensor::<i64>() {
+            Some((shape.to_vec(), Values::I64(d.to_vec())))
+        } else {
+            None
+        };
+        if let Some((shape, values)) = values {
+            out.push(name, shape, values);
         }
-        Layout::YoloNasBatch => {
-            let (_, count) = output::<i64>(outputs, "num_predictions")?;
-            let (_, classes) = output::<i64>(outputs, "pred_classes")?;
-            let (bs, boxes) = output::<f32>(outputs, "pred_boxes")?;
-            let (_, scores) = output::<f32>(outputs, "pred_scores")?;
-            let k = dim(&bs, 1, "pred_boxes")?;
-            enough(count.len(), n, "num_predictions", n)?;
-            enough(boxes.len(), n * 4 * k, "pred_boxes", n)?;
-            enough(scores.len(), n * k, "pred_scores", n)?;
-            enough(classes.len(), n * k, "pred_classes", n)?;
-            for i in 0..n {
-                per_frame.push(decode::decode_yolo_nas(
-                    count[i].max(0) as usize,
-                    &boxes[i * 4 * k..(i + 1) * 4 * k],
-                    &scores[i * k..(i + 1) * k],
-                    &classes[i * k..(i + 1) * k],
-                ));
-            }
-        }
-        Layout::YoloNasFlat => {
-            let name = outputs.keys().next().unwrap_or_default().to_string();
-            let (_, rows) = output::<f32>(outputs, &name)?;
-            for i in 0..n {
-                per_frame.push(decode::decode_yolo_nas_flat(rows, i));
-            }
-        }
-        Layout::Gaussian => return Ok(split_gaussian(&gaussian_outputs(outputs, n)?, n)),
     }
-    Ok(per_frame)
-}
-
-/// Each frame's candidates of a batch of `n`.
-fn split_gaussian(out: &GaussianOutputs, n: usize) -> Vec<Vec<Candidate>> {
-    let a = out.scores.len() / n.max(1);
-    (0..n)
-        .map(|i| {
-            decode::decode_gaussian(
-                &out.boxes[i * 4 * a..(i + 1) * 4 * a],
-                &out.scores[i * a..(i + 1) * a],
-                &out.log_var[i * 4 * a..(i + 1) * 4 * a],
-            )
-        })
-        .collect()
-}
-
-/// An output's shape and values, or an error naming it: the model's
-/// outputs were checked at load time, so this is a guard, not a panic.
-fn output<'a, T: ort::value::PrimitiveTensorElementType + 'a>(
-    outputs: &'a SessionOutputs<'_>,
-    name: &str,
-) -> Result<(Vec<i64>, &'a [T]), String> {
-    outputs
-        .get(name)
-        .ok_or_else(|| format!("the model gave no output `{name}`"))?
-        .try_extract_tensor::<T>()
-        .map(|(s, d)| (s.to_vec(), d))
-        .map_err(|e| format!("output `{name}`: {e}"))
-}
-
-/// Dimension `k` of an output's shape: every length the decoders slice by
-/// is checked against the batch.
-fn dim(shape: &[i64], k: usize, name: &str) -> Result<usize, String> {
-    shape
-        .get(k)
-        .and_then(|&d| usize::try_from(d).ok())
-        .ok_or_else(|| format!("output `{name}` has shape {shape:?}, with no dimension {k}"))
-}
-
-fn enough(len: usize, want: usize, name: &str, n: usize) -> Result<(), String> {
-    if len < want {
-        Err(format!(
-            "output `{name}` holds {len} values, and a batch of {n} needs {want}"
-        ))
-    } else {
-        Ok(())
-    }
+    out
 }
 
 /// The grid's columns if each batch is also to be run mirrored
@@ -414,8 +321,8 @@ pub fn model_bytes(
     match model {
         Some(path) => {
             let shown = path.display().to_string();
-            let bytes =
-                std::fs::read(path).map_err(|e| format!("{kind} {shown}: cannot read it: {e}"))?;
+            let bytes = crate::files::read(path, crate::files::FileKind::Model)
+                .map_err(|e| format!("{kind} {shown}: {e}"))?;
             Ok((shown, bytes))
         }
         None => Ok((format!("(shipped {what})"), shipped.to_vec())),
@@ -461,12 +368,40 @@ pub fn build_session(
         .map_err(|e| format!("ONNX Runtime cannot load it (expected an ONNX model file): {e}"))
 }
 
-/// Checks the model takes `[batch, 3, H, W]` float32; its name, size and
-/// whether the batch is fixed at 1.
+/// The most memory one frame's input may take, bytes: 64 MiB, a 2048×2048
+/// RGB input in float32 and more (224×224 takes 0.6 MB).
+pub const FRAME_INPUT_BYTES: u64 = 64 << 20;
+/// The most memory one batch's input may take, bytes; a stage's frames
+/// beyond it run in further batches (445 frames at 224×224).
+pub const BATCH_INPUT_BYTES: u64 = 256 << 20;
+
+/// Bytes of one frame's float32 RGB input of `(w, h)`.
+pub fn input_bytes((w, h): (u32, u32)) -> u64 {
+    12 * w as u64 * h as u64
+}
+
+/// Checks a model input `[batch, 3, h, w]` fits [`FRAME_INPUT_BYTES`],
+/// before anything is allocated for it; the error gives the shape.
+pub fn check_input_budget(shape: &[i64]) -> Result<(), String> {
+    let (h, w) = (shape[2], shape[3]);
+    let bytes = 12u64.saturating_mul(h as u64).saturating_mul(w as u64);
+    if bytes <= FRAME_INPUT_BYTES {
+        return Ok(());
+    }
+    Err(format!(
+        "its input {shape:?} needs {} MiB a frame, more than the {} MiB a frame allowed \
+         (3 × H × W float32); export it with a smaller input size",
+        bytes >> 20,
+        FRAME_INPUT_BYTES >> 20
+    ))
+}
+
+/// Checks the model takes `[batch, 3, H, W]` float32 within the input
+/// budget; its name, size and whether the batch is fixed at 1.
 fn check_input(session: &Session) -> Result<(String, (u32, u32), bool), String> {
     let found = || describe_outlets(session.inputs());
     let expected =
-        "expected one input [batch, 3, H, W] float32 (RGB, channels first, H and W at most 8192)";
+        "expected one input [batch, 3, H, W] float32 (RGB, channels first, fixed H and W)";
     let [input] = session.inputs() else {
         return Err(format!("{expected}, found {}", found()));
     };
@@ -474,12 +409,13 @@ fn check_input(session: &Session) -> Result<(String, (u32, u32), bool), String> 
         *ty == TensorElementType::Float32
             && s.len() == 4
             && s[1] == 3
-            && (1..=8192).contains(&s[2])
-            && (1..=8192).contains(&s[3])
+            && (1..=i64::from(u32::MAX)).contains(&s[2])
+            && (1..=i64::from(u32::MAX)).contains(&s[3])
     });
     let Some((_, s)) = ok else {
         return Err(format!("{expected}, found {}", found()));
     };
+    check_input_budget(&s)?;
     if s[0] > 1 {
         return Err(format!(
             "its batch is fixed at {}; export it with a dynamic batch (or 1)",
@@ -615,12 +551,16 @@ impl Detector for OnnxDetector {
         if frames.is_empty() {
             return Ok(Vec::new());
         }
-        if !self.single {
-            return self.run_batch(frames).map_err(fail);
-        }
+        // One batch up to the input budget (a whole stage at the search's
+        // own sizes), one frame at a time for a batch fixed at 1.
+        let per_batch = if self.single {
+            1
+        } else {
+            (BATCH_INPUT_BYTES / input_bytes(self.size)).max(1) as usize
+        };
         let mut all = Vec::with_capacity(frames.len());
-        for f in frames {
-            all.extend(self.run_batch(&[f]).map_err(fail)?);
+        for batch in frames.chunks(per_batch) {
+            all.extend(self.run_batch(batch).map_err(fail)?);
         }
         Ok(all)
     }

@@ -5,6 +5,7 @@
 
 pub mod decode;
 pub mod detector;
+pub mod outputs;
 pub mod panorama;
 pub mod runtime;
 pub mod segmenter;
@@ -13,3 +14,28 @@ pub use decode::Layout;
 pub use detector::{OnnxDetector, OnnxSpec};
 pub use panorama::{LearnedSegmenter, PanoramaSpec};
 pub use segmenter::{OnnxSegmenter, SegmenterSpec};
+
+/// What `threads=` takes, for messages.
+pub const THREADS: &str = "a thread count from 1 to 64";
+
+/// A `threads=N` argument: 1 to
+/// [`THREADS_MAX`](saccade_components::limits::THREADS_MAX).
+pub fn parse_threads(v: &str) -> Option<usize> {
+    v.parse()
+        .ok()
+        .filter(|n| (1..=saccade_components::limits::THREADS_MAX).contains(n))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn thread_counts_are_capped_as_their_message_says() {
+        let max = saccade_components::limits::THREADS_MAX;
+        assert!(super::THREADS.ends_with(&format!("1 to {max}")));
+        assert_eq!(super::parse_threads("1"), Some(1));
+        assert_eq!(super::parse_threads(&max.to_string()), Some(max));
+        for bad in ["0", "65", "100000", "-1", "x"] {
+            assert_eq!(super::parse_threads(bad), None, "{bad}");
+        }
+    }
+}

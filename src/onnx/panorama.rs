@@ -79,11 +79,7 @@ impl PanoramaSpec {
                 "score" => spec.min_score = unit("a score in [0, 1]")?,
                 "iou" => spec.nms_iou = unit("an IoU in [0, 1]")?,
                 "threads" => {
-                    spec.threads = v
-                        .parse()
-                        .ok()
-                        .filter(|n: &usize| *n >= 1)
-                        .ok_or_else(|| bad("a thread count ≥ 1"))?
+                    spec.threads = super::parse_threads(v).ok_or_else(|| bad(super::THREADS))?
                 }
                 _ => return Err(format!("learned segmenter: bad argument `{pair}`; {usage}")),
             }

@@ -67,7 +67,7 @@ impl SegmenterSpec {
                     channels = Some(named);
                 }
                 ("threads", v) => {
-                    threads = v.parse().ok().filter(|n| *n >= 1).ok_or_else(bad)?;
+                    threads = super::parse_threads(v).ok_or_else(bad)?;
                 }
                 _ => return Err(bad()),
             }
@@ -104,7 +104,7 @@ impl OnnxSegmenter {
     ) -> Result<OnnxSegmenter, String> {
         let shown = spec.model.display().to_string();
         let at = |m: String| format!("onnx segmenter model {shown}: {m}");
-        let bytes = std::fs::read(&spec.model).map_err(|e| at(format!("cannot read it: {e}")))?;
+        let bytes = crate::files::read(&spec.model, crate::files::FileKind::Model).map_err(at)?;
         let env = runtime::environment(runtime_flag)?;
         let (session, input, size, _) = load_session(&env, &bytes, spec.threads).map_err(at)?;
         let [out] = session.outputs() else {
@@ -157,7 +157,8 @@ impl OnnxSegmenter {
                 "the output has shape {shape:?}; expected [1, C, h, w]"
             ));
         };
-        if c == 0 || oh == 0 || ow == 0 || logits.len() < c * oh * ow {
+        let values = c.checked_mul(oh).and_then(|v| v.checked_mul(ow));
+        if c == 0 || oh == 0 || ow == 0 || values.is_none_or(|v| logits.len() < v) {
             return Err(format!(
                 "the output has shape {shape:?} and {} values; expected [1, C, h, w] with none of them 0",
                 logits.len()

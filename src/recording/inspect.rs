@@ -6,7 +6,7 @@
 //! messages with them, and the cut is reported instead of failing. Where the
 //! file is whole, its statistics record (if any) is checked against the count.
 
-use mcap::read::{ChunkFlattener, Options};
+use super::read::Records;
 use mcap::records::Record;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -29,6 +29,8 @@ pub struct Inventory {
     pub complete: bool,
     /// Why the read stopped before the end, if it did.
     pub stopped: Option<String>,
+    /// The read stopped at a malformed record (not a cut).
+    pub damaged: bool,
     pub profile: String,
     pub library: String,
     pub messages: u64,
@@ -54,8 +56,7 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
         bytes: buf.len() as u64,
         ..Default::default()
     };
-    let reader = ChunkFlattener::new_with_options(buf, Options::IgnoreEndMagic.into())
-        .map_err(|e| format!("cannot read the file: {e}"))?;
+    let reader = Records::new(buf, false);
     let mut channels: BTreeMap<u16, ChannelCount> = BTreeMap::new();
     let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
     let mut channel_schema: BTreeMap<u16, u16> = BTreeMap::new();
@@ -64,7 +65,8 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
         let record = match record {
             Ok(r) => r,
             Err(e) => {
-                inv.stopped = Some(e.to_string());
+                inv.damaged = e.is_damage();
+                inv.stopped = Some(e.message().to_owned());
                 break;
             }
         };
@@ -133,12 +135,7 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
 
 /// Chunk records in the data section (the flattened read does not show them).
 fn count_chunks(buf: &[u8]) -> usize {
-    let Ok(reader) =
-        mcap::read::LinearReader::new_with_options(buf, Options::IgnoreEndMagic.into())
-    else {
-        return 0;
-    };
-    reader
+    Records::new(buf, true)
         .take_while(|r| r.is_ok())
         .filter(|r| matches!(r, Ok(Record::Chunk { .. })))
         .count()

@@ -11,6 +11,7 @@
 //! The file is read front to back, so a cut recording replays up to its
 //! last complete stage and says where it stops.
 
+use super::read::Records;
 use super::record::{
     FrameRecord, MirrorRecord, ParticleRow, Stamped, stage_particles, stage_records, topic,
 };
@@ -23,7 +24,6 @@ use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
 use foxglove::Decode;
 use foxglove::messages::RawImage;
-use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
 use saccade_components::search::{Progress, SearchConfig, StageLog, Target};
 use saccade_components::{
@@ -85,6 +85,8 @@ pub struct Recording {
     pub complete: bool,
     /// Why the read stopped early, where it did.
     pub stopped: Option<String>,
+    /// It stopped at a malformed record, not at a cut.
+    pub damaged: bool,
 }
 
 /// Why a file cannot be replayed: it is not MCAP, or not ours.
@@ -117,8 +119,7 @@ impl Recording {
         if !buf.starts_with(mcap::MAGIC) {
             return Err("not an MCAP file: it does not start with the MCAP magic bytes".into());
         }
-        let reader = ChunkFlattener::new_with_options(buf, Options::IgnoreEndMagic.into())
-            .map_err(|e| format!("cannot read the file: {e}"))?;
+        let reader = Records::new(buf, false);
         let mut profile = String::new();
         let mut meta: Option<BTreeMap<String, String>> = None;
         let mut topics: BTreeMap<u16, String> = BTreeMap::new();
@@ -132,7 +133,7 @@ impl Recording {
             let record = match record {
                 Ok(r) => r,
                 Err(e) => {
-                    stopped = Some(e.to_string());
+                    stopped = Some(e);
                     break;
                 }
             };
@@ -196,10 +197,17 @@ impl Recording {
         };
         let run = run_meta(&meta)?;
         let mut panoramas = BTreeMap::new();
+        let wide = (run.rig.wide.width, run.rig.wide.height);
         for (at, head) in frame_heads {
             let Some(rgb) = wide_pixels.remove(&at) else {
                 continue;
             };
+            if (head.width, head.height) != wide {
+                return Err(format!(
+                    "the panorama at {at} ns is {}×{}, and the recorded rig's wide camera {}×{}",
+                    head.width, head.height, wide.0, wide.1
+                ));
+            }
             if Some(rgb.len()) != rgb8_len(&head) {
                 return Err(format!(
                     "the panorama at {at} ns has {} bytes of pixels, and its header says {}×{} rgb8",
@@ -223,7 +231,8 @@ impl Recording {
             search_pixels,
             panoramas,
             complete: stopped.is_none() && footer && buf.ends_with(mcap::MAGIC),
-            stopped,
+            damaged: stopped.as_ref().is_some_and(super::read::Stop::is_damage),
+            stopped: stopped.map(|s| s.message().to_owned()),
         })
     }
 
@@ -234,16 +243,18 @@ impl Recording {
             .count() as u32
     }
 
-    /// The scene the run looked at, where the file holds one.
+    /// The scene the run looked at, where the file holds one, checked
+    /// with the recorded rig as a scene file is checked with a rig file.
     pub fn scene(&self) -> Result<Option<saccade_components::Scene>, String> {
-        self.run
-            .scene_toml
-            .as_deref()
-            .map(|t| {
-                crate::scene_file::parse_scene(t)
-                    .map_err(|e| format!("its recorded scene does not load: {e}"))
-            })
-            .transpose()
+        let Some(text) = self.run.scene_toml.as_deref() else {
+            return Ok(None);
+        };
+        let scene = crate::scene_file::parse_scene(text)
+            .map_err(|e| format!("its recorded scene does not load: {e}"))?;
+        let rig = &self.run.rig;
+        crate::sim::check_world(&scene.field, &rig.wide, &rig.optics)
+            .map_err(|e| format!("its recorded scene and rig: {e}"))?;
+        Ok(Some(scene))
     }
 }
 
@@ -263,7 +274,12 @@ fn run_meta(m: &BTreeMap<String, String>) -> Result<RunMeta, String> {
             .ok_or_else(|| format!("its `{RUN_METADATA}` metadata has no `{k}`"))
     };
     let config: SearchConfig = parse(get("config")?.as_bytes(), "the recorded config")?;
+    config
+        .validate()
+        .map_err(|e| format!("the recorded config: {e}"))?;
     let rig: RigDescription = parse(get("rig")?.as_bytes(), "the recorded rig")?;
+    rig.validate()
+        .map_err(|e| format!("the recorded rig: {e}"))?;
     let labels = get("labels")?;
     Ok(RunMeta {
         version: get("version")?,
@@ -462,6 +478,13 @@ impl SearchCamera for ReplayCamera {
             });
         };
         self.health.frames += 1;
+        if (head.width, head.height) != self.size {
+            return Err(self.state.halt(Halt::Missing(format!(
+                "stage {stage}, particle {index}: the recorded frame is {}×{}, and the recorded \
+                 rig's search camera {}×{}",
+                head.width, head.height, self.size.0, self.size.1
+            ))));
+        }
         if let Some(rgb) = rec.search_pixels.get(&head.exposure_start_ns) {
             if Some(rgb.len()) != rgb8_len(&head) {
                 return Err(self.state.halt(Halt::Missing(format!(
@@ -828,6 +851,40 @@ pub struct ReplayOptions {
     pub onnxruntime: Option<std::path::PathBuf>,
     /// The models the recorded run may name.
     pub registry: crate::registry::ModelRegistry,
+    /// `--detector`, `--segmenter`: models named on the command line, used
+    /// instead of the recorded ones (a replay loads no file the recording
+    /// names; see [`replayed_model`]).
+    pub detector: Option<String>,
+    pub segmenter: Option<String>,
+}
+
+/// The model spec a replay builds: the one the user named, else the
+/// recorded one when it names no file. A recording is input like any
+/// other: a spec in it that names a file (`onnx:model=PATH`), or a
+/// plugin's spec with arguments (which may), is not loaded; the replay
+/// stops and says which flag names the model on this machine.
+pub fn replayed_model(recorded: &str, named: Option<&str>, flag: &str) -> Result<String, String> {
+    if let Some(spec) = named {
+        return Ok(spec.to_owned());
+    }
+    let (name, args) = recorded.split_once(':').unwrap_or((recorded, ""));
+    let built_in = matches!(name, "builtin" | "onnx" | "learned");
+    let names_a_file = args
+        .split(',')
+        .any(|a| a.split_once('=').is_some_and(|(k, _)| k == "model"));
+    if (built_in && !names_a_file) || args.is_empty() {
+        return Ok(recorded.to_owned());
+    }
+    let why = if built_in {
+        "names a model file"
+    } else {
+        "is a plugin's with arguments, which may name files"
+    };
+    Err(format!(
+        "the recorded run's {flag} `{recorded}` {why}, and a replay loads only the files its \
+         command line names: pass --{flag} with the same spec and the model's path on this \
+         machine (e.g. --{flag} {recorded})"
+    ))
 }
 
 /// What a replay did.
@@ -879,8 +936,8 @@ pub fn replay(
     let state = ReplayState::new(recording.clone(), scene);
     let models = crate::engine::Models {
         config: run.config.clone(),
-        detector: run.detector.clone(),
-        segmenter: run.segmenter.clone(),
+        detector: replayed_model(&run.detector, options.detector.as_deref(), "detector")?,
+        segmenter: replayed_model(&run.segmenter, options.segmenter.as_deref(), "segmenter")?,
         labels: run.labels,
         registry: options.registry.clone(),
         recorder: None,

@@ -14,5 +14,5 @@ pub use devices::{
     GazeOutcome, SimFaults, SimMirror, SimSearchCamera, SimWideCamera, acquire_gaze,
 };
 pub use generate::{Knobs, Preset, generate};
-pub use render::{SceneRenderer, SensorModel};
+pub use render::{SceneRenderer, SensorModel, check_world, world_extent};
 pub use truth::{TargetTruth, truth_at, visible_box, visible_fraction};

@@ -1,9 +1,11 @@
-//! What every end-to-end test needs: the binary, and a scratch folder.
+//! What every end-to-end test needs: the binary, a scratch folder, and
+//! the mirror emulator.
 
 #![allow(dead_code)]
 
+use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 
 /// Runs the `saccade` binary with `args`.
 pub fn saccade(args: &[&str]) -> Output {
@@ -18,4 +20,69 @@ pub fn scratch(suite: &str, name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("saccade-{suite}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
+}
+
+/// `saccade emulate mirror` with `args`, and the port it printed.
+pub fn emulator(args: &[&str]) -> (Child, String) {
+    emulator_of(env!("CARGO_BIN_EXE_saccade").as_ref(), args)
+}
+
+/// [`emulator`] of another build of saccade.
+pub fn emulator_of(bin: &std::path::Path, args: &[&str]) -> (Child, String) {
+    let mut child = Command::new(bin)
+        .args(["emulate", "mirror"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the emulator starts");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    (child, line.trim().to_string())
+}
+
+/// Stops a child with SIGTERM, as a user would, and waits for it.
+pub fn stop(mut child: Child) -> std::process::ExitStatus {
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    child.wait().unwrap()
+}
+
+/// A recording copied through the mcap writer: `metadata` may change each
+/// metadata record (by name), `message` each message; chunks compressed
+/// with zstd or not at all.
+pub fn rewrite_recording(
+    bytes: &[u8],
+    compress: bool,
+    metadata: impl Fn(&str, &mut std::collections::BTreeMap<String, String>),
+    mut message: impl FnMut(&mut mcap::Message),
+) -> Vec<u8> {
+    let inv = saccade::recording::inspect(bytes).unwrap();
+    let mut out = std::io::Cursor::new(Vec::new());
+    let compression = compress.then_some(mcap::Compression::Zstd);
+    let mut w = mcap::WriteOptions::new()
+        .profile(inv.profile.clone())
+        .compression(compression)
+        .create(&mut out)
+        .unwrap();
+    for (name, m) in &inv.metadata {
+        let mut m = m.clone();
+        metadata(name, &mut m);
+        w.write_metadata(&mcap::records::Metadata {
+            name: name.clone(),
+            metadata: m,
+        })
+        .unwrap();
+    }
+    for m in mcap::MessageStream::new(bytes).unwrap() {
+        let mut m = m.unwrap();
+        message(&mut m);
+        w.write(&m).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    out.into_inner()
 }

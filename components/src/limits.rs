@@ -1,0 +1,132 @@
+//! Caps on what a description may ask of the host (DESIGN §6).
+//!
+//! A rig file, a scene file, a recording's metadata, a controller's reply
+//! and a model's declared shapes all size allocations: raster pixels, grid
+//! cells, frames, particles, threads. Each is checked against these caps
+//! before anything is allocated from it, so a broken or hostile input gets
+//! one line that says what is wrong instead of an abort or a hang. The caps
+//! are far above the paper's rig (in brackets) and low enough that a run at
+//! the caps fits a 2 GB address space; `docs/hardening.md` lists them.
+
+/// The largest |bound| of a field of regard, degrees of gaze [20].
+pub const FIELD_MAX_DEG: f64 = 60.0;
+/// The largest |coordinate| anywhere in a scene, degrees of gaze (roads
+/// and paths may run far beyond the field) [25].
+pub const COORD_MAX_DEG: f64 = 1.0e4;
+/// The fastest target, degrees of gaze per second [13].
+pub const SPEED_MAX_DPS: f64 = 1.0e4;
+/// The largest size of a shape or a target's scale factor [3].
+pub const SIZE_MAX_DEG: f64 = 1.0e3;
+/// Targets in one scene [60].
+pub const TARGETS_MAX: usize = 1_000;
+/// Regions, occluders and distractors, each, in one scene [~150].
+pub const SHAPES_MAX: usize = 10_000;
+/// Polygon and path points in one scene, all together [~1 000].
+pub const POINTS_MAX: usize = 1 << 20;
+
+/// The wide camera's largest side, pixels [1440].
+pub const WIDE_SIDE_MAX: u32 = 8192;
+/// The wide camera's largest image, pixels [1.7 M].
+pub const WIDE_PIXELS_MAX: u64 = 16 << 20;
+/// The search camera's largest side, pixels [224].
+pub const SEARCH_SIDE_MAX: u32 = 4096;
+/// The search camera's largest frame, pixels [50 k].
+pub const SEARCH_PIXELS_MAX: u64 = 4 << 20;
+/// The simulator's painted world (the field and the wide view at the
+/// search camera's resolution), pixels [37 M].
+pub const WORLD_PIXELS_MAX: u64 = 100 << 20;
+/// Cells of a gaze grid at the search's coverage resolution [160 k].
+pub const GRID_CELLS_MAX: u64 = 4 << 20;
+
+/// Camera frame rates, frames per second [437]; exposures are at least a
+/// microsecond.
+pub const FPS_MAX: f64 = 1.0e5;
+/// The slowest mirror step or settling time, milliseconds [0.25].
+pub const MIRROR_MS_MAX: f64 = 1.0e3;
+
+/// Particles in one stage [64].
+pub const STAGE_PARTICLES_MAX: u32 = 100_000;
+/// Inference threads of one model [1].
+pub const THREADS_MAX: usize = 64;
+
+/// Checks `x` is a finite number of at most `max` in magnitude; `what`
+/// names the field in the error.
+pub fn bounded(what: &str, x: f64, max: f64) -> Result<(), String> {
+    if x.is_finite() && x.abs() <= max {
+        Ok(())
+    } else {
+        Err(format!("{what} must be a number within ±{max}, found {x}"))
+    }
+}
+
+/// Checks `x` is a finite number in `(0, max]`.
+pub fn positive(what: &str, x: f64, max: f64) -> Result<(), String> {
+    if x.is_finite() && x > 0.0 && x <= max {
+        Ok(())
+    } else {
+        Err(format!("{what} must be > 0 and at most {max}, found {x}"))
+    }
+}
+
+/// Checks a count is at most `max`.
+pub fn count(what: &str, n: usize, max: usize) -> Result<(), String> {
+    if n <= max {
+        Ok(())
+    } else {
+        Err(format!("{what}: {n} is more than the {max} allowed"))
+    }
+}
+
+/// Checks a `w`×`h` image is non-empty and within both caps.
+pub fn image_size(
+    what: &str,
+    w: u32,
+    h: u32,
+    side_max: u32,
+    pixels_max: u64,
+) -> Result<(), String> {
+    let pixels = w as u64 * h as u64;
+    if w == 0 || h == 0 {
+        return Err(format!("{what} must be at least 1×1 pixels, found {w}×{h}"));
+    }
+    if w > side_max || h > side_max || pixels > pixels_max {
+        return Err(format!(
+            "{what} is {w}×{h} pixels; at most {side_max} a side and {} Mpx are allowed",
+            pixels_max >> 20
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checks_refuse_what_is_not_finite_or_out_of_range() {
+        assert!(bounded("x", 3.0, 5.0).is_ok());
+        assert!(bounded("x", -5.0, 5.0).is_ok());
+        for bad in [f64::NAN, f64::INFINITY, -6.0] {
+            let e = bounded("x", bad, 5.0).unwrap_err();
+            assert!(e.starts_with("x must be"), "{e}");
+        }
+        assert!(positive("p", 1.0, 1.0).is_ok());
+        assert!(positive("p", 0.0, 1.0).is_err());
+        assert!(positive("p", f64::NAN, 1.0).is_err());
+        assert!(
+            count("targets", 3, 2)
+                .unwrap_err()
+                .contains("3 is more than the 2")
+        );
+    }
+
+    #[test]
+    fn image_sizes_are_capped_by_side_and_by_area() {
+        assert!(image_size("wide", 1440, 1200, WIDE_SIDE_MAX, WIDE_PIXELS_MAX).is_ok());
+        assert!(image_size("wide", 0, 1200, WIDE_SIDE_MAX, WIDE_PIXELS_MAX).is_err());
+        let e = image_size("wide", 200_000, 1200, WIDE_SIDE_MAX, WIDE_PIXELS_MAX).unwrap_err();
+        assert!(e.contains("200000×1200"), "{e}");
+        // 8192 × 8192 is within the side cap but 64 Mpx.
+        assert!(image_size("wide", 8192, 8192, WIDE_SIDE_MAX, WIDE_PIXELS_MAX).is_err());
+    }
+}
