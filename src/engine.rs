@@ -26,8 +26,8 @@ use saccade_components::{
     WideCamera,
 };
 use saccade_systems::stages::{
-    Associations, StageSet, Vacated, detect_stage, forget_targets, map_panorama, refine_stage,
-    reweight_stage, sample_stage, steer_stage,
+    StageSet, detect_stage, forget_targets, map_panorama, refine_stage, reweight_stage,
+    sample_stage, steer_stage,
 };
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -110,77 +110,10 @@ fn add_set_clock(app: &mut App) {
 /// uses one. All methods share the rest of the schedule.
 pub struct MethodPlugin(pub Method);
 
-impl MethodPlugin {
-    pub fn policies(method: Method, exploration: f64) -> (SamplerPolicy, RefinePolicy) {
-        match method {
-            Method::PpmPs => (
-                SamplerPolicy {
-                    first: Source::PpmAllocation,
-                    explore: Source::Posterior,
-                    proposal_share: 1.0 - exploration,
-                    fixed_sigma: None,
-                    settle: true,
-                    proportional_children: false,
-                    coverage: true,
-                },
-                RefinePolicy::VarianceVoting,
-            ),
-            Method::Ppm => (
-                SamplerPolicy {
-                    first: Source::PpmAllocation,
-                    explore: Source::PpmMap,
-                    proposal_share: 0.0,
-                    fixed_sigma: Some(0.1),
-                    settle: false,
-                    proportional_children: false,
-                    coverage: false,
-                },
-                RefinePolicy::Nms,
-            ),
-            Method::Rpm => (
-                SamplerPolicy {
-                    first: Source::PpmAllocation,
-                    explore: Source::PpmMap,
-                    proposal_share: 0.5,
-                    fixed_sigma: Some(0.5),
-                    settle: false,
-                    proportional_children: true,
-                    coverage: false,
-                },
-                RefinePolicy::Nms,
-            ),
-            Method::Mpf => (
-                SamplerPolicy {
-                    first: Source::Uniform,
-                    explore: Source::Uniform,
-                    proposal_share: 0.9,
-                    fixed_sigma: Some(0.6),
-                    settle: false,
-                    proportional_children: true,
-                    coverage: false,
-                },
-                RefinePolicy::MergeByDistance,
-            ),
-            Method::Raster => (
-                SamplerPolicy {
-                    first: Source::Scan,
-                    explore: Source::Scan,
-                    proposal_share: 0.0,
-                    fixed_sigma: Some(0.1),
-                    settle: false,
-                    proportional_children: false,
-                    coverage: false,
-                },
-                RefinePolicy::Nms,
-            ),
-        }
-    }
-}
-
 impl Plugin for MethodPlugin {
     fn build(&self, app: &mut App) {
         let exploration = app.world().resource::<SearchConfig>().exploration;
-        let (sampler, refine) = MethodPlugin::policies(self.0, exploration);
+        let (sampler, refine) = self.0.policies(exploration);
         app.insert_resource(sampler).insert_resource(refine);
         if self.0.uses_map() {
             app.add_systems(StageSchedule, map_panorama.in_set(StageSet::Map));

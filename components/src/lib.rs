@@ -8,11 +8,13 @@
 //! pixels in the panorama, search pixels in one search frame.
 
 pub mod calibration;
+pub mod coverage;
 pub mod detect;
 pub mod devices;
 pub mod frame;
 pub mod geometry;
 pub mod limits;
+pub mod method;
 pub mod scene;
 pub mod search;
 pub mod segment;

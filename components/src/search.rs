@@ -16,57 +16,7 @@ use glam::DVec2;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// The search methods compared in the paper's experiments.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Method {
-    /// PPM + probability searching + variance voting: the full method.
-    PpmPs,
-    /// PPM sampling every stage, no probability searching, plain NMS.
-    Ppm,
-    /// Region priors only (no panorama objects), a particle filter with a
-    /// fixed spread, plain NMS (RPM-guided PF).
-    Rpm,
-    /// Uniform global sampling; 90 % confidence-proportional resampling
-    /// around detections and 10 % global; merging by distance (MPF).
-    Mpf,
-    /// A systematic coverage scan of the field.
-    Raster,
-}
-
-impl Method {
-    pub const ALL: [Method; 5] = [
-        Method::PpmPs,
-        Method::Ppm,
-        Method::Rpm,
-        Method::Mpf,
-        Method::Raster,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::PpmPs => "ppm-ps",
-            Method::Ppm => "ppm",
-            Method::Rpm => "rpm",
-            Method::Mpf => "mpf",
-            Method::Raster => "raster",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Method> {
-        Method::ALL.into_iter().find(|m| m.name() == name)
-    }
-
-    /// Whether the method builds a map from the panorama.
-    pub fn uses_map(self) -> bool {
-        matches!(self, Method::PpmPs | Method::Ppm | Method::Rpm)
-    }
-
-    /// Whether the map includes panorama objects and their sub-regions.
-    pub fn uses_objects(self) -> bool {
-        matches!(self, Method::PpmPs | Method::Ppm)
-    }
-}
+pub use crate::method::{Method, ParticleSource, RefinePolicy, SamplerPolicy};
 
 /// `P(T|S_r)`: how likely a target is on each label.
 ///
@@ -400,21 +350,11 @@ pub struct PpmGrid {
     /// Region index of each cell.
     pub region: Vec<u32>,
     pub prior: Vec<f64>,
-    /// The regions' density `F(S_r, T) / |S_r|` binned on a square gaze grid
-    /// of `cov_cell` degrees from `cov_origin`, `cov_cols` × `cov_rows`, for
-    /// coverage planning.
-    pub cov_origin: Gaze,
-    pub cov_cell: f64,
-    pub cov_cols: usize,
-    pub cov_rows: usize,
-    pub cov_prior: Vec<f64>,
-    /// Per square, the factor by which gazes lowered the prior (1 = never
-    /// seen); the posterior is `cov_prior · seen`.
-    pub seen: Vec<f64>,
+    /// The posterior the coverage planner draws from: the regions'
+    /// density binned on a square gaze grid, lowered where gazes looked.
+    pub posterior: crate::coverage::Posterior,
     /// Half the cell's side, degrees (for jitter).
     pub half_cell_deg: f64,
-    /// Rig time the posterior was last relaxed towards the prior.
-    pub updated: RigTime,
 }
 
 /// The proposal for the next stage: the retained particles.
@@ -431,51 +371,15 @@ pub struct ProposalComponent {
     pub target: u32,
 }
 
-/// How a method samples (set by its plugin).
-#[derive(Resource, Clone, Copy, Debug, PartialEq)]
-pub struct SamplerPolicy {
-    pub first: Source,
-    pub explore: Source,
-    /// Share of a later stage drawn from the proposal, at most.
-    pub proposal_share: f64,
-    /// Spread of children: the detector's σ (probability searching) or a
-    /// fixed spread in degrees.
-    pub fixed_sigma: Option<f64>,
-    /// Stop revisiting targets seen centred with a small σ.
-    pub settle: bool,
-    /// Children per retained particle in proportion to its weight (MPF's
-    /// resampling) rather than one each (probability searching).
-    pub proportional_children: bool,
-    /// Place map draws by greedy coverage of the unseen mass rather than
-    /// spread-out random draws.
-    pub coverage: bool,
-}
+/// Which particle fed which target this stage (particle index, target
+/// id): Refine's associations, for Reweight.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Associations(pub Vec<(u32, u32)>);
 
-/// Where particles come from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Source {
-    /// Stage-0 allocation `x_r`, `x_ro`, `x_rm` of the PPM.
-    PpmAllocation,
-    /// The PPM as a static map.
-    PpmMap,
-    /// The PPM posterior (lowered where gazes found nothing).
-    Posterior,
-    /// Uniform over the field.
-    Uniform,
-    /// The systematic scan.
-    Scan,
-}
-
-/// How a method merges detections (set by its plugin).
-#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RefinePolicy {
-    /// NMS with variance voting (probability searching).
-    VarianceVoting,
-    /// NMS keeping the best box.
-    Nms,
-    /// MPF's merging by centre distance.
-    MergeByDistance,
-}
+/// Targets the latest panorama showed had left their place (no panorama
+/// box held them), by id, with that panorama's time.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct Vacated(pub BTreeMap<u32, RigTime>);
 
 /// The systematic scan's next position.
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq)]

@@ -600,21 +600,22 @@ fn write_stage(
 /// The probability searching posterior (prior density × what gazes left
 /// unseen) on its square gaze grid, as a 32-bit float image.
 fn posterior_image(grid: &PpmGrid, at: RigTime) -> Option<RawImage> {
-    let n = grid.cov_cols * grid.cov_rows;
-    if n == 0 || grid.cov_prior.len() != n || grid.seen.len() != n {
+    let post = &grid.posterior;
+    let (cols, rows) = (post.prior.cols, post.prior.rows);
+    if post.is_empty() || post.prior.mass.len() != cols * rows {
         return None;
     }
-    let mut data = Vec::with_capacity(4 * n);
-    for (p, s) in grid.cov_prior.iter().zip(&grid.seen) {
-        data.extend_from_slice(&((p * s) as f32).to_le_bytes());
+    let mut data = Vec::with_capacity(4 * cols * rows);
+    for m in post.map().mass {
+        data.extend_from_slice(&(m as f32).to_le_bytes());
     }
     Some(RawImage {
         timestamp: stamp(at),
         frame_id: "ppm".into(),
-        width: grid.cov_cols as u32,
-        height: grid.cov_rows as u32,
+        width: cols as u32,
+        height: rows as u32,
         encoding: "32FC1".into(),
-        step: 4 * grid.cov_cols as u32,
+        step: 4 * cols as u32,
         data: data.into(),
     })
 }

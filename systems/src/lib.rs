@@ -12,9 +12,13 @@ pub use saccade_components as components;
 
 pub mod coverage;
 pub mod labelling;
+pub mod posterior;
 pub mod ppm;
 pub mod refine;
 pub mod reweight;
 pub mod sampling;
 pub mod stages;
 pub mod steer;
+#[cfg(test)]
+mod testing;
+pub mod track;

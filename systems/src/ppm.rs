@@ -1,6 +1,10 @@
 //! The panoramic probability map (paper §II-A): region sampling
 //! probabilities `F(S_r, T)`, object sub-regions `S_ro` and the stage-0
-//! particle allocation `x_r`, `x_ro`, `x_rm`.
+//! particle allocation `x_r`, `x_ro`, `x_rm`, and how they spread over
+//! the map's cells.
+
+use crate::labelling::UNREACHABLE;
+use saccade_components::{Gaze, WideCalibration};
 
 /// `F(S_r, T) = P(S_r)·P(T|S_r) / Σ_j P(S_j)·P(T|S_j)`, for every region.
 /// All zeros if no region can hold a target.
@@ -47,6 +51,40 @@ pub fn object_allocations(x_r: f64, f_r: f64, s_r: f64, f_o: f64, s_ro: &[f64]) 
     (x_ro, x_rm)
 }
 
+/// Adds `x` spread evenly over `cells` to `mass`: `x_rm` over its region's
+/// cells, `x_ro` over its sub-region's ([`disc_cells`]).
+pub fn spread_evenly(mass: &mut [f64], cells: &[u32], x: f64) {
+    for &c in cells {
+        mass[c as usize] += x / cells.len() as f64;
+    }
+}
+
+/// The map cells of a sub-region `S_ro`: the reachable cells (`cell_of`,
+/// numbered into `gaze`) of a `cols`-wide grid of `cell`-pixel cells whose
+/// centre lies within `reach` degrees of `centre`. Only the square of the
+/// wide image around the centre that can hold such cells is searched.
+pub fn disc_cells(
+    centre: Gaze,
+    reach: f64,
+    wide: &WideCalibration,
+    (cols, rows, cell): (usize, usize, usize),
+    cell_of: &[u32],
+    gaze: &[Gaze],
+) -> Vec<u32> {
+    let c_px = wide.gaze_to_wide(centre) / cell as f64;
+    let span = (reach * wide.px_per_deg * 1.3 / cell as f64).ceil() as i64 + 1;
+    let mut inside = Vec::new();
+    for row in (c_px.y as i64 - span).max(0)..(c_px.y as i64 + span + 1).min(rows as i64) {
+        for col in (c_px.x as i64 - span).max(0)..(c_px.x as i64 + span + 1).min(cols as i64) {
+            let c = cell_of[row as usize * cols + col as usize];
+            if c != UNREACHABLE && (gaze[c as usize] - centre).length() <= reach {
+                inside.push(c);
+            }
+        }
+    }
+    inside
+}
+
 /// Rounds real allocations to whole particles summing to `n` (largest
 /// remainder; ties go to the lower index).
 pub fn round_allocations(xs: &[f64], n: u32) -> Vec<u32> {
@@ -75,6 +113,40 @@ pub fn round_allocations(xs: &[f64], n: u32) -> Vec<u32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec2;
+
+    #[test]
+    fn x_ro_spreads_evenly_over_the_cells_of_its_disc() {
+        // A wide camera of 1 px a degree with no distortion, 1-px cells, a
+        // 5 × 5 grid all reachable: a disc of 1° around (2.5°, 2.5°) holds
+        // the centre cell and its four neighbours (their centres 1° away),
+        // not the diagonal ones (√2°).
+        let wide = WideCalibration {
+            width: 5,
+            height: 5,
+            principal_px: [0.0, 0.0],
+            axis_gaze: [0.0, 0.0],
+            px_per_deg: 1.0,
+            k1: 0.0,
+            norm_deg: 1.0,
+        };
+        let cell_of: Vec<u32> = (0..25).collect();
+        let gaze: Vec<Gaze> = (0..25)
+            .map(|i| DVec2::new((i % 5) as f64 + 0.5, (i / 5) as f64 + 0.5))
+            .collect();
+        let mut cells = disc_cells(DVec2::splat(2.5), 1.0, &wide, (5, 5, 1), &cell_of, &gaze);
+        cells.sort_unstable();
+        assert_eq!(cells, [7, 11, 12, 13, 17]);
+        let mut mass = vec![0.0; 25];
+        spread_evenly(&mut mass, &cells, 2.0);
+        assert_eq!(mass[12], 0.4);
+        assert_eq!(mass.iter().sum::<f64>(), 2.0);
+        // An unreachable cell is never part of it.
+        let mut blocked = cell_of.clone();
+        blocked[12] = UNREACHABLE;
+        let cells = disc_cells(DVec2::splat(2.5), 1.0, &wide, (5, 5, 1), &blocked, &gaze);
+        assert!(!cells.contains(&12) && cells.len() == 4);
+    }
 
     #[test]
     fn f_of_s_r_t_by_hand() {

@@ -5,6 +5,7 @@
 use glam::DVec2;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use saccade_components::search::ProposalComponent;
 
 /// A cumulative table: one pass to build, O(log n) per draw by bisection.
 /// The search's maps change every stage and serve about a thousand draws
@@ -73,27 +74,59 @@ pub fn normal2(rng: &mut ChaCha8Rng) -> DVec2 {
     DVec2::new(r * phi.cos(), r * phi.sin())
 }
 
-/// One component of the proposal: a retained particle's gaze, normalised
-/// weight and spread.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Component {
-    pub centre: DVec2,
-    pub weight: f64,
-    pub sigma: DVec2,
-}
-
 /// The paper's proposal `q(x_k | x_{k−1}, z) = Σ_i w̃_i · N(·, σ_i² I)`.
 /// The paper writes the mean as `w̃_i`; it means the retained particle's
 /// gaze (a weight is not a position), so each component is a Gaussian
 /// centred on a retained particle, chosen with probability `w̃_i`.
 pub fn draw_from_proposal(
-    components: &[Component],
+    components: &[ProposalComponent],
     table: &CdfTable,
     rng: &mut ChaCha8Rng,
 ) -> (usize, DVec2) {
     let i = table.sample(rng);
-    let c = components[i];
-    (i, c.centre + normal2(rng) * c.sigma)
+    let c = &components[i];
+    (i, c.gaze + normal2(rng) * c.sigma)
+}
+
+/// The next stage's children of the retained particles, at most `most`,
+/// as `(gaze, weight, σ)`. Probability searching (`ppm-ps`) looks again
+/// where each target was refined: the first child of every component at
+/// its centre itself (the refined, predicted centre), a second for a wide
+/// spread (σ > 0.15°) drawn from `N(centre, σ²)`. With `proportional`
+/// (MPF's resampling, `rpm`) each child is a draw from the mixture `q`
+/// ([`draw_from_proposal`]), so heavier particles get more.
+pub fn place_children(
+    components: &[ProposalComponent],
+    proportional: bool,
+    most: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(DVec2, f64, DVec2)> {
+    let mut out = Vec::new();
+    if proportional {
+        let weights: Vec<f64> = components.iter().map(|c| c.weight).collect();
+        if let Some(table) = CdfTable::new(&weights) {
+            for _ in 0..most {
+                let (i, g) = draw_from_proposal(components, &table, rng);
+                out.push((g, components[i].weight, components[i].sigma));
+            }
+        }
+        return out;
+    }
+    for c in components {
+        let children = if c.sigma.max_element() > 0.15 { 2 } else { 1 };
+        for k in 0..children {
+            if out.len() >= most {
+                return out;
+            }
+            let g = if k == 0 {
+                c.gaze
+            } else {
+                c.gaze + normal2(rng) * c.sigma
+            };
+            out.push((g, c.weight, c.sigma));
+        }
+    }
+    out
 }
 
 /// Mitchell's best candidate: of `k` draws, the one farthest (Chebyshev)
@@ -159,26 +192,54 @@ mod tests {
     #[test]
     fn proposal_centres_on_the_retained_particles() {
         let comps = [
-            Component {
-                centre: DVec2::new(1.0, 2.0),
-                weight: 0.9,
-                sigma: DVec2::splat(0.01),
-            },
-            Component {
-                centre: DVec2::new(-5.0, 0.0),
-                weight: 0.1,
-                sigma: DVec2::splat(0.01),
-            },
+            component(DVec2::new(1.0, 2.0), 0.9, 0.01),
+            component(DVec2::new(-5.0, 0.0), 0.1, 0.01),
         ];
         let table = CdfTable::new(&[0.9, 0.1]).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut near_first = 0;
         for _ in 0..1000 {
             let (i, g) = draw_from_proposal(&comps, &table, &mut rng);
-            assert!((g - comps[i].centre).length() < 0.1);
+            assert!((g - comps[i].gaze).length() < 0.1);
             near_first += (i == 0) as usize;
         }
         assert!((850..950).contains(&near_first));
+    }
+
+    fn component(gaze: DVec2, weight: f64, sigma: f64) -> ProposalComponent {
+        ProposalComponent {
+            gaze,
+            weight,
+            sigma: DVec2::splat(sigma),
+            target: 0,
+        }
+    }
+
+    #[test]
+    fn probability_searching_looks_again_at_each_refined_centre() {
+        let comps = [
+            component(DVec2::new(1.0, 2.0), 0.7, 0.05),
+            component(DVec2::new(-5.0, 0.0), 0.3, 0.3),
+        ];
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let kids = place_children(&comps, false, 10, &mut rng);
+        // One child on the first centre; the wide one (σ 0.3° > 0.15°)
+        // has two: on its centre, and one drawn around it.
+        assert_eq!(kids.len(), 3);
+        assert_eq!(kids[0], (DVec2::new(1.0, 2.0), 0.7, DVec2::splat(0.05)));
+        assert_eq!(kids[1], (DVec2::new(-5.0, 0.0), 0.3, DVec2::splat(0.3)));
+        assert_ne!(kids[2].0, DVec2::new(-5.0, 0.0));
+        assert!((kids[2].0 - DVec2::new(-5.0, 0.0)).length() < 2.0);
+        // At most `most`, in component order.
+        assert_eq!(place_children(&comps, false, 2, &mut rng).len(), 2);
+        // Proportional: `most` draws from the mixture.
+        let drawn = place_children(&comps, true, 50, &mut rng);
+        assert_eq!(drawn.len(), 50);
+        assert!(
+            drawn
+                .iter()
+                .all(|(g, w, _)| (*w == 0.7) == ((*g - DVec2::new(1.0, 2.0)).length() < 1.0))
+        );
     }
 
     #[test]

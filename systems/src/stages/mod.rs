@@ -1,0 +1,63 @@
+//! The stage systems: Map, Sample, Steer, Detect, Refine and Reweight
+//! (DESIGN §5), one file per set. Capture, Acquire and Record belong to the
+//! source and recording plugins, which do I/O.
+//!
+//! Every random draw comes from a generator seeded by the run seed, the
+//! stage and the purpose ([`stage_rng`]); entities are always visited in a
+//! stable order (particle index, visit order, target id), never in query
+//! order.
+
+pub mod detect;
+pub mod map;
+pub mod refine;
+pub mod reweight;
+pub mod sample;
+pub mod steer;
+
+pub use detect::detect_stage;
+pub use map::map_panorama;
+pub use refine::refine_stage;
+pub use reweight::{forget_targets, reweight_stage};
+pub use sample::sample_stage;
+pub use steer::steer_stage;
+
+use bevy_ecs::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// The named, chained system sets of one stage.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StageSet {
+    Capture,
+    Map,
+    Sample,
+    Steer,
+    Acquire,
+    Detect,
+    Refine,
+    Reweight,
+    Record,
+}
+
+impl StageSet {
+    pub const ORDER: [StageSet; 9] = [
+        StageSet::Capture,
+        StageSet::Map,
+        StageSet::Sample,
+        StageSet::Steer,
+        StageSet::Acquire,
+        StageSet::Detect,
+        StageSet::Refine,
+        StageSet::Reweight,
+        StageSet::Record,
+    ];
+}
+
+/// A generator for one purpose of one stage.
+pub fn stage_rng(seed: u64, stage: u32, purpose: u64) -> ChaCha8Rng {
+    let mix = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add((stage as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F))
+        .wrapping_add(purpose.wrapping_mul(0x1656_67B1_9E37_79F9));
+    ChaCha8Rng::seed_from_u64(mix)
+}
