@@ -106,7 +106,7 @@ fn main() {
 mod cameras {
     use super::*;
     use saccade::devices::genicam::{CameraSettings, GenicamCamera};
-    use saccade::sim::acquire_gaze;
+    use saccade::source::rig::acquire_gaze;
 
     pub fn run() {
         let fake = aravis::GvFakeCamera::new(Some("127.0.0.1"), Some("LATENCY"));

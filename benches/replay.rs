@@ -4,10 +4,11 @@
 //! time goes. Run: `cargo bench --bench replay`.
 
 use saccade::components::search::SearchConfig;
-use saccade::engine::{RunSetup, default_renderer, run_search};
+use saccade::run::{RunSetup, default_renderer, run_search};
 use saccade::recording::ImageMode;
-use saccade::recording::record::Recorder;
-use saccade::recording::replay::{Recording, ReplayOptions, replay};
+use saccade::recording::load::Recording;
+use saccade::run::recorder_for;
+use saccade::run::replay::{ReplayOptions, replay};
 use saccade::sim::{Knobs, Preset, generate};
 use saccade::timing::HostTimes;
 use std::sync::Arc;
@@ -18,7 +19,7 @@ fn main() {
     let scene = generate(Preset::PaperOutdoor, 0, &Knobs::default()).expect("preset");
     let setup = RunSetup::on(Arc::new(default_renderer(scene)), SearchConfig::default());
     let path = std::env::temp_dir().join(format!("saccade-bench-{}.mcap", std::process::id()));
-    let recorder = Recorder::for_run(&path, &setup, ImageMode::All).expect("creates");
+    let recorder = recorder_for(&path, &setup, ImageMode::All).expect("creates");
     let setup = RunSetup {
         recorder: Some(recorder),
         ..setup

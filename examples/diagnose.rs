@@ -3,7 +3,8 @@
 //! detected / detected with a poor box. A developer's tool:
 //! `cargo run --release --example diagnose -- ppm-ps 400 6 [DETECTOR [FIRST_SEED]]`.
 
-use saccade::engine::*;
+use saccade::run::*;
+use saccade::source::rig::History;
 use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use saccade_components::search::*;
 
@@ -139,12 +140,12 @@ fn detector_for(
     scene: &saccade::components::Scene,
     spec: &str,
 ) -> Box<dyn saccade::components::detect::Detector> {
-    let ctx = saccade::registry::ModelContext {
+    let ctx = saccade::models::ModelContext {
         labels: labels_for(scene),
         onnxruntime: None,
     };
     let name = spec.split('+').next().unwrap_or(spec);
-    saccade::registry::ModelRegistry::default()
+    saccade::models::ModelRegistry::default()
         .detector(name, &ctx)
         .expect("a detector")
 }
@@ -333,7 +334,7 @@ fn frames(seed: u64, out: Option<&std::path::Path>) {
     use saccade::components::detect::Detector;
     use saccade::components::{CameraTiming, GazeBox, MirrorMove, RigTime};
     let r = setup_for(seed, "builtin", SearchConfig::default()).renderer;
-    let mut det = saccade::vision::BuiltinDetector::new(labels_for(&r.scene));
+    let mut det = saccade::models::vision::BuiltinDetector::new(labels_for(&r.scene));
     for gt in &r.scene.targets {
         let vis = visible_fraction(&r.scene, gt, 0.0);
         if vis > 0.5 || gt.motion.is_moving() {
@@ -368,12 +369,12 @@ fn frames(seed: u64, out: Option<&std::path::Path>) {
             );
         }
         if let Some(dir) = out {
-            saccade::cli::draw_box(&mut f, vpx, [0, 255, 0]);
+            saccade::picture::draw_box(&mut f, vpx, [0, 255, 0]);
             for d in &dets {
-                saccade::cli::draw_box(&mut f, GazeBox::new(d.min, d.max), [255, 0, 0]);
+                saccade::picture::draw_box(&mut f, GazeBox::new(d.min, d.max), [255, 0, 0]);
             }
             let path = dir.join(format!("seed{seed}_t{}.png", gt.id));
-            saccade::cli::write_png(&path, &f).expect("png");
+            saccade::picture::write_png(&path, &f).expect("png");
         }
     }
 }
@@ -661,11 +662,11 @@ fn panorama_objects(segmenter: &str, seeds: u64, first: u64) {
     let mut objects = 0usize;
     for seed in first..first + seeds {
         let r = setup_for(seed, "builtin", SearchConfig::default()).renderer;
-        let ctx = saccade::registry::ModelContext {
+        let ctx = saccade::models::ModelContext {
             labels: labels_for(&r.scene),
             onnxruntime: None,
         };
-        let mut seg = saccade::registry::ModelRegistry::default()
+        let mut seg = saccade::models::ModelRegistry::default()
             .segmenter(segmenter, &ctx)
             .expect("a segmenter");
         let f = r.render_wide(RigTime::ZERO, CameraTiming::WIDE.exposure(), 0);

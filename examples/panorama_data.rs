@@ -14,7 +14,7 @@ use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade::components::{CameraTiming, Frame, RigTime};
-use saccade::engine::default_renderer;
+use saccade::run::default_renderer;
 use saccade::sim::{Knobs, Preset, SceneRenderer, generate, visible_box};
 use std::io::Write;
 

@@ -13,7 +13,7 @@ use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade::components::{CameraTiming, MirrorMove, RigTime};
-use saccade::engine::default_renderer;
+use saccade::run::default_renderer;
 use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use std::io::Write;
 

@@ -274,7 +274,7 @@ pub fn calibrate(
     let mut rejected = 0;
     for &g in gazes {
         let out =
-            crate::sim::acquire_gaze(mirror, camera, &mut now, g).map_err(|e| e.to_string())?;
+            crate::source::rig::acquire_gaze(mirror, camera, &mut now, g).map_err(|e| e.to_string())?;
         let Ok(frame) = out.frame else {
             rejected += 1;
             continue;

@@ -9,29 +9,20 @@ pub use saccade_systems as systems;
 
 pub mod bench;
 pub mod calibrate;
-pub mod calibrate_cli;
 pub mod cli;
 pub mod devices;
-pub mod devices_cli;
-pub mod emulate_cli;
-pub mod engine;
 pub mod error;
 pub mod eval;
 pub mod files;
 pub mod fuzz;
-pub mod onnx;
-pub mod plot;
+pub mod models;
+pub mod picture;
 pub mod recording;
-pub mod registry;
-pub mod replay_cli;
-pub mod rig_cli;
-pub mod rig_file;
-pub mod run_cli;
-pub mod scene_file;
+pub mod run;
+pub mod schedule;
 pub mod sim;
-pub mod speed;
+pub mod source;
 pub mod timing;
-pub mod vision;
 
 /// Keeps freed memory in the process instead of handing it back to the
 /// kernel. The stage systems allocate map-sized buffers (a few hundred KB)

@@ -1,6 +1,6 @@
 //! The `saccade` command.
 
-use saccade::registry::ModelRegistry;
+use saccade::models::ModelRegistry;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {

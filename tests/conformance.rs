@@ -4,7 +4,7 @@
 //! each file's `.json` lists, and replay refuses every one plainly.
 
 use saccade::recording::inspect;
-use saccade::recording::replay::Recording;
+use saccade::recording::load::Recording;
 use std::path::{Path, PathBuf};
 
 fn conformance_files() -> Vec<(PathBuf, PathBuf)> {

@@ -9,7 +9,7 @@ use common::saccade;
 use glam::DVec2;
 use saccade::components::detect::Detector;
 use saccade::components::{Frame, RigDuration, RigTime};
-use saccade::onnx::{Layout, OnnxDetector, OnnxSpec};
+use saccade::models::onnx::{Layout, OnnxDetector, OnnxSpec};
 use std::path::{Path, PathBuf};
 
 fn model(name: &str) -> PathBuf {
@@ -140,7 +140,7 @@ fn the_shipped_detector_sees_a_frame_and_its_mirror_alike() {
     let car = saccade::sim::visible_box(&scene, &scene.targets[0], 0.0)
         .unwrap()
         .centre();
-    let r = saccade::engine::default_renderer(scene);
+    let r = saccade::run::default_renderer(scene);
     // The car a quarter of the frame left of its centre, where a cell and
     // its mirror cell are far apart.
     let half_deg = r.optics.half_size() * r.optics.alpha_deg_per_px;
@@ -352,7 +352,7 @@ fn a_missing_runtime_says_how_to_install_it() {
 fn an_onnx_segmenter_labels_the_panorama_and_finds_the_car_blob() {
     use saccade::components::WideCamera;
     use saccade::components::segment::Segmenter;
-    use saccade::onnx::{OnnxSegmenter, SegmenterSpec};
+    use saccade::models::onnx::{OnnxSegmenter, SegmenterSpec};
     let spec = SegmenterSpec::parse(&format!(
         "model={},labels=road;tree;car",
         model("segmenter.onnx").display()
@@ -361,7 +361,7 @@ fn an_onnx_segmenter_labels_the_panorama_and_finds_the_car_blob() {
     let mut seg = OnnxSegmenter::load(&spec, None).unwrap();
     let scene =
         saccade::sim::generate(saccade::sim::Preset::PaperOutdoor, 0, &Default::default()).unwrap();
-    let r = std::sync::Arc::new(saccade::engine::default_renderer(scene));
+    let r = std::sync::Arc::new(saccade::run::default_renderer(scene));
     let mut wide = saccade::sim::SimWideCamera::new(r, saccade::components::CameraTiming::WIDE);
     let pano = wide.capture(RigTime::ZERO).unwrap();
     let s = seg.segment(&pano).unwrap();
@@ -428,12 +428,12 @@ fn the_shipped_detector_needs_no_argument() {
 fn the_learned_segmenter_finds_the_targets_the_colour_rule_misses() {
     use saccade::components::WideCamera;
     use saccade::components::segment::Segmenter;
-    use saccade::onnx::{LearnedSegmenter, PanoramaSpec};
-    use saccade::vision::BuiltinSegmenter;
+    use saccade::models::onnx::{LearnedSegmenter, PanoramaSpec};
+    use saccade::models::vision::BuiltinSegmenter;
     let scene =
         saccade::sim::generate(saccade::sim::Preset::PaperOutdoor, 0, &Default::default()).unwrap();
-    let labels = saccade::engine::labels_for(&scene);
-    let r = std::sync::Arc::new(saccade::engine::default_renderer(scene));
+    let labels = saccade::run::labels_for(&scene);
+    let r = std::sync::Arc::new(saccade::run::default_renderer(scene));
     let mut wide =
         saccade::sim::SimWideCamera::new(r.clone(), saccade::components::CameraTiming::WIDE);
     let pano = wide.capture(RigTime::ZERO).unwrap();
@@ -465,7 +465,7 @@ fn the_learned_segmenter_finds_the_targets_the_colour_rule_misses() {
     assert!(n_ours > n_colour + 4, "{n_ours} against {n_colour}");
     assert!(
         ours.objects.iter().all(
-            |o| (saccade::onnx::panorama::DEFAULT_PANORAMA_SCORE..=1.0).contains(&o.confidence)
+            |o| (saccade::models::onnx::panorama::DEFAULT_PANORAMA_SCORE..=1.0).contains(&o.confidence)
         ),
         "confidences at or above the default score"
     );

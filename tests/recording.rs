@@ -172,7 +172,7 @@ fn a_run_killed_at_any_moment_keeps_every_finished_stage() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let stages = saccade::recording::replay::Recording::read(&file)
+        let stages = saccade::recording::load::Recording::read(&file)
             .unwrap()
             .complete_stages();
         let out = saccade(&[

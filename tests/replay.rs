@@ -5,10 +5,11 @@ mod common;
 use common::saccade;
 
 use saccade::components::search::{Method, SearchConfig};
-use saccade::engine::{RunSetup, default_renderer, run_search};
+use saccade::run::{RunSetup, default_renderer, run_search};
 use saccade::recording::ImageMode;
-use saccade::recording::record::Recorder;
-use saccade::recording::replay::{Recording, ReplayOptions, ReplayReport, replay};
+use saccade::recording::load::Recording;
+use saccade::run::recorder_for;
+use saccade::run::replay::{ReplayOptions, ReplayReport, replay};
 use saccade::sim::{Knobs, Preset, SceneRenderer, SimFaults, generate};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -34,7 +35,7 @@ fn search(preset: Preset, scene_seed: u64, budget: u32, seed: u64) -> RunSetup {
 
 /// Records a run in process; returns the file's bytes.
 fn record(path: &Path, setup: RunSetup, images: ImageMode) -> Vec<u8> {
-    let recorder = Recorder::for_run(path, &setup, images).unwrap();
+    let recorder = recorder_for(path, &setup, images).unwrap();
     let (report, _) = run_search(
         RunSetup {
             recorder: Some(recorder),

@@ -178,7 +178,7 @@ fn a_continuous_run_goes_on_until_a_signal_then_finishes_its_recording() {
 /// (every rig second) samples its objects' sub-regions again.
 #[test]
 fn a_long_search_revisits_targets_it_found_early() {
-    use saccade::engine::{RunSetup, run_search};
+    use saccade::run::{RunSetup, run_search};
     use saccade::sim::{Knobs, Preset, generate};
     use saccade_components::search::SearchConfig;
     let scene = generate(Preset::PaperOutdoor, 0, &Knobs::default()).unwrap();

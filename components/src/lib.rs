@@ -15,6 +15,7 @@ pub mod frame;
 pub mod geometry;
 pub mod limits;
 pub mod method;
+pub mod rig;
 pub mod scene;
 pub mod search;
 pub mod segment;

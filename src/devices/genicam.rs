@@ -21,67 +21,11 @@ use saccade_components::{
 };
 use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, Sender, channel};
-use std::time::Duration;
 
 /// Serialises device creation: Aravis's device list is global state.
 static OPENING: Mutex<()> = Mutex::new(());
 
-pub use crate::rig_file::Trigger;
-
-/// What to open and how to set it up.
-#[derive(Clone, Debug, PartialEq)]
-pub struct CameraSettings {
-    /// Name, serial number or IP address (an IP opens without discovery).
-    pub id: String,
-    /// Sensor region `[x, y, width, height]`; the camera's own if none.
-    pub region: Option<[u32; 4]>,
-    /// Centre crop of the region to `[width, height]` (the search camera:
-    /// 264×224 cropped to 224×224).
-    pub crop: Option<[u32; 2]>,
-    pub pixel_format: String,
-    pub exposure_us: f64,
-    pub fps: f64,
-    pub trigger: Trigger,
-    /// Buffers queued on the stream.
-    pub buffers: usize,
-    pub timeout: Duration,
-    /// GigE Vision packet size in bytes; negotiated when none.
-    pub packet_size: Option<u32>,
-    /// Ask a GigE Vision camera to resend lost packets (off: a frame with
-    /// a lost packet arrives incomplete and is dropped).
-    pub packet_resend: bool,
-}
-
-impl CameraSettings {
-    /// The paper's search camera: 264×224 at 437 fps, 0.8 ms, cropped to
-    /// 224×224, software-triggered.
-    pub fn search(id: &str) -> CameraSettings {
-        CameraSettings {
-            id: id.into(),
-            region: Some([0, 0, 264, 224]),
-            crop: Some([224, 224]),
-            pixel_format: "Mono8".into(),
-            exposure_us: 800.0,
-            fps: 437.0,
-            trigger: Trigger::Software,
-            buffers: 8,
-            timeout: Duration::from_millis(500),
-            packet_size: Some(1400),
-            packet_resend: true,
-        }
-    }
-
-    /// The paper's wide camera: 1440×1200 at 150 fps, 2 ms.
-    pub fn wide(id: &str) -> CameraSettings {
-        CameraSettings {
-            region: Some([0, 0, 1440, 1200]),
-            crop: None,
-            exposure_us: 2000.0,
-            fps: 150.0,
-            ..CameraSettings::search(id)
-        }
-    }
-}
+pub use super::camera::{CameraSettings, Trigger};
 
 /// What the opened camera reports about itself.
 #[derive(Clone, Debug, PartialEq)]

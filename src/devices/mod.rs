@@ -4,13 +4,16 @@
 //! traits of `saccade_components::devices`, so the search does not know
 //! whether a simulated, emulated or real mirror answers.
 
+pub mod camera;
 pub mod controller;
 pub mod emulate;
+pub mod open;
 #[cfg(feature = "aravis")]
 pub mod genicam;
 pub mod pixels;
 pub mod protocol;
 pub mod replies;
+pub mod rig_file;
 pub mod serial_mirror;
 
 pub use controller::{Controller, ControllerConfig, ControllerFaults};

@@ -9,7 +9,6 @@
 //! else is a fault of the controller, reported in words.
 
 use super::protocol::{Reply, VERSION};
-use super::serial_mirror::fault;
 use saccade_components::calibration::MirrorDac;
 use saccade_components::{DeviceError, FieldOfRegard, MirrorModel};
 
@@ -144,6 +143,14 @@ pub fn check_info(
         limits,
     };
     Ok((ramp, model))
+}
+
+/// A link or protocol failure: the controller cannot be relied on.
+pub fn fault(reason: String) -> DeviceError {
+    DeviceError::Disconnected {
+        device: "mirror",
+        reason,
+    }
 }
 
 #[cfg(test)]

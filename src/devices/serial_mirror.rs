@@ -9,7 +9,7 @@
 //! [`super::replies`]' checks before they are used.
 
 use super::protocol::{Parsed, Parser, Refusal, Reply, Request};
-use super::replies::{Ramp, check_info};
+use super::replies::{Ramp, check_info, fault};
 use saccade_components::calibration::MirrorDac;
 use saccade_components::{
     DeviceError, DeviceHealth, Gaze, Mirror, MirrorModel, MirrorMove, RigDuration, RigTime,
@@ -300,13 +300,6 @@ impl SerialMirror {
     }
 }
 
-/// A link or protocol failure: the controller cannot be relied on.
-pub(crate) fn fault(reason: String) -> DeviceError {
-    DeviceError::Disconnected {
-        device: "mirror",
-        reason,
-    }
-}
 
 impl Mirror for SerialMirror {
     fn model(&self) -> &MirrorModel {

@@ -9,9 +9,10 @@ use super::mutate;
 use crate::devices::protocol::{Parsed, Parser, Reply, Request};
 use crate::devices::serial_mirror::Link;
 use crate::devices::{Controller, ControllerConfig, ControllerFaults, LinkPolicy, SerialMirror};
-use crate::onnx::decode::{Keep, Layout, Letterbox};
-use crate::onnx::outputs::{Outputs, Values};
-use crate::recording::replay::{Recording, ReplayOptions, replay};
+use crate::models::onnx::decode::{Keep, Layout, Letterbox};
+use crate::models::onnx::outputs::{Outputs, Values};
+use crate::recording::load::Recording;
+use crate::run::replay::{ReplayOptions, replay};
 use crate::sim::{Knobs, Preset, SceneRenderer, generate};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -65,24 +66,24 @@ impl Corpus {
             ..Default::default()
         };
         let path = std::env::temp_dir().join(format!("saccade-fuzz-{}.mcap", std::process::id()));
-        let mut setup = crate::engine::RunSetup::on(renderer, config);
-        setup.recorder = Some(crate::recording::Recorder::for_run(
+        let mut setup = crate::run::RunSetup::on(renderer, config);
+        setup.recorder = Some(crate::run::recorder_for(
             &path,
             &setup,
             crate::recording::ImageMode::All,
         )?);
-        crate::engine::run_search(setup, |_| {})?;
+        crate::run::run_search(setup, |_| {})?;
         let recording = std::fs::read(&path).map_err(|e| e.to_string())?;
         let _ = std::fs::remove_file(&path);
         let metadata = crate::recording::inspect(&recording)?.metadata;
         let scenes = [(Preset::PaperOutdoor, 1), (Preset::PaperIndoor, 2)]
             .into_iter()
             .map(|(p, s)| {
-                generate(p, s, &Knobs::default()).map(|x| crate::scene_file::scene_to_toml(&x))
+                generate(p, s, &Knobs::default()).map(|x| crate::sim::scene_file::scene_to_toml(&x))
             })
             .collect::<Result<Vec<_>, _>>()?;
         let rig =
-            toml::to_string(&crate::rig_file::RigFile::default()).map_err(|e| e.to_string())?;
+            toml::to_string(&crate::devices::rig_file::RigFile::default()).map_err(|e| e.to_string())?;
         Ok(Corpus {
             recording,
             metadata,
@@ -176,7 +177,7 @@ pub fn scene_file(rng: &mut ChaCha8Rng, c: &Corpus, input: &mut Vec<u8>) {
     let pick = rng.random_range(0..c.scenes.len());
     let text = mutate::toml(rng, &c.scenes[pick]);
     *input = text.clone().into_bytes();
-    let Ok(scene) = crate::scene_file::parse_scene(&text) else {
+    let Ok(scene) = crate::sim::scene_file::parse_scene(&text) else {
         return;
     };
     for t in [0.0, 1.0, 1e6] {
@@ -206,7 +207,7 @@ fn optics_exposure() -> saccade_components::RigDuration {
 pub fn rig_file(rng: &mut ChaCha8Rng, c: &Corpus, input: &mut Vec<u8>) {
     let text = mutate::toml(rng, &c.rig);
     *input = text.clone().into_bytes();
-    let Ok(rig) = toml::from_str::<crate::rig_file::RigFile>(&text) else {
+    let Ok(rig) = toml::from_str::<crate::devices::rig_file::RigFile>(&text) else {
         return;
     };
     if !rig.problems().is_empty() || !rng.random_bool(0.05) {
@@ -287,7 +288,7 @@ pub fn onnx_outputs(rng: &mut ChaCha8Rng, _: &Corpus, input: &mut Vec<u8>) {
         Layout::Gaussian,
     ][rng.random_range(0..4)];
     let n = rng.random_range(0..4);
-    if let Ok(per_frame) = crate::onnx::outputs::candidates(layout, &outputs, n) {
+    if let Ok(per_frame) = crate::models::onnx::outputs::candidates(layout, &outputs, n) {
         let keep = Keep {
             class: rng.random_range(0..3),
             min_score: rng.random_range(0.0..1.0),
@@ -295,13 +296,13 @@ pub fn onnx_outputs(rng: &mut ChaCha8Rng, _: &Corpus, input: &mut Vec<u8>) {
         };
         let fit = Letterbox::fit(rng.random_range(0..300), rng.random_range(0..300), 224, 224);
         for c in per_frame {
-            let dets = crate::onnx::decode::finish(c, &keep, &fit, (224, 224));
+            let dets = crate::models::onnx::decode::finish(c, &keep, &fit, (224, 224));
             let _ = dets.iter().filter(|d| d.is_valid()).count();
         }
     }
     let (rows, cols) = (rng.random_range(0..8), rng.random_range(0..8));
     let raw: Vec<f32> = (0..5 * rows * cols).map(|_| wild_f32(rng)).collect();
-    let objects = crate::onnx::panorama::decode_objects(&raw, rows, cols, 0.05, 0.5);
+    let objects = crate::models::onnx::panorama::decode_objects(&raw, rows, cols, 0.05, 0.5);
     let _ = objects.iter().filter(|o| o.is_valid()).count();
 }
 

@@ -9,8 +9,7 @@ use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade_components::{
-    CameraTiming, DeviceError, DeviceHealth, Frame, Gaze, Mirror, MirrorModel, MirrorMove,
-    RigDuration, RigTime, SearchCamera, WideCamera,
+    CameraTiming, DeviceError, DeviceHealth, Frame, Gaze, Mirror, MirrorModel, MirrorMove, RigTime, SearchCamera, WideCamera,
 };
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -203,59 +202,11 @@ impl WideCamera for SimWideCamera {
     }
 }
 
-/// What one gaze did: the move, the trigger and the frame (or why not).
-#[derive(Debug)]
-pub struct GazeOutcome {
-    pub mirror: MirrorMove,
-    pub trigger: RigTime,
-    pub frame: Result<Frame, DeviceError>,
-}
-
-/// One gaze on any rig: move the mirror from rig time `now`, trigger the
-/// camera once the mirror is still and the camera ready, and advance the
-/// clock to the end of the exposure, when the next move may start. So one
-/// gaze costs `max(frame period, move + exposure)` trigger to trigger.
-///
-/// A line-triggered camera is triggered by the mirror controller's pulse,
-/// timed from the end of the move; a host-triggered one by the host. A
-/// real camera's frame may start later than its trigger (its timestamp on
-/// the rig clock, `CameraClock`): the clock then follows the frame.
-pub fn acquire_gaze(
-    mirror: &mut dyn Mirror,
-    camera: &mut dyn SearchCamera,
-    now: &mut RigTime,
-    target: Gaze,
-) -> Result<GazeOutcome, DeviceError> {
-    let mv = match mirror.move_to(target, *now) {
-        Ok(mv) => mv,
-        Err(e) => {
-            // A refused command still costs the time of one step.
-            *now += RigDuration::from_ms(mirror.model().step_ms);
-            return Err(e);
-        }
-    };
-    let trigger = mv.settled.max(camera.ready_at());
-    let frame = if camera.line_triggered() {
-        mirror
-            .pulse_trigger(trigger.since(mv.settled))
-            .and_then(|()| camera.capture(trigger, &mv))
-    } else {
-        camera.capture(trigger, &mv)
-    };
-    let exposed = frame
-        .as_ref()
-        .map_or(trigger, |f| f.exposure_start.max(trigger));
-    *now = (*now).max(exposed + camera.timing().exposure());
-    Ok(GazeOutcome {
-        mirror: mv,
-        trigger,
-        frame,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::source::rig::acquire_gaze;
+    use saccade_components::RigDuration;
     use crate::sim::{Knobs, Preset, generate};
     use saccade_components::{SearchOptics, WideCalibration};
 

@@ -7,12 +7,12 @@ pub mod devices;
 pub mod difficulty;
 pub mod generate;
 pub mod render;
+pub mod scene_file;
 pub mod truth;
 pub mod world;
 
-pub use devices::{
-    GazeOutcome, SimFaults, SimMirror, SimSearchCamera, SimWideCamera, acquire_gaze,
-};
+pub use devices::{SimFaults, SimMirror, SimSearchCamera, SimWideCamera};
 pub use generate::{Knobs, Preset, generate};
-pub use render::{SceneRenderer, SensorModel, check_world, world_extent};
+pub use render::{SceneRenderer, SensorModel};
+pub use saccade_components::rig::{check_world, world_extent};
 pub use truth::{TargetTruth, truth_at, visible_box, visible_fraction};

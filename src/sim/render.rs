@@ -12,8 +12,9 @@
 use super::world::{World, hash3, paint_world};
 use glam::DVec2;
 use saccade_components::scene::PreparedShape as Prepared;
+use saccade_components::rig::RigDescription;
 use saccade_components::{
-    DistractorKind, Frame, GazeBox, MirrorMove, OccluderKind, RigDuration, RigTime, Scene,
+    CameraTiming, DistractorKind, MirrorModel, Frame, GazeBox, MirrorMove, OccluderKind, RigDuration, RigTime, Scene,
     SearchOptics, WideCalibration,
 };
 use serde::{Deserialize, Serialize};
@@ -65,55 +66,16 @@ pub struct SceneRenderer {
     gauss: Vec<f32>,
 }
 
-/// The gaze box the simulator paints: the mirror's reach (the field and
-/// most of a frame around it) and what the wide camera sees.
-pub fn world_extent(
-    field: &saccade_components::FieldOfRegard,
-    wide: &WideCalibration,
-    optics: &SearchOptics,
-) -> GazeBox {
-    let margin = optics.footprint(DVec2::ZERO).size().max_element() * 0.75 + 0.25;
-    let reach = field.as_box().expanded(margin);
-    let seen = wide.visible_gaze_box().expanded(0.25);
-    GazeBox::new(reach.min.min(seen.min), reach.max.max(seen.max))
-}
-
-/// Checks the world these cameras need fits
-/// [`WORLD_PIXELS_MAX`](saccade_components::limits::WORLD_PIXELS_MAX): its
-/// gaze box at the search camera's resolution. The field, the wide
-/// calibration and the optics must each have passed their own checks.
-pub fn check_world(
-    field: &saccade_components::FieldOfRegard,
-    wide: &WideCalibration,
-    optics: &SearchOptics,
-) -> Result<(), String> {
-    let size = world_extent(field, wide, optics).size() / optics.alpha_deg_per_px;
-    let pixels = size.x.ceil() * size.y.ceil();
-    let max = saccade_components::limits::WORLD_PIXELS_MAX;
-    if pixels.is_finite() && pixels <= max as f64 {
-        return Ok(());
-    }
-    Err(format!(
-        "the field and the wide camera's view at the search camera's α = {}°/px make a world of \
-         {:.0}×{:.0} pixels to simulate, more than the {} Mpx allowed; use a larger α, a smaller \
-         field or a narrower wide camera",
-        optics.alpha_deg_per_px,
-        size.x,
-        size.y,
-        max >> 20
-    ))
-}
-
 /// Normal deviates in the noise table; rows read contiguous runs of it.
 const GAUSS_TABLE: usize = 1 << 18;
 
 impl SceneRenderer {
     /// Paints `scene` for these cameras. The sizes must have passed
-    /// [`check_world`] (every description from outside does, in
-    /// [`crate::recording::RigDescription::validate`] or the rig file's
-    /// checks): the world raster is as large as they say.
+    /// [`check_world`](saccade_components::rig::check_world) (every
+    /// description from outside does, in `RigDescription::validate` or the
+    /// rig file's checks): the world raster is as large as they say.
     pub fn new(scene: Scene, wide: WideCalibration, optics: SearchOptics) -> Self {
-        let extent = world_extent(&scene.field, &wide, &optics);
+        let extent = saccade_components::rig::world_extent(&scene.field, &wide, &optics);
         let world = paint_world(&scene, extent, optics.alpha_deg_per_px);
         let wide_lut = (0..wide.height)
             .flat_map(|v| (0..wide.width).map(move |u| (u, v)))
@@ -131,6 +93,22 @@ impl SceneRenderer {
             search_sensor: SensorModel::SEARCH,
             wide_sensor: SensorModel::WIDE,
             wide_lut,
+        }
+    }
+
+    /// The simulated rig that renders this scene: the paper's mirror and
+    /// cameras with these optics.
+    pub fn rig_description(&self) -> RigDescription {
+        RigDescription {
+            optics: self.optics,
+            wide: self.wide.clone(),
+            mirror: MirrorModel {
+                limits: self.scene.field,
+                ..Default::default()
+            },
+            search_timing: CameraTiming::SEARCH,
+            wide_timing: CameraTiming::WIDE,
+            field: self.scene.field,
         }
     }
 

@@ -16,7 +16,7 @@ use bevy_app::{App, Plugin};
 use glam::DVec2;
 use saccade::components::Frame;
 use saccade::components::detect::{DetectError, Detection, Detector};
-use saccade::registry::RegisterModels;
+use saccade::models::RegisterModels;
 
 /// Registers the `contrast` detector.
 pub struct ContrastDetectorPlugin;

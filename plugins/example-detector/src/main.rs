@@ -1,7 +1,7 @@
 //! `saccade-example`: the `saccade` program with the contrast detector
 //! plugin added. Try `saccade-example run --detector contrast`.
 
-use saccade::registry::ModelRegistry;
+use saccade::models::ModelRegistry;
 use saccade_example_detector::ContrastDetectorPlugin;
 use std::process::ExitCode;
 

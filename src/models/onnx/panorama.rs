@@ -21,8 +21,8 @@
 
 use super::detector::{build_session, describe_outlets, model_bytes};
 use super::runtime;
-use crate::vision::BuiltinSegmenter;
-use crate::vision::palette::LabelSet;
+use crate::models::vision::BuiltinSegmenter;
+use crate::models::vision::palette::LabelSet;
 use glam::DVec2;
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType, ValueType};
@@ -32,7 +32,7 @@ use std::path::{Path, PathBuf};
 
 /// The learned panorama detector built into the program: what `--segmenter
 /// learned` runs when no model is named.
-pub const SHIPPED_PANORAMA_MODEL: &[u8] = include_bytes!("../../models/panorama.onnx");
+pub const SHIPPED_PANORAMA_MODEL: &[u8] = include_bytes!("../../../models/panorama.onnx");
 
 /// Wide pixels per output cell.
 const STRIDE: usize = 4;

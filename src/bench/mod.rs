@@ -11,9 +11,12 @@
 //! fits within the budget (runs of one method differ only in where they
 //! stop, so one run of the largest budget gives every smaller one).
 
-use crate::engine::{RunReport, RunSetup, run_search};
+pub mod plot;
+pub mod speed;
+
+use crate::run::{RunReport, RunSetup, run_search};
 use crate::error::{Error, Result};
-use crate::registry::ModelRegistry;
+use crate::models::ModelRegistry;
 use crate::sim::{Knobs, Preset, generate};
 use clap::Args;
 use saccade_components::search::{Method, SearchConfig};
@@ -286,7 +289,7 @@ fn recall_curve(
     points: &[(String, f64)],
     plotted: &[f64],
     at: impl Fn(&RunReport, f64) -> f64,
-) -> (String, Vec<crate::plot::Series>) {
+) -> (String, Vec<crate::bench::plot::Series>) {
     let mut csv = format!("method,{column},recall_mean,recall_sd\n");
     let mut series = Vec::new();
     let names: Vec<&str> = points.iter().map(|(n, _)| n.as_str()).collect();
@@ -311,9 +314,9 @@ fn recall_curve(
             line.push((*x, mean, sd));
         }
         let _ = writeln!(md, "| {} | {} |", m.name(), cells.join(" | "));
-        series.push(crate::plot::Series {
+        series.push(crate::bench::plot::Series {
             name: m.name().into(),
-            colour: crate::plot::PALETTE[i],
+            colour: crate::bench::plot::PALETTE[i],
             points: line,
             scatter: false,
         });
@@ -325,10 +328,10 @@ fn recall_curve(
 fn write_chart(
     dir: &std::path::Path,
     name: &str,
-    chart: &crate::plot::Chart,
+    chart: &crate::bench::plot::Chart,
     md: &mut String,
 ) -> std::io::Result<()> {
-    crate::plot::draw(chart)
+    crate::bench::plot::draw(chart)
         .save(dir.join(name))
         .map_err(std::io::Error::other)?;
     let _ = writeln!(md, "\n![{}]({name})", chart.title);
@@ -341,9 +344,9 @@ fn chart(
     y: &str,
     xs: (f64, f64),
     ys: (f64, f64),
-    series: Vec<crate::plot::Series>,
-) -> crate::plot::Chart {
-    crate::plot::Chart {
+    series: Vec<crate::bench::plot::Series>,
+) -> crate::bench::plot::Chart {
+    crate::bench::plot::Chart {
         title: title.into(),
         x_label: x.into(),
         y_label: y.into(),
@@ -455,9 +458,9 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
     let series = table_methods
         .iter()
         .zip(lines)
-        .map(|(m, points)| crate::plot::Series {
+        .map(|(m, points)| crate::bench::plot::Series {
             name: m.name().into(),
-            colour: crate::plot::PALETTE[Method::ALL.iter().position(|x| x == m).unwrap_or(0)],
+            colour: crate::bench::plot::PALETTE[Method::ALL.iter().position(|x| x == m).unwrap_or(0)],
             points,
             scatter: false,
         })
@@ -563,9 +566,9 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
             mean_sd(&ds.iter().map(|d| d.offset_px.length()).collect::<Vec<_>>()).0
         };
         for (moving, name) in [(false, "static"), (true, "moving")] {
-            scatter.push(crate::plot::Series {
+            scatter.push(crate::bench::plot::Series {
                 name: format!("{} {name}", m.name()),
-                colour: crate::plot::PALETTE[2 * (m == Method::Ppm) as usize + moving as usize],
+                colour: crate::bench::plot::PALETTE[2 * (m == Method::Ppm) as usize + moving as usize],
                 points: all
                     .iter()
                     .filter(|d| d.moving == moving)
@@ -606,9 +609,9 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
             len(&still),
             len(&moving)
         );
-        sigmas.push(crate::plot::Series {
+        sigmas.push(crate::bench::plot::Series {
             name: m.name().into(),
-            colour: crate::plot::PALETTE[Method::ALL.iter().position(|x| *x == m).unwrap_or(0)],
+            colour: crate::bench::plot::PALETTE[Method::ALL.iter().position(|x| *x == m).unwrap_or(0)],
             points: known
                 .iter()
                 .map(|d| (sigma(d.sigma_before_px), sigma(d.sigma_after_px), 0.0))
@@ -632,9 +635,9 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
          found (the detector's own, or the panorama's) and after the search; points below the \
          diagonal were narrowed."
     );
-    sigmas.push(crate::plot::Series {
+    sigmas.push(crate::bench::plot::Series {
         name: "no change".into(),
-        colour: crate::plot::PALETTE[7],
+        colour: crate::bench::plot::PALETTE[7],
         points: vec![(0.0, 0.0, 0.0), (30.0, 30.0, 0.0)],
         scatter: false,
     });
@@ -664,7 +667,7 @@ pub fn bench_command(args: BenchArgs) -> Result<()> {
                 "--max-particles must be at least 100 (the scaling runs start there)".into(),
             ));
         }
-        return crate::speed::speed_command(
+        return crate::bench::speed::speed_command(
             args.seeds,
             args.quick,
             &args.detectors,

@@ -6,6 +6,7 @@
 //! A device named `sim` is the simulator's, so one file can mix real and
 //! simulated devices (a real mirror in front of simulated cameras, say).
 
+use super::camera::{CameraSettings, Trigger, parse_trigger};
 use saccade_components::calibration::MirrorDac;
 use saccade_components::{FieldOfRegard, SearchOptics, WideCalibration};
 use serde::{Deserialize, Serialize};
@@ -266,38 +267,14 @@ fn frame_size(c: &CameraEntry) -> Option<[u32; 2]> {
     c.crop.or(c.region.map(|r| [r[2], r[3]]))
 }
 
-/// `software`, `free-run` or `line:NAME`.
-pub fn parse_trigger(s: &str) -> Option<Trigger> {
-    match s {
-        "software" => Some(Trigger::Software),
-        "free-run" => Some(Trigger::FreeRun),
-        _ => s
-            .strip_prefix("line:")
-            .filter(|l| !l.is_empty())
-            .map(|l| Trigger::Line(l.into())),
-    }
-}
-
-/// How a camera starts a frame.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Trigger {
-    /// A software trigger per frame, sent when the rig asks for one.
-    Software,
-    /// A hardware line (e.g. "Line1", wired to the mirror controller).
-    Line(String),
-    /// No trigger: the camera runs at its frame rate.
-    FreeRun,
-}
-
-#[cfg(feature = "aravis")]
 impl CameraEntry {
     /// The driver's settings: the role's defaults with the file's fields.
     pub fn settings(
         &self,
-        defaults: crate::devices::genicam::CameraSettings,
-    ) -> crate::devices::genicam::CameraSettings {
+        defaults: CameraSettings,
+    ) -> CameraSettings {
         let d = defaults;
-        crate::devices::genicam::CameraSettings {
+        CameraSettings {
             id: self.id.clone(),
             region: self.region.or(d.region),
             crop: self

@@ -1,25 +1,12 @@
-//! `saccade rig check FILE` and `saccade rig default`, and opening the
-//! devices a rig file names (for `saccade run --rig`).
+//! Opening the devices a rig file names: the mirror controller over its
+//! link (with the file's patience, within the caps), GenICam cameras when
+//! saccade is built with them, and what their own figures contradict in
+//! the file. `sim` opens nothing: the simulator's device stands in.
 
-use crate::devices::{LinkPolicy, MirrorPort, SerialMirror};
-use crate::error::{Error, Result};
-use crate::rig_file::{CameraEntry, MirrorEntry, RigFile};
-use clap::Subcommand;
+use super::rig_file::{CameraEntry, MirrorEntry, RigFile};
+use super::{LinkPolicy, MirrorPort, SerialMirror};
 use saccade_components::{Mirror, SearchCamera, WideCamera};
-use std::path::PathBuf;
 use std::time::Duration;
-
-#[derive(Subcommand, Debug)]
-pub enum RigCommand {
-    /// Open every device the rig file names, read its settings back, and
-    /// say what is wrong.
-    Check {
-        /// The rig file.
-        file: PathBuf,
-    },
-    /// Print the default rig file (the simulated paper rig) to start from.
-    Default,
-}
 
 /// The devices of a rig; `None` where the rig file says `sim`.
 #[derive(Default)]
@@ -50,11 +37,11 @@ pub fn open_mirror(
         timeout: Duration::from_millis(
             entry
                 .timeout_ms
-                .clamp(1, crate::rig_file::MIRROR_TIMEOUT_MS_MAX),
+                .clamp(1, super::rig_file::MIRROR_TIMEOUT_MS_MAX),
         ),
         attempts: entry
             .attempts
-            .clamp(1, crate::rig_file::MIRROR_ATTEMPTS_MAX),
+            .clamp(1, super::rig_file::MIRROR_ATTEMPTS_MAX),
         ..LinkPolicy::default()
     };
     let mirror = SerialMirror::connect(link, entry.dac, policy).map_err(|e| {
@@ -87,7 +74,8 @@ pub fn open_mirror(
 #[cfg(feature = "aravis")]
 mod cameras {
     use super::*;
-    use crate::devices::genicam::{CameraSettings, GenicamCamera, GenicamWide};
+    use crate::devices::camera::CameraSettings;
+    use crate::devices::genicam::{GenicamCamera, GenicamWide};
 
     fn open(
         entry: &CameraEntry,
@@ -226,51 +214,3 @@ pub fn open_rig(rig: &RigFile) -> std::result::Result<RigDevices, String> {
     Ok(d)
 }
 
-pub fn rig_command(cmd: RigCommand) -> Result<()> {
-    match cmd {
-        RigCommand::Default => {
-            print!(
-                "{}",
-                toml::to_string(&RigFile::default()).expect("the default rig serialises")
-            );
-            Ok(())
-        }
-        RigCommand::Check { file } => {
-            let rig = RigFile::load(&file).map_err(Error::Usage)?;
-            println!("rig file {}", file.display());
-            let mut problems = rig.problems();
-            // Each device on its own, so that one missing device does not
-            // hide what is wrong with the others.
-            let mut report = Vec::new();
-            let mut missing = Vec::new();
-            if let Err(e) = open_mirror(&rig.mirror, &mut report, &mut problems) {
-                missing.push(e);
-            }
-            if let Err(e) = open_search_camera(&rig.search_camera, &mut report, &mut problems) {
-                missing.push(e);
-            }
-            let axis = rig.wide_calibration.axis_gaze.into();
-            if let Err(e) = open_wide_camera(&rig.wide_camera, axis, &mut report, &mut problems) {
-                missing.push(e);
-            }
-            for line in &report {
-                println!("  ok: {line}");
-            }
-            problems.extend(missing);
-            for p in &problems {
-                println!("  problem: {p}");
-            }
-            if problems.is_empty() {
-                println!("every device answered as the rig file says");
-                Ok(())
-            } else {
-                Err(Error::Device(
-                    saccade_components::DeviceError::Disconnected {
-                        device: "rig",
-                        reason: format!("{} problem(s) in {}", problems.len(), file.display()),
-                    },
-                ))
-            }
-        }
-    }
-}

@@ -1,4 +1,6 @@
-//! Detectors and segmenters by name, so plugins slot in beside the
+//! Models: the built-in pixel-rule detector and segmenter ([`vision`]),
+//! ONNX models through ONNX Runtime ([`onnx`]), and the registry that
+//! finds detectors and segmenters by name, so plugins slot in beside the
 //! built-in ones: `--detector NAME[:ARGS]`, `--segmenter NAME[:ARGS]`.
 //!
 //! A plugin is a bevy [`Plugin`] whose `build` registers factories with
@@ -6,8 +8,11 @@
 //! [`ModelRegistry::with_plugins`] and hands it to
 //! [`crate::cli::main_with`]. `plugins/example-detector` is a complete one.
 
-use crate::vision::palette::LabelSet;
-use crate::vision::{BuiltinDetector, BuiltinSegmenter};
+pub mod onnx;
+pub mod vision;
+
+use vision::palette::LabelSet;
+use vision::{BuiltinDetector, BuiltinSegmenter};
 use bevy_app::{App, Plugin, Plugins};
 use bevy_ecs::resource::Resource;
 use saccade_components::detect::Detector;
@@ -63,8 +68,8 @@ impl Default for ModelRegistry {
             Ok(Box::new(BuiltinDetector::new(ctx.labels)))
         });
         r.register_detector("onnx", |args, ctx| {
-            let spec = crate::onnx::OnnxSpec::parse(args)?;
-            Ok(Box::new(crate::onnx::OnnxDetector::load(
+            let spec = onnx::OnnxSpec::parse(args)?;
+            Ok(Box::new(onnx::OnnxDetector::load(
                 &spec,
                 ctx.onnxruntime.as_deref(),
             )?))
@@ -73,16 +78,16 @@ impl Default for ModelRegistry {
             Ok(Box::new(BuiltinSegmenter::new(ctx.labels)))
         });
         r.register_segmenter("learned", |args, ctx| {
-            let spec = crate::onnx::PanoramaSpec::parse(args)?;
-            Ok(Box::new(crate::onnx::LearnedSegmenter::load(
+            let spec = onnx::PanoramaSpec::parse(args)?;
+            Ok(Box::new(onnx::LearnedSegmenter::load(
                 &spec,
                 ctx.labels,
                 ctx.onnxruntime.as_deref(),
             )?))
         });
         r.register_segmenter("onnx", |args, ctx| {
-            let spec = crate::onnx::SegmenterSpec::parse(args)?;
-            Ok(Box::new(crate::onnx::OnnxSegmenter::load(
+            let spec = onnx::SegmenterSpec::parse(args)?;
+            Ok(Box::new(onnx::OnnxSegmenter::load(
                 &spec,
                 ctx.onnxruntime.as_deref(),
             )?))

@@ -2,9 +2,9 @@
 //! writes it into the rig file.
 
 use crate::calibrate::{calibrate, grid};
-use crate::cli::SceneSource;
+use crate::cli::args::SceneSource;
 use crate::error::{Error, Result};
-use crate::rig_file::RigFile;
+use crate::devices::rig_file::RigFile;
 use crate::sim::{SceneRenderer, SimFaults, SimMirror, SimSearchCamera, SimWideCamera};
 use clap::Args;
 use glam::DVec2;
@@ -63,7 +63,7 @@ pub fn calibrate_command(args: CalibrateArgs) -> Result<()> {
             problems.join("; ")
         )));
     }
-    let devices = crate::rig_cli::open_rig(&rig).map_err(Error::Usage)?;
+    let devices = crate::devices::open::open_rig(&rig).map_err(Error::Usage)?;
     // Simulated cameras are the paper's rig whatever the file says, so that
     // the fit can be checked against a known lens; the scene is painted
     // only if a camera is simulated.

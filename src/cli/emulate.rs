@@ -57,7 +57,7 @@ pub fn emulate_command(cmd: EmulateCommand) -> Result<()> {
         return Err(Error::Usage("--idle-timeout-ms must be at least 1".into()));
     }
     let idle = std::time::Duration::from_millis(args.idle_timeout_ms);
-    let stop = crate::run_cli::interrupt_on_signal();
+    let stop = crate::cli::args::interrupt_on_signal();
     // The first line of stdout is the port, for scripts and tests to read.
     let announce = |port: &str| {
         println!("{port}");

@@ -8,7 +8,7 @@
 //! reported beside them. Runs are made one at a time, so that no run's
 //! timing shares the machine with another's.
 
-use crate::engine::{RunReport, RunSetup, build_search, drive};
+use crate::run::{RunReport, RunSetup, build_search, drive};
 use crate::error::Result;
 use crate::sim::{Knobs, Preset, generate};
 use crate::timing::SetTimes;
@@ -466,9 +466,9 @@ pub fn write_speed(results: &SpeedResults, dir: &Path) -> std::io::Result<()> {
         .iter()
         .filter(|p| p.skipped.is_none())
         .collect();
-    let line = |name: &str, colour: usize, f: &dyn Fn(&ScalePoint) -> f64| crate::plot::Series {
+    let line = |name: &str, colour: usize, f: &dyn Fn(&ScalePoint) -> f64| crate::bench::plot::Series {
         name: name.into(),
-        colour: crate::plot::PALETTE[colour],
+        colour: crate::bench::plot::PALETTE[colour],
         points: measured
             .iter()
             .map(|p| (p.particles as f64, f(p) * 1e3, 0.0))
@@ -483,9 +483,9 @@ pub fn write_speed(results: &SpeedResults, dir: &Path) -> std::io::Result<()> {
         .filter(|v| *v > 0.0)
         .fold(top, f64::min);
     let first = measured.first().map_or(100.0, |p| p.particles as f64);
-    let reference = crate::plot::Series {
+    let reference = crate::bench::plot::Series {
         name: "linear".into(),
-        colour: crate::plot::PALETTE[7],
+        colour: crate::bench::plot::PALETTE[7],
         points: measured
             .first()
             .map(|p| {
@@ -497,7 +497,7 @@ pub fn write_speed(results: &SpeedResults, dir: &Path) -> std::io::Result<()> {
             .unwrap_or_default(),
         scatter: false,
     };
-    let chart = crate::plot::Chart {
+    let chart = crate::bench::plot::Chart {
         title: "One stage's host time against its particles".into(),
         x_label: "particles in the stage".into(),
         y_label: "ms".into(),
@@ -512,7 +512,7 @@ pub fn write_speed(results: &SpeedResults, dir: &Path) -> std::io::Result<()> {
             reference,
         ],
     };
-    crate::plot::draw(&chart)
+    crate::bench::plot::draw(&chart)
         .save(dir.join("scaling.png"))
         .map_err(std::io::Error::other)?;
     let _ = writeln!(md, "\n![{}](scaling.png)", chart.title);

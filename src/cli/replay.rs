@@ -2,8 +2,9 @@
 //! dumps one stage's world with `--until STAGE --dump`.
 
 use crate::error::{Error, Result};
-use crate::recording::record::{Stamped, TargetRecord};
-use crate::recording::replay::{Recording, ReplayOptions, ReplayReport, replay};
+use crate::recording::records::{Stamped, TargetRecord};
+use crate::recording::load::Recording;
+use crate::run::replay::{ReplayOptions, ReplayReport, replay};
 use clap::Args;
 use saccade_components::search::{Particle, Target};
 use std::path::PathBuf;
@@ -47,7 +48,7 @@ pub struct ReplayArgs {
     pub quiet: bool,
 }
 
-pub fn replay_command(args: ReplayArgs, registry: crate::registry::ModelRegistry) -> Result<()> {
+pub fn replay_command(args: ReplayArgs, registry: crate::models::ModelRegistry) -> Result<()> {
     let fail = |message: String| Error::Recording {
         path: args.file.clone(),
         message,
@@ -80,7 +81,7 @@ pub fn replay_command(args: ReplayArgs, registry: crate::registry::ModelRegistry
         .then(|| recording.stopped.clone().unwrap_or_default());
     let (report, mut search) = replay(recording, &options, |row| {
         if !quiet {
-            crate::run_cli::print_stage(row);
+            crate::cli::args::print_stage(row);
         }
     })
     .map_err(fail)?;
@@ -141,7 +142,7 @@ fn print_summary(r: &ReplayReport) {
 }
 
 /// The world's particles (last stage, draw order) and targets (id order).
-fn print_dump(search: &mut crate::engine::Search, json: bool, r: &ReplayReport) {
+fn print_dump(search: &mut crate::run::Search, json: bool, r: &ReplayReport) {
     let stage = r.stages.saturating_sub(1);
     let particles: Vec<Particle> = search.particles();
     let targets: Vec<Target> = search.targets();

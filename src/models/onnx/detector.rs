@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 /// saccade's learned detector with an uncertainty head
 /// (`scripts/train_detector.py`), built into the program: what `--detector
 /// onnx` runs when no model is named.
-pub const SHIPPED_MODEL: &[u8] = include_bytes!("../../models/detector.onnx");
+pub const SHIPPED_MODEL: &[u8] = include_bytes!("../../../models/detector.onnx");
 
 /// What `onnx:ARGS` asks for.
 #[derive(Clone, Debug, PartialEq)]

@@ -2,18 +2,17 @@
 //! ground truth, with progress per stage, a summary, `--json` and
 //! `--snapshot`.
 
-use crate::cli::{SceneSource, write_png};
-use crate::engine::{History, RunReport, RunSetup, run_search};
+use super::args::{SceneSource, interrupt_on_signal, parse_method, print_stage};
+use crate::picture::{paint_map, snapshot, write_png};
+use crate::run::{RunReport, RunSetup, run_search};
+use crate::source::rig::History;
 use crate::error::{Error, Result};
-use crate::recording::{ImageMode, Recorder};
-use crate::rig_file::{CameraEntry, RigFile};
+use crate::recording::ImageMode;
+use crate::devices::rig_file::{CameraEntry, RigFile};
 use clap::Args;
-use glam::DVec2;
-use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig, Target};
-use saccade_components::{CameraTiming, Frame, GazeBox, RigTime};
+use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig};
+use saccade_components::{CameraTiming, RigTime};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -84,12 +83,6 @@ pub struct RunArgs {
     pub continuous: bool,
 }
 
-pub fn parse_method(s: &str) -> std::result::Result<Method, String> {
-    Method::from_name(s).ok_or_else(|| {
-        let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
-        format!("unknown method `{s}`; choose one of {}", names.join(", "))
-    })
-}
 
 fn load_priors(path: &Path) -> Result<Priors> {
     let text = crate::files::read_text(path, crate::files::FileKind::Priors)
@@ -101,7 +94,7 @@ fn load_priors(path: &Path) -> Result<Priors> {
     Ok(all)
 }
 
-pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> Result<()> {
+pub fn run_command(args: RunArgs, registry: crate::models::ModelRegistry) -> Result<()> {
     let scene = args.source.load()?;
     let mut config = SearchConfig {
         method: args.method,
@@ -160,7 +153,7 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
         registry,
         ..RunSetup::on(renderer, config)
     };
-    let devices = crate::rig_cli::open_rig(&rig).map_err(Error::Usage)?;
+    let devices = crate::devices::open::open_rig(&rig).map_err(Error::Usage)?;
     if !devices.problems.is_empty() {
         return Err(Error::Usage(devices.problems.join("; ")));
     }
@@ -169,7 +162,7 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
     setup.wide_camera = devices.wide_camera;
     let renderer = setup.renderer.clone();
     if let Some(path) = &args.record {
-        let recorder = Recorder::for_run(path, &setup, args.record_images).map_err(|message| {
+        let recorder = crate::run::recorder_for(path, &setup, args.record_images).map_err(|message| {
             Error::Write {
                 path: path.clone(),
                 message,
@@ -190,7 +183,7 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
     .map_err(Error::Usage)?;
     match &report.error {
         // A continuous run ends when it is told to.
-        Some(err) if args.continuous && err == crate::engine::INTERRUPTED => eprintln!(
+        Some(err) if args.continuous && err == crate::run::INTERRUPTED => eprintln!(
             "stopped by a signal after {} stages, {} gazes",
             report.stages, report.particles_used
         ),
@@ -220,31 +213,6 @@ pub fn run_command(args: RunArgs, registry: crate::registry::ModelRegistry) -> R
         print_summary(&report);
     }
     Ok(())
-}
-
-/// One progress line on stderr.
-pub fn print_stage(row: &saccade_components::search::StageRow) {
-    eprintln!(
-        "stage {:3}: {:3} gazes, {:3} detections, {:3} targets, recall {}, rig {:.3} s (scheduling ×{:.1})",
-        row.stage,
-        row.particles,
-        row.detections,
-        row.targets,
-        row.recall.map_or("-".into(), |r| format!("{r:.2}")),
-        row.rig_time_s,
-        row.sampled_order_s / row.scheduled_s.max(1e-12),
-    );
-}
-
-/// A flag SIGINT/SIGTERM set, so a recorded run ends after the stage in
-/// progress and its file is finished properly.
-pub fn interrupt_on_signal() -> Arc<AtomicBool> {
-    let interrupt = Arc::new(AtomicBool::new(false));
-    let flag = interrupt.clone();
-    // Only the first handler of a process can be set; a second run in one
-    // process keeps the first's.
-    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
-    interrupt
 }
 
 fn print_summary(r: &RunReport) {
@@ -302,7 +270,7 @@ fn print_summary(r: &RunReport) {
 }
 
 /// What each device did, and what went wrong, in one line.
-fn devices_line(d: &crate::engine::DevicesReport) -> String {
+fn devices_line(d: &crate::run::DevicesReport) -> String {
     let troubles = |h: &saccade_components::DeviceHealth| {
         let t: Vec<String> = [
             (h.dropped, "dropped"),
@@ -334,122 +302,4 @@ fn devices_line(d: &crate::engine::DevicesReport) -> String {
         d.wide_camera.frames,
         troubles(&d.wide_camera)
     )
-}
-
-/// Particles by stage (yellow where they found something), ground truth
-/// (white) and the output targets (green if they match, red if not) over
-/// the tinted panorama.
-fn snapshot(
-    r: &crate::sim::SceneRenderer,
-    mut pano: Frame,
-    history: &History,
-    targets: &[Target],
-) -> Frame {
-    let to_px = |g: DVec2| r.wide.gaze_to_wide(g);
-    let boxed = |b: GazeBox| GazeBox::new(to_px(b.min), to_px(b.max));
-    let stages = history.particles.iter().map(|p| p.0).max().unwrap_or(0) + 1;
-    for &(stage, g, found) in &history.particles {
-        let hue = stage as f64 / stages as f64;
-        let colour = if found {
-            [255, 255, 0]
-        } else {
-            hue_colour(hue)
-        };
-        let p = to_px(g);
-        for d in -2i64..=2 {
-            put(&mut pano, p.x as i64 + d, p.y as i64, colour);
-            put(&mut pano, p.x as i64, p.y as i64 + d, colour);
-        }
-    }
-    for t in &r.scene.targets {
-        draw_outline(
-            &mut pano,
-            boxed(t.gaze_box_at(0.0)).expanded(1.0),
-            [255, 255, 255],
-        );
-    }
-    for t in targets {
-        let matched = r
-            .scene
-            .targets
-            .iter()
-            .any(|g| g.gaze_box_at(t.last_seen.as_secs_f64()).iou(&t.bbox) >= 0.5);
-        let colour = if matched {
-            [40, 230, 60]
-        } else {
-            [255, 40, 40]
-        };
-        draw_outline(&mut pano, boxed(t.bbox).expanded(2.0), colour);
-    }
-    pano
-}
-
-/// Tints each map cell by its region's label and reddens it by its share
-/// of the PPM's stage-0 mass (the heat map).
-fn paint_map(r: &crate::sim::SceneRenderer, pano: &mut Frame, grid: &PpmGrid, regions: &[Region]) {
-    let peak = grid.prior.iter().copied().fold(0.0, f64::max);
-    if peak <= 0.0 {
-        return;
-    }
-    let mut label = vec![None; grid.gaze.len()];
-    for reg in regions {
-        for &c in &reg.cells {
-            label[c as usize] = Some(reg.label);
-        }
-    }
-    for (c, g) in grid.gaze.iter().enumerate() {
-        let p = r.wide.gaze_to_wide(*g);
-        let tint = label[c].map_or([0.0; 3], |l| {
-            let rgb = crate::sim::world::label_colour(l).0;
-            [rgb[0] as f64, rgb[1] as f64, rgb[2] as f64]
-        });
-        let heat = (grid.prior[c] / peak).sqrt();
-        for dy in -2i64..2 {
-            for dx in -2i64..2 {
-                let (x, y) = (p.x as i64 + dx, p.y as i64 + dy);
-                if x < 0 || y < 0 || x as u32 >= pano.width || y as u32 >= pano.height {
-                    continue;
-                }
-                let i = 3 * (y as usize * pano.width as usize + x as usize);
-                for (k, (px, t)) in pano.rgb[i..i + 3].iter_mut().zip(tint).enumerate() {
-                    let v = *px as f64 * 0.7 + t * 0.3;
-                    let hot = if k == 0 { 255.0 } else { 0.0 };
-                    *px = (v * (1.0 - 0.5 * heat) + hot * 0.5 * heat).clamp(0.0, 255.0) as u8;
-                }
-            }
-        }
-    }
-}
-
-fn hue_colour(h: f64) -> [u8; 3] {
-    let x = (h * 6.0) % 6.0;
-    let f = |k: f64| {
-        let v = (1.0 - ((x - k).rem_euclid(6.0) - 3.0).abs()).clamp(0.0, 1.0);
-        (80.0 + 175.0 * v) as u8
-    };
-    [f(0.0), f(2.0), f(4.0)]
-}
-
-fn put(f: &mut Frame, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as u32) < f.width && (y as u32) < f.height {
-        let i = 3 * (y as usize * f.width as usize + x as usize);
-        f.rgb[i..i + 3].copy_from_slice(&c);
-    }
-}
-
-fn draw_outline(f: &mut Frame, b: GazeBox, c: [u8; 3]) {
-    let (x0, y0, x1, y1) = (
-        b.min.x as i64,
-        b.min.y as i64,
-        b.max.x as i64,
-        b.max.y as i64,
-    );
-    for x in x0..=x1 {
-        put(f, x, y0, c);
-        put(f, x, y1, c);
-    }
-    for y in y0..=y1 {
-        put(f, x0, y, c);
-        put(f, x1, y, c);
-    }
 }

@@ -1,0 +1,284 @@
+//! A recording read into memory (DESIGN §8): its run's description, each
+//! stage's decision records, the mirror commands, and the frames. The file
+//! is read front to back with bounded lengths ([`super::read`]), so a cut
+//! recording loads up to its last complete stage and says where it stops;
+//! the recorded config, rig and scene pass the same checks as files named
+//! on the command line.
+
+use super::read::Records;
+use super::records::{FrameRecord, MirrorRecord, Stamped, topic};
+use super::{PROFILE, RUN_METADATA, RigDescription, label_set_named};
+use crate::models::vision::palette::LabelSet;
+use foxglove::Decode;
+use foxglove::messages::RawImage;
+use mcap::records::Record;
+use saccade_components::Frame;
+use saccade_components::search::SearchConfig;
+use serde::de::DeserializeOwned;
+use std::collections::BTreeMap;
+
+/// The run a recording describes (its `saccade.run` metadata).
+#[derive(Clone, Debug)]
+pub struct RunMeta {
+    pub version: String,
+    pub config: SearchConfig,
+    pub detector: String,
+    pub segmenter: String,
+    pub images: String,
+    pub rig: RigDescription,
+    pub labels: LabelSet,
+    pub scene_toml: Option<String>,
+}
+
+/// One stage's decision records as the file holds them (raw JSON).
+#[derive(Clone, Debug, Default)]
+pub struct RecordedStage {
+    pub particles: Option<Vec<u8>>,
+    pub mirror: Option<Vec<u8>>,
+    pub detections: Option<Vec<u8>>,
+    pub targets: Option<Vec<u8>>,
+    pub stage: Option<Vec<u8>>,
+}
+
+impl RecordedStage {
+    pub fn complete(&self) -> bool {
+        self.particles.is_some()
+            && self.mirror.is_some()
+            && self.detections.is_some()
+            && self.targets.is_some()
+            && self.stage.is_some()
+    }
+}
+
+/// A recording read into memory.
+pub struct Recording {
+    pub run: RunMeta,
+    pub stages: BTreeMap<u32, RecordedStage>,
+    /// Mirror commands in the order they were given, with their stage.
+    pub commands: Vec<(u32, MirrorRecord)>,
+    /// Each command's outcome by trigger time: (stage, particle, frame).
+    pub by_trigger: BTreeMap<u64, (u32, u32, Option<FrameRecord>)>,
+    /// Search frames' pixels by exposure start.
+    pub search_pixels: BTreeMap<u64, Vec<u8>>,
+    /// Panoramas by exposure start.
+    pub panoramas: BTreeMap<u64, Frame>,
+    /// The file ended properly (summary, footer, closing magic).
+    pub complete: bool,
+    /// Why the read stopped early, where it did.
+    pub stopped: Option<String>,
+    /// It stopped at a malformed record, not at a cut.
+    pub damaged: bool,
+}
+
+/// Why a file cannot be replayed: it is not MCAP, or not ours.
+pub fn not_ours(profile: &str) -> String {
+    if profile == PROFILE {
+        return format!(
+            "the file ends before its `{RUN_METADATA}` metadata (cut right after it was created): \
+             it holds no stage to replay"
+        );
+    }
+    format!(
+        "not a saccade recording: its profile is `{profile}` and it has no `{RUN_METADATA}` metadata; \
+         replay reads files written by `saccade run --record` (`saccade inspect` reads any MCAP file)"
+    )
+}
+
+#[derive(serde::Deserialize)]
+struct StageOf {
+    stage: u32,
+}
+
+fn parse<T: DeserializeOwned>(data: &[u8], what: &str) -> Result<T, String> {
+    serde_json::from_slice(data).map_err(|e| format!("{what}: {e}"))
+}
+
+impl Recording {
+    /// Reads `buf`; fails if it is not a saccade recording or its
+    /// description cannot be used.
+    pub fn read(buf: &[u8]) -> Result<Recording, String> {
+        if !buf.starts_with(mcap::MAGIC) {
+            return Err("not an MCAP file: it does not start with the MCAP magic bytes".into());
+        }
+        let reader = Records::new(buf, false);
+        let mut profile = String::new();
+        let mut meta: Option<BTreeMap<String, String>> = None;
+        let mut topics: BTreeMap<u16, String> = BTreeMap::new();
+        let mut stages: BTreeMap<u32, RecordedStage> = BTreeMap::new();
+        let mut commands = Vec::new();
+        let mut frame_heads: BTreeMap<u64, FrameRecord> = BTreeMap::new();
+        let mut wide_pixels: BTreeMap<u64, Vec<u8>> = BTreeMap::new();
+        let mut search_pixels = BTreeMap::new();
+        let (mut stopped, mut footer) = (None, false);
+        for record in reader {
+            let record = match record {
+                Ok(r) => r,
+                Err(e) => {
+                    stopped = Some(e);
+                    break;
+                }
+            };
+            match record {
+                Record::Header(h) => profile = h.profile,
+                Record::Channel(c) => {
+                    topics.insert(c.id, c.topic);
+                }
+                Record::Metadata(m) if m.name == RUN_METADATA => meta = Some(m.metadata),
+                Record::Footer(_) => footer = true,
+                Record::Message { header, data } => {
+                    let Some(t) = topics.get(&header.channel_id) else {
+                        continue;
+                    };
+                    let at = header.log_time;
+                    let decision = |s: &mut BTreeMap<u32, RecordedStage>| -> Result<(), String> {
+                        let stage = parse::<StageOf>(&data, t)?.stage;
+                        let slot = s.entry(stage).or_default();
+                        let field = match t.as_str() {
+                            topic::PARTICLES => &mut slot.particles,
+                            topic::MIRROR => &mut slot.mirror,
+                            topic::DETECTIONS => &mut slot.detections,
+                            topic::TARGETS => &mut slot.targets,
+                            _ => &mut slot.stage,
+                        };
+                        *field = Some(data.to_vec());
+                        Ok(())
+                    };
+                    match t.as_str() {
+                        topic::PARTICLES | topic::DETECTIONS | topic::TARGETS | topic::STAGE => {
+                            decision(&mut stages)?
+                        }
+                        topic::MIRROR => {
+                            decision(&mut stages)?;
+                            let m: Stamped<MirrorRecord> = parse(&data, t)?;
+                            let mut items = m.items;
+                            items.sort_by_key(|c| c.order);
+                            commands.extend(items.into_iter().map(|c| (m.stage, c)));
+                        }
+                        topic::PANORAMA => {
+                            frame_heads.insert(at, parse(&data, t)?);
+                        }
+                        topic::WIDE_IMAGE | topic::SEARCH_IMAGE => {
+                            let image = RawImage::decode(data.as_ref())
+                                .map_err(|e| format!("{t} at {at} ns: {e}"))?;
+                            let map = if t == topic::WIDE_IMAGE {
+                                &mut wide_pixels
+                            } else {
+                                &mut search_pixels
+                            };
+                            map.insert(at, image.data.to_vec());
+                        }
+                        _ => {}
+                    }
+                }
+                _ => {}
+            }
+        }
+        let Some(meta) = meta.filter(|_| profile == PROFILE) else {
+            return Err(not_ours(&profile));
+        };
+        let run = run_meta(&meta)?;
+        let mut panoramas = BTreeMap::new();
+        let wide = (run.rig.wide.width, run.rig.wide.height);
+        for (at, head) in frame_heads {
+            let Some(rgb) = wide_pixels.remove(&at) else {
+                continue;
+            };
+            if (head.width, head.height) != wide {
+                return Err(format!(
+                    "the panorama at {at} ns is {}×{}, and the recorded rig's wide camera {}×{}",
+                    head.width, head.height, wide.0, wide.1
+                ));
+            }
+            if Some(rgb.len()) != rgb8_len(&head) {
+                return Err(format!(
+                    "the panorama at {at} ns has {} bytes of pixels, and its header says {}×{} rgb8",
+                    rgb.len(),
+                    head.width,
+                    head.height
+                ));
+            }
+            panoramas.insert(at, head.with_pixels(rgb));
+        }
+        let by_trigger = commands
+            .iter()
+            .filter(|(_, c)| c.moved.is_some())
+            .map(|(s, c)| (c.trigger_ns, (*s, c.index, c.frame)))
+            .collect();
+        Ok(Recording {
+            run,
+            stages,
+            commands,
+            by_trigger,
+            search_pixels,
+            panoramas,
+            complete: stopped.is_none() && footer && buf.ends_with(mcap::MAGIC),
+            damaged: stopped.as_ref().is_some_and(super::read::Stop::is_damage),
+            stopped: stopped.map(|s| s.message().to_owned()),
+        })
+    }
+
+    /// How many stages, from 0 without a gap, hold all their decisions.
+    pub fn complete_stages(&self) -> u32 {
+        (0..)
+            .take_while(|s| self.stages.get(s).is_some_and(RecordedStage::complete))
+            .count() as u32
+    }
+
+    /// ` (the file is cut: …)` where it is, for messages.
+    pub fn cut_note(&self) -> String {
+        self.stopped
+            .as_ref()
+            .map_or(String::new(), |e| format!(" (the file is cut: {e})"))
+    }
+
+    /// The scene the run looked at, where the file holds one, checked
+    /// with the recorded rig as a scene file is checked with a rig file.
+    pub fn scene(&self) -> Result<Option<saccade_components::Scene>, String> {
+        let Some(text) = self.run.scene_toml.as_deref() else {
+            return Ok(None);
+        };
+        let scene = crate::sim::scene_file::parse_scene(text)
+            .map_err(|e| format!("its recorded scene does not load: {e}"))?;
+        let rig = &self.run.rig;
+        crate::sim::check_world(&scene.field, &rig.wide, &rig.optics)
+            .map_err(|e| format!("its recorded scene and rig: {e}"))?;
+        Ok(Some(scene))
+    }
+}
+
+/// The bytes of an rgb8 frame of `head`'s size; none for an empty or
+/// impossible size.
+pub fn rgb8_len(head: &FrameRecord) -> Option<usize> {
+    let (w, h) = (head.width as usize, head.height as usize);
+    (w > 0 && h > 0)
+        .then(|| w.checked_mul(h)?.checked_mul(3))
+        .flatten()
+}
+
+fn run_meta(m: &BTreeMap<String, String>) -> Result<RunMeta, String> {
+    let get = |k: &str| {
+        m.get(k)
+            .cloned()
+            .ok_or_else(|| format!("its `{RUN_METADATA}` metadata has no `{k}`"))
+    };
+    let config: SearchConfig = parse(get("config")?.as_bytes(), "the recorded config")?;
+    config
+        .validate()
+        .map_err(|e| format!("the recorded config: {e}"))?;
+    let rig: RigDescription = parse(get("rig")?.as_bytes(), "the recorded rig")?;
+    rig.validate()
+        .map_err(|e| format!("the recorded rig: {e}"))?;
+    let labels = get("labels")?;
+    Ok(RunMeta {
+        version: get("version")?,
+        config,
+        detector: get("detector")?,
+        segmenter: get("segmenter")?,
+        images: get("images")?,
+        rig,
+        labels: label_set_named(&labels)
+            .ok_or_else(|| format!("unknown label set `{labels}` in the recording"))?,
+        scene_toml: m.get("scene").cloned(),
+    })
+}
+

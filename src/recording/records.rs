@@ -1,0 +1,259 @@
+//! The recording's records: its channels (`topic`), what each stage's
+//! decisions look like on them (particles, mirror commands, detections,
+//! targets), and how a stage's world becomes them. The writer and the
+//! replay's check both use [`stage_records`], so what is compared is what
+//! was written. Fields and schemas: `docs/recording.md`.
+
+use bevy_ecs::prelude::*;
+use saccade_components::search::{Detections, Observation, Particle, Target, Visit};
+use saccade_components::{Frame, RigTime};
+use serde::{Deserialize, Serialize};
+
+/// Which search frames go into the recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImageMode {
+    /// Every search frame (a replay needs no simulator).
+    All,
+    /// Frames with a detection.
+    Hits,
+    /// No search frames (panoramas are always kept).
+    None,
+}
+
+/// Topics of the recording.
+pub mod topic {
+    pub const PARTICLES: &str = "/saccade/particles";
+    pub const MIRROR: &str = "/saccade/mirror";
+    pub const DETECTIONS: &str = "/saccade/detections";
+    pub const TARGETS: &str = "/saccade/targets";
+    pub const STAGE: &str = "/saccade/stage";
+    pub const PANORAMA: &str = "/saccade/panorama";
+    pub const PPM: &str = "/saccade/ppm";
+    pub const SEARCH_IMAGE: &str = "/search/image";
+    pub const SEARCH_ANNOTATIONS: &str = "/search/annotations";
+    pub const WIDE_IMAGE: &str = "/wide/image";
+    pub const WIDE_ANNOTATIONS: &str = "/wide/annotations";
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct ParticleRecord {
+    pub index: u32,
+    pub gaze: [f64; 2],
+    pub weight: f64,
+    pub sigma: [f64; 2],
+    pub origin: saccade_components::search::Origin,
+}
+
+/// One mirror command and what the devices did with it.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct MirrorRecord {
+    pub index: u32,
+    pub order: u32,
+    pub gaze: [f64; 2],
+    pub predicted_ns: u64,
+    pub trigger_ns: u64,
+    /// The move, or none if the mirror refused the command.
+    pub moved: Option<MoveRecord>,
+    /// The frame, or none if it was dropped (or never triggered).
+    pub frame: Option<FrameRecord>,
+    /// The error of a mirror that went down at this command, ending the run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub down: Option<String>,
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+pub struct MoveRecord {
+    pub from: [f64; 2],
+    /// Where the mirror went, when that is not the commanded gaze (a real
+    /// controller goes to its DAC's nearest code).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<[f64; 2]>,
+    pub start_ns: u64,
+    pub settled_ns: u64,
+}
+
+/// A frame's header; its pixels are on an image channel at
+/// `exposure_start_ns`.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+pub struct FrameRecord {
+    pub sequence: u64,
+    pub exposure_start_ns: u64,
+    pub exposure_ns: u64,
+    pub gaze: [f64; 2],
+    pub width: u32,
+    pub height: u32,
+    /// The camera's own timestamp, ns on its clock (real cameras only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device_time_ns: Option<u64>,
+}
+
+impl FrameRecord {
+    pub fn of(f: &Frame) -> FrameRecord {
+        FrameRecord {
+            sequence: f.sequence,
+            exposure_start_ns: f.exposure_start.0,
+            exposure_ns: f.exposure.0,
+            gaze: f.gaze.to_array(),
+            width: f.width,
+            height: f.height,
+            device_time_ns: f.device_time_ns,
+        }
+    }
+
+    /// The frame with these pixels.
+    pub fn with_pixels(&self, rgb: Vec<u8>) -> Frame {
+        Frame {
+            width: self.width,
+            height: self.height,
+            rgb,
+            exposure_start: RigTime(self.exposure_start_ns),
+            exposure: saccade_components::RigDuration(self.exposure_ns),
+            gaze: self.gaze.into(),
+            sequence: self.sequence,
+            device_time_ns: self.device_time_ns,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct DetectionRecord {
+    pub index: u32,
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    pub score: f64,
+    pub sigma: [f64; 4],
+    pub class: u32,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct TargetRecord {
+    pub id: u32,
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    pub confidence: f64,
+    pub sigma: [f64; 2],
+    pub first_seen_ns: u64,
+    pub last_seen_ns: u64,
+    pub observations: u32,
+    pub velocity: [f64; 2],
+    pub from_panorama: bool,
+}
+
+impl TargetRecord {
+    pub fn of(t: &Target) -> TargetRecord {
+        TargetRecord {
+            id: t.id,
+            min: t.bbox.min.to_array(),
+            max: t.bbox.max.to_array(),
+            confidence: t.confidence,
+            sigma: t.sigma.to_array(),
+            first_seen_ns: t.first_seen.0,
+            last_seen_ns: t.last_seen.0,
+            observations: t.observations,
+            velocity: t.velocity.to_array(),
+            from_panorama: t.from_panorama,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct Stamped<T> {
+    pub stage: u32,
+    pub items: Vec<T>,
+}
+
+/// A stage's decisions as the recording holds them, in the order the
+/// channels are written.
+pub struct StageRecords {
+    pub particles: Stamped<ParticleRecord>,
+    pub mirror: Stamped<MirrorRecord>,
+    pub detections: Stamped<DetectionRecord>,
+    pub targets: Stamped<TargetRecord>,
+}
+
+/// The stage's records from its particles (in index order) and the
+/// targets (in id order).
+pub fn stage_records(stage: u32, ps: &[ParticleRow], ts: &[&Target]) -> StageRecords {
+    let particles = ps
+        .iter()
+        .map(|(p, ..)| ParticleRecord {
+            index: p.index,
+            gaze: p.gaze.to_array(),
+            weight: p.weight,
+            sigma: p.sigma.to_array(),
+            origin: p.origin,
+        })
+        .collect();
+    let mirror = ps
+        .iter()
+        .filter_map(|(p, v, o, _)| {
+            let (v, o) = ((*v)?, (*o)?);
+            Some(MirrorRecord {
+                index: p.index,
+                order: v.order,
+                gaze: p.gaze.to_array(),
+                predicted_ns: v.predicted.0,
+                trigger_ns: o.trigger.0,
+                moved: o.pointing.map(|m| MoveRecord {
+                    from: m.from.to_array(),
+                    to: (m.to != p.gaze).then(|| m.to.to_array()),
+                    start_ns: m.start.0,
+                    settled_ns: m.settled.0,
+                }),
+                frame: o.frame.as_ref().map(FrameRecord::of),
+                down: o.down.clone(),
+            })
+        })
+        .collect();
+    let mut detections = Vec::new();
+    for (p, _, _, d) in ps {
+        for d in d.map(|d| d.0.as_slice()).unwrap_or(&[]) {
+            detections.push(DetectionRecord {
+                index: p.index,
+                min: d.min.to_array(),
+                max: d.max.to_array(),
+                score: d.score,
+                sigma: d.sigma,
+                class: d.class,
+            });
+        }
+    }
+    let targets = ts.iter().map(|t| TargetRecord::of(t)).collect();
+    StageRecords {
+        particles: Stamped {
+            stage,
+            items: particles,
+        },
+        mirror: Stamped {
+            stage,
+            items: mirror,
+        },
+        detections: Stamped {
+            stage,
+            items: detections,
+        },
+        targets: Stamped {
+            stage,
+            items: targets,
+        },
+    }
+}
+
+/// A stage's particles (index order) with their visits, observations and
+/// detections.
+pub fn stage_particles<'a>(stage: u32, particles: &'a Query<ParticleRow>) -> Vec<ParticleRow<'a>> {
+    let mut ps: Vec<_> = particles
+        .iter()
+        .filter(|(p, ..)| p.stage == stage)
+        .collect();
+    ps.sort_by_key(|(p, ..)| p.index);
+    ps
+}
+
+pub type ParticleRow<'a> = (
+    &'a Particle,
+    Option<&'a Visit>,
+    Option<&'a Observation>,
+    Option<&'a Detections>,
+);

@@ -1,0 +1,425 @@
+//! Running a search: build the world and the schedule for a source, drive
+//! it stage by stage, and report. [`RunSetup`] says what a simulated (or
+//! device) run needs; [`build_with`] is what every source shares, so that a
+//! replay builds the same App as the run it replays and differs only in
+//! who feeds the rig.
+
+pub mod replay;
+pub mod report;
+
+pub use report::{DevicesReport, RunReport};
+use report::make_report;
+
+use crate::models::{ModelContext, ModelRegistry};
+use crate::recording::{ImageMode, Recorder, RunDescription, record_stage};
+use crate::schedule::{MethodPlugin, RecordStep, SearchCorePlugin, StageSchedule};
+use crate::sim::{SceneRenderer, SimFaults};
+use crate::source::sim::SimSourcePlugin;
+use crate::timing::{HostTimes, TimedDetector, TimedSegmenter};
+use crate::models::vision::palette::LabelSet;
+use bevy_app::App;
+use bevy_ecs::prelude::*;
+use saccade_components::search::*;
+use saccade_components::{Mirror, Scene, SearchCamera, SearchOptics, WideCalibration, WideCamera};
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Everything a simulated run needs.
+pub struct RunSetup {
+    pub config: SearchConfig,
+    pub renderer: Arc<SceneRenderer>,
+    pub faults: SimFaults,
+    pub detector: String,
+    pub segmenter: String,
+    pub labels: LabelSet,
+    pub registry: ModelRegistry,
+    /// Where to record the run, if anywhere.
+    pub recorder: Option<Recorder>,
+    /// Set (by a signal handler) to end the run after the current stage.
+    pub interrupt: Option<Arc<AtomicBool>>,
+    /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
+    pub onnxruntime: Option<std::path::PathBuf>,
+    /// Devices to drive instead of the simulated ones (`--mirror`,
+    /// `--search-camera`, `--wide-camera`).
+    pub mirror: Option<Box<dyn Mirror>>,
+    pub search_camera: Option<Box<dyn SearchCamera>>,
+    pub wide_camera: Option<Box<dyn WideCamera>>,
+}
+
+impl RunSetup {
+    /// A run of `config` on the paper's simulated rig looking at `scene`,
+    /// with the built-in detector and segmenter and no device faults.
+    pub fn simulated(scene: Scene, config: SearchConfig) -> Self {
+        RunSetup::on(Arc::new(default_renderer(scene)), config)
+    }
+
+    /// As [`RunSetup::simulated`], on a renderer already built (painting a
+    /// scene's world is the costly part of a renderer).
+    pub fn on(renderer: Arc<SceneRenderer>, config: SearchConfig) -> Self {
+        RunSetup {
+            config,
+            labels: labels_for(&renderer.scene),
+            renderer,
+            faults: SimFaults::default(),
+            detector: "builtin".into(),
+            segmenter: "builtin".into(),
+            registry: ModelRegistry::default(),
+            recorder: None,
+            interrupt: None,
+            onnxruntime: None,
+            mirror: None,
+            search_camera: None,
+            wide_camera: None,
+        }
+    }
+}
+
+/// A built search, ready to run stage by stage.
+pub struct Search {
+    pub app: App,
+    pub times: Arc<HostTimes>,
+}
+
+/// Builds the world and the schedule; checks the schedule (no ambiguity).
+pub fn build_search(setup: RunSetup) -> Result<Search, String> {
+    let (renderer, faults, seed) = (setup.renderer, setup.faults, setup.config.seed);
+    let (mirror, search_camera, wide_camera) =
+        (setup.mirror, setup.search_camera, setup.wide_camera);
+    let models = Models {
+        config: setup.config,
+        detector: setup.detector,
+        segmenter: setup.segmenter,
+        labels: setup.labels,
+        registry: setup.registry,
+        recorder: setup.recorder,
+        onnxruntime: setup.onnxruntime,
+    };
+    build_with(models, |app, times| {
+        app.add_plugins(SimSourcePlugin {
+            renderer,
+            faults,
+            seed,
+            times: times.clone(),
+            mirror: std::sync::Mutex::new(mirror),
+            search_camera: std::sync::Mutex::new(search_camera),
+            wide_camera: std::sync::Mutex::new(wide_camera),
+        });
+    })
+}
+
+/// What a search runs with, whatever its source.
+pub struct Models {
+    pub config: SearchConfig,
+    pub detector: String,
+    pub segmenter: String,
+    pub labels: LabelSet,
+    pub registry: ModelRegistry,
+    pub recorder: Option<Recorder>,
+    /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
+    pub onnxruntime: Option<std::path::PathBuf>,
+}
+
+/// Builds the world with `add_source` adding the plugin that feeds Capture
+/// and Acquire; checks the schedule (no ambiguity).
+pub fn build_with(
+    models: Models,
+    add_source: impl FnOnce(&mut App, &Arc<HostTimes>),
+) -> Result<Search, String> {
+    models.config.validate()?;
+    let times = Arc::new(HostTimes::default());
+    let ctx = ModelContext {
+        labels: models.labels,
+        onnxruntime: models.onnxruntime.clone(),
+    };
+    let detector = models.registry.detector(&models.detector, &ctx)?;
+    let segmenter = models.registry.segmenter(&models.segmenter, &ctx)?;
+    let mut app = App::empty();
+    app.insert_resource(models.config.clone());
+    app.insert_resource(LearnedSigma(detector.learned_sigma()));
+    app.insert_resource(ActiveDetector(Box::new(TimedDetector {
+        inner: detector,
+        times: times.clone(),
+    })));
+    app.insert_resource(ActiveSegmenter(Box::new(TimedSegmenter {
+        inner: segmenter,
+        times: times.clone(),
+    })));
+    app.insert_resource(models.registry);
+    app.add_plugins(SearchCorePlugin);
+    app.add_plugins(MethodPlugin(models.config.method));
+    add_source(&mut app, &times);
+    if let Some(mut recorder) = models.recorder {
+        recorder.times = times.clone();
+        app.insert_resource(recorder);
+        app.add_systems(StageSchedule, record_stage.in_set(RecordStep::Write));
+    }
+    app.world_mut()
+        .schedule_scope(StageSchedule, |world, schedule| {
+            schedule.initialize(world).map(|_| ())
+        })
+        .map_err(|e| format!("the stage schedule does not build: {e:?}"))?;
+    Ok(Search { app, times })
+}
+
+impl Search {
+    /// Runs one stage; false once the run is over.
+    pub fn step(&mut self) -> bool {
+        if self.app.world().resource::<Progress>().done {
+            return false;
+        }
+        let world = self.app.world_mut();
+        world.run_schedule(StageSchedule);
+        // The schedule runs without `App::update`, which would clear the
+        // trackers of removed components: every despawned particle would
+        // be remembered for good (a continuous run grew 160 MB an hour).
+        // Nothing reads them; decisions do not change.
+        world.clear_trackers();
+        if world.resource::<SearchConfig>().is_continuous() {
+            keep_latest(&mut world.resource_mut::<StageLog>().rows);
+            keep_latest(&mut world.resource_mut::<crate::timing::SetClock>().updates);
+        }
+        !world.resource::<Progress>().done
+    }
+
+    pub fn progress(&self) -> &Progress {
+        self.app.world().resource::<Progress>()
+    }
+
+    pub fn log(&self) -> &StageLog {
+        self.app.world().resource::<StageLog>()
+    }
+
+    /// The targets, in id order.
+    pub fn targets(&mut self) -> Vec<Target> {
+        let world = self.app.world_mut();
+        let mut ts: Vec<Target> = world.query::<&Target>().iter(world).cloned().collect();
+        ts.sort_by_key(|t| t.id);
+        ts
+    }
+
+    /// Particles of the last stage, in draw order.
+    pub fn particles(&mut self) -> Vec<Particle> {
+        let world = self.app.world_mut();
+        let mut ps: Vec<Particle> = world.query::<&Particle>().iter(world).cloned().collect();
+        ps.sort_by_key(|p| p.index);
+        ps
+    }
+}
+
+/// Runs a search to its end, calling `on_stage` after each stage.
+pub fn run_search(
+    setup: RunSetup,
+    mut on_stage: impl FnMut(&StageRow),
+) -> Result<(RunReport, Search), String> {
+    let detector = setup.detector.clone();
+    let renderer = setup.renderer.clone();
+    let config = setup.config.clone();
+    let interrupt = setup.interrupt.clone();
+    let start = Instant::now();
+    let mut search = build_search(setup)?;
+    let setup = start.elapsed().as_secs_f64();
+    drive(&mut search, interrupt.as_deref(), &mut on_stage);
+    let compute = start.elapsed().as_secs_f64();
+    finish_recording(&mut search);
+    let report = make_report(&config, &detector, &renderer, &mut search, compute, setup);
+    Ok((report, search))
+}
+
+/// Runs stages until the run is over or `interrupt` is set, calling
+/// `on_stage` after each.
+pub fn drive(
+    search: &mut Search,
+    interrupt: Option<&AtomicBool>,
+    on_stage: &mut impl FnMut(&StageRow),
+) {
+    let mut next = 0;
+    loop {
+        let more = search.step();
+        let rows = &search.log().rows;
+        for row in rows.iter().filter(|r| r.stage >= next) {
+            on_stage(row);
+        }
+        next = rows.last().map_or(next, |r| r.stage + 1);
+        let interrupted = interrupt.is_some_and(|f| f.load(Ordering::Relaxed));
+        if interrupted {
+            search.app.world_mut().resource_mut::<Progress>().error = Some(INTERRUPTED.into());
+        }
+        if !more || interrupted {
+            break;
+        }
+    }
+}
+
+/// Stage rows a continuous run keeps (in its log and its set clock): the
+/// latest, between this many and twice as many (each under 100 bytes), so
+/// that hours of stages do not pile up.
+pub const ROWS_KEPT: usize = 10_000;
+
+/// Drops all but the latest [`ROWS_KEPT`] once there are twice as many.
+fn keep_latest<T>(rows: &mut Vec<T>) {
+    if rows.len() > 2 * ROWS_KEPT {
+        rows.drain(..rows.len() - ROWS_KEPT);
+    }
+}
+
+/// The error of a run ended by SIGINT or SIGTERM.
+pub const INTERRUPTED: &str = "interrupted by a signal";
+
+/// Closes the recording whatever happened: what was written stays.
+pub fn finish_recording(search: &mut Search) {
+    if let Some(recorder) = search.app.world_mut().remove_resource::<Recorder>()
+        && let Err(e) = recorder.finish()
+    {
+        let mut progress = search.app.world_mut().resource_mut::<Progress>();
+        if progress.error.is_none() {
+            progress.error = Some(format!("the recording failed: {e}"));
+        }
+    }
+}
+
+/// A recorder writing to `path` the run `setup` describes: the recorder
+/// is given the description, and knows nothing of how a run is set up.
+pub fn recorder_for(path: &Path, setup: &RunSetup, images: ImageMode) -> Result<Recorder, String> {
+    let rig = crate::source::sim::describe_rig(
+        &setup.renderer,
+        setup.mirror.as_deref(),
+        setup.search_camera.as_deref(),
+        setup.wide_camera.as_deref(),
+    );
+    let run = RunDescription {
+        config: &setup.config,
+        detector: &setup.detector,
+        segmenter: &setup.segmenter,
+        scene_toml: Some(crate::sim::scene_file::scene_to_toml(&setup.renderer.scene)),
+        images,
+        rig: &rig,
+        labels: setup.labels,
+    };
+    Recorder::create(path, &run)
+}
+
+/// The label set a scene's ground belongs to.
+pub fn labels_for(scene: &Scene) -> LabelSet {
+    let indoor = scene
+        .regions
+        .iter()
+        .map(|r| r.label)
+        .chain([scene.background])
+        .any(|l| {
+            matches!(
+                l,
+                saccade_components::Label::Floor | saccade_components::Label::Wall
+            )
+        });
+    if indoor {
+        LabelSet::Indoor
+    } else {
+        LabelSet::Outdoor
+    }
+}
+
+/// The default rig for a scene: the paper's cameras and mirror.
+pub fn default_renderer(scene: Scene) -> SceneRenderer {
+    SceneRenderer::new(scene, WideCalibration::default(), SearchOptics::default())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use saccade_systems::stages::StageSet;
+    use crate::sim::{Knobs, Preset, generate};
+
+    fn setup(method: Method, budget: u32) -> RunSetup {
+        let scene = generate(Preset::PaperIndoor, 1, &Knobs::default()).unwrap();
+        let config = SearchConfig {
+            method,
+            budget,
+            seed: 3,
+            ..Default::default()
+        };
+        RunSetup::simulated(scene, config)
+    }
+
+    #[test]
+    fn every_method_builds_an_unambiguous_schedule_and_spends_its_budget() {
+        for method in Method::ALL {
+            let (report, mut search) = run_search(setup(method, 90), |_| {}).unwrap();
+            assert_eq!(report.particles_used, 90, "{method:?}");
+            assert!(report.error.is_none());
+            assert!((0.0..=1.0).contains(&report.recall) && (0.0..=1.0).contains(&report.ap));
+            // Devices and targets are entities.
+            let world = search.app.world_mut();
+            assert_eq!(world.query::<&Device>().iter(world).count(), 3);
+            let targets = search.targets().len();
+            assert_eq!(targets, report.targets_output);
+            if method.uses_map() {
+                let world = search.app.world_mut();
+                assert!(
+                    world.query::<&Region>().iter(world).count() > 0,
+                    "{method:?} has regions"
+                );
+            }
+        }
+    }
+
+    fn ambiguous_a(mut p: ResMut<Progress>) {
+        p.stage += 0;
+    }
+    fn ambiguous_b(mut p: ResMut<Progress>) {
+        p.stage += 0;
+    }
+
+    #[test]
+    fn an_ambiguous_pair_of_systems_is_refused() {
+        let s = setup(Method::PpmPs, 10);
+        let mut search = build_search(s).unwrap();
+        search.app.add_systems(
+            StageSchedule,
+            (ambiguous_a, ambiguous_b).in_set(StageSet::Refine),
+        );
+        let result = search
+            .app
+            .world_mut()
+            .schedule_scope(StageSchedule, |world, schedule| {
+                schedule.initialize(world).map(|_| ())
+            });
+        assert!(
+            result.is_err(),
+            "two unordered writers of Progress must not build"
+        );
+    }
+
+    #[test]
+    fn the_same_seed_makes_the_same_decisions() {
+        let run = || {
+            let (r, mut search) = run_search(setup(Method::PpmPs, 120), |_| {}).unwrap();
+            (
+                r.per_stage.clone(),
+                r.recall,
+                r.ap,
+                search.targets(),
+                search.particles(),
+            )
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a.0, b.0);
+        assert_eq!((a.1, a.2), (b.1, b.2));
+        assert_eq!(a.3, b.3);
+        assert_eq!(a.4, b.4);
+    }
+
+    #[test]
+    fn budget_zero_and_unknown_models_are_refused() {
+        let mut s = setup(Method::PpmPs, 0);
+        assert!(build_search(s).err().unwrap().contains("--budget"));
+        s = setup(Method::PpmPs, 10);
+        s.detector = "nope".into();
+        let e = build_search(s).err().unwrap();
+        assert!(
+            e.contains("unknown detector `nope`") && e.contains("builtin"),
+            "{e}"
+        );
+    }
+}

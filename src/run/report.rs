@@ -1,0 +1,202 @@
+//! What a run reports (DESIGN §9): recall, AP and the panorama's recall
+//! against ground truth, rig and compute time with where the host's time
+//! went, the devices' health, and every stage's row.
+
+use super::Search;
+use crate::eval::{self, Output};
+use crate::sim::SceneRenderer;
+use crate::timing::{HostTimes, SetClock, SetTimes};
+use saccade_components::search::*;
+use saccade_components::{DeviceHealth, RigClock, RigTime, Scene};
+
+/// The result of a whole run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RunReport {
+    pub method: String,
+    pub detector: String,
+    pub scene: String,
+    pub seed: u64,
+    pub budget: u32,
+    pub particles_used: u32,
+    pub stages: u32,
+    pub targets_total: usize,
+    pub targets_found: usize,
+    pub targets_output: usize,
+    /// Found targets over all, matched on their visible extent (DESIGN §9).
+    pub recall: f64,
+    /// The same against whole outlines, hidden parts included.
+    pub recall_full: f64,
+    pub ap: f64,
+    pub panorama_recall: f64,
+    pub rig_time_s: f64,
+    pub compute_time_s: f64,
+    pub detector_time_s: f64,
+    pub segmenter_time_s: f64,
+    pub render_time_s: f64,
+    /// Per-stage recall against the simulator's ground truth.
+    pub scoring_time_s: f64,
+    /// Building the world once before the first stage: the detector's and
+    /// segmenter's tables, the schedule.
+    pub setup_time_s: f64,
+    /// Encoding and writing the recording (`--record`).
+    pub recording_time_s: f64,
+    /// Compute time less setup, recording, detector, segmenter, render and
+    /// scoring time, per gaze: the search's own work in steady state (every
+    /// wall-clock figure is named `*_time_s`).
+    pub framework_overhead_per_gaze_time_s: f64,
+    pub detector_per_frame_time_s: f64,
+    pub mean_deviation_px: Option<f64>,
+    /// Each found target's refined-centre offset from the truth, px.
+    pub deviations: Vec<eval::Deviation>,
+    /// Host seconds in each system set: the whole run and each stage.
+    pub set_time_s: SetTimes,
+    pub per_stage_set_time_s: Vec<SetTimes>,
+    /// Rig time of the stages in sampled order over the scheduled order.
+    pub steer_saving: f64,
+    /// What each device did and how often it failed.
+    pub devices: DevicesReport,
+    /// Detections and panorama objects dropped for numbers the search
+    /// cannot use (not finite, a score outside [0, 1]).
+    pub invalid_outputs: u64,
+    pub error: Option<String>,
+    pub per_stage: Vec<StageRow>,
+}
+
+/// The rig's health at the end of a run: commands and trigger pulses
+/// acknowledged, frames delivered, and what was dropped, timed out or
+/// faulted.
+#[derive(serde::Serialize, Clone, Copy, Debug, Default, PartialEq)]
+pub struct DevicesReport {
+    pub mirror: DeviceHealth,
+    pub search_camera: DeviceHealth,
+    pub wide_camera: DeviceHealth,
+}
+
+/// The devices' counters as the world holds them.
+pub(super) fn devices_report(search: &mut Search) -> DevicesReport {
+    let world = search.app.world_mut();
+    let mut q = world.query::<(&Device, &DeviceState)>();
+    let mut out = DevicesReport::default();
+    for (d, s) in q.iter(world) {
+        match d {
+            Device::Mirror => out.mirror = s.health,
+            Device::SearchCamera => out.search_camera = s.health,
+            Device::WideCamera => out.wide_camera = s.health,
+        }
+    }
+    out
+}
+
+/// The set clock's rows of the updates that ran a stage, and their sum.
+fn set_times(search: &Search, stages: usize) -> (SetTimes, Vec<SetTimes>) {
+    let clock = search.app.world().resource::<SetClock>();
+    let rows: Vec<SetTimes> = clock
+        .updates
+        .iter()
+        .take(stages)
+        .map(SetTimes::from_ns)
+        .collect();
+    let mut total = [0.0; 9];
+    for r in &rows {
+        for (t, v) in total.iter_mut().zip(r.to_array()) {
+            *t += v;
+        }
+    }
+    (SetTimes::from_array(total), rows)
+}
+
+pub(super) fn make_report(
+    config: &SearchConfig,
+    detector: &str,
+    renderer: &SceneRenderer,
+    search: &mut Search,
+    compute: f64,
+    setup: f64,
+) -> RunReport {
+    let scene: &Scene = &renderer.scene;
+    let targets = search.targets();
+    let outputs: Vec<Output> = targets.iter().map(Output::from).collect();
+    let (found, recall) = eval::recall(scene, &outputs);
+    let (_, recall_full) = eval::recall_against(scene, &outputs, eval::TruthBox::Full);
+    let ap = eval::average_precision(scene, &outputs);
+    let log = search.log().clone();
+    let pano_outputs: Vec<Output> = log
+        .panorama_targets
+        .iter()
+        .map(|(_, b, c)| Output::new(*b, *c, RigTime::ZERO))
+        .collect();
+    let (_, panorama_recall) = eval::recall(scene, &pano_outputs);
+    let progress = search.progress().clone();
+    let (set_time_s, per_stage_set_time_s) = set_times(search, log.rows.len());
+    let devices = devices_report(search);
+    let times = &search.times;
+    let detector_s = HostTimes::secs(&times.detector_ns);
+    let segmenter_s = HostTimes::secs(&times.segmenter_ns);
+    let render_s = HostTimes::secs(&times.render_ns);
+    let scoring_s = HostTimes::secs(&times.scoring_ns);
+    let recording_s = HostTimes::secs(&times.recording_ns);
+    let frames = times
+        .detector_frames
+        .load(std::sync::atomic::Ordering::Relaxed)
+        .max(1) as f64;
+    let gazes = progress.gazes_used.max(1) as f64;
+    let (sampled, scheduled) = log.rows.iter().fold((0.0, 0.0), |(a, b), r| {
+        (a + r.sampled_order_s, b + r.scheduled_s)
+    });
+    RunReport {
+        method: config.method.name().into(),
+        detector: detector.into(),
+        scene: scene.name.clone(),
+        seed: config.seed,
+        budget: config.budget,
+        particles_used: progress.gazes_used,
+        stages: progress.stage,
+        targets_total: scene.targets.len(),
+        targets_found: found,
+        targets_output: targets.len(),
+        recall,
+        recall_full,
+        ap,
+        panorama_recall,
+        rig_time_s: search
+            .app
+            .world()
+            .resource::<RigClock>()
+            .now()
+            .as_secs_f64(),
+        compute_time_s: compute,
+        detector_time_s: detector_s,
+        segmenter_time_s: segmenter_s,
+        render_time_s: render_s,
+        scoring_time_s: scoring_s,
+        setup_time_s: setup,
+        recording_time_s: recording_s,
+        framework_overhead_per_gaze_time_s: (compute
+            - setup
+            - recording_s
+            - detector_s
+            - segmenter_s
+            - render_s
+            - scoring_s)
+            .max(0.0)
+            / gazes,
+        detector_per_frame_time_s: detector_s / frames,
+        mean_deviation_px: eval::mean_deviation_px(
+            scene,
+            &outputs,
+            renderer.optics.alpha_deg_per_px,
+        ),
+        deviations: eval::deviations(scene, &outputs, renderer.optics.alpha_deg_per_px),
+        set_time_s,
+        per_stage_set_time_s,
+        steer_saving: if scheduled > 0.0 {
+            sampled / scheduled
+        } else {
+            1.0
+        },
+        devices,
+        invalid_outputs: progress.invalid_outputs,
+        error: progress.error,
+        per_stage: log.rows,
+    }
+}

@@ -1,0 +1,113 @@
+//! The stage schedule (DESIGN §5): one update of [`StageSchedule`] is one
+//! particle-filter stage. Its system sets run chained (Capture → Map →
+//! Sample → Steer → Acquire → Detect → Refine → Reweight → Record) on the
+//! single-threaded executor, and the schedule refuses to build if any two
+//! systems could run in either order. [`SearchCorePlugin`] holds what every
+//! method shares; [`MethodPlugin`] what tells one from another, as data
+//! ([`Method::policies`]).
+
+use crate::timing::{SetClock, open_set_clock, stamp_set};
+use bevy_app::{App, Plugin};
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings, ScheduleLabel, SingleThreadedExecutor};
+use saccade_components::RigClock;
+use saccade_components::search::*;
+use saccade_systems::stages::{
+    StageSet, detect_stage, forget_targets, map_panorama, refine_stage, reweight_stage,
+    sample_stage, steer_stage,
+};
+
+/// The schedule one update of which is one stage.
+#[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct StageSchedule;
+
+/// Resources, the chained sets and the method-independent systems.
+pub struct SearchCorePlugin;
+
+impl Plugin for SearchCorePlugin {
+    fn build(&self, app: &mut App) {
+        let mut schedule = Schedule::new(StageSchedule);
+        schedule.set_executor(SingleThreadedExecutor::new());
+        schedule.set_build_settings(ScheduleBuildSettings {
+            ambiguity_detection: LogLevel::Error,
+            ..Default::default()
+        });
+        app.add_schedule(schedule);
+        for pair in StageSet::ORDER.windows(2) {
+            app.configure_sets(StageSchedule, pair[0].before(pair[1]));
+        }
+        let steps = [RecordStep::Score, RecordStep::Write, RecordStep::Check];
+        for step in steps {
+            app.configure_sets(StageSchedule, step.in_set(StageSet::Record));
+        }
+        for pair in steps.windows(2) {
+            app.configure_sets(StageSchedule, pair[0].before(pair[1]));
+        }
+        app.init_resource::<Progress>()
+            .init_resource::<Panorama>()
+            .init_resource::<PpmGrid>()
+            .init_resource::<Proposal>()
+            .init_resource::<ScanCursor>()
+            .init_resource::<StageLog>()
+            .init_resource::<Associations>()
+            .init_resource::<Vacated>()
+            .init_resource::<LearnedSigma>()
+            .init_resource::<RigClock>()
+            .init_resource::<SetClock>();
+        add_set_clock(app);
+        app.add_systems(StageSchedule, sample_stage.in_set(StageSet::Sample))
+            .add_systems(StageSchedule, steer_stage.in_set(StageSet::Steer))
+            .add_systems(StageSchedule, detect_stage.in_set(StageSet::Detect))
+            .add_systems(StageSchedule, refine_stage.in_set(StageSet::Refine))
+            .add_systems(StageSchedule, reweight_stage.in_set(StageSet::Reweight))
+            .add_systems(
+                StageSchedule,
+                forget_targets
+                    .in_set(StageSet::Reweight)
+                    .after(reweight_stage),
+            );
+    }
+}
+
+/// Stamps around every set, for the host time each set takes.
+fn add_set_clock(app: &mut App) {
+    let o = StageSet::ORDER;
+    app.add_systems(
+        StageSchedule,
+        (
+            open_set_clock.before(o[0]),
+            stamp_set::<0>.after(o[0]).before(o[1]),
+            stamp_set::<1>.after(o[1]).before(o[2]),
+            stamp_set::<2>.after(o[2]).before(o[3]),
+            stamp_set::<3>.after(o[3]).before(o[4]),
+            stamp_set::<4>.after(o[4]).before(o[5]),
+            stamp_set::<5>.after(o[5]).before(o[6]),
+            stamp_set::<6>.after(o[6]).before(o[7]),
+            stamp_set::<7>.after(o[7]).before(o[8]),
+            stamp_set::<8>.after(o[8]),
+        ),
+    );
+}
+
+/// A search method: its sampling and merging policies, and the map if it
+/// uses one. All methods share the rest of the schedule.
+pub struct MethodPlugin(pub Method);
+
+impl Plugin for MethodPlugin {
+    fn build(&self, app: &mut App) {
+        let exploration = app.world().resource::<SearchConfig>().exploration;
+        let (sampler, refine) = self.0.policies(exploration);
+        app.insert_resource(sampler).insert_resource(refine);
+        if self.0.uses_map() {
+            app.add_systems(StageSchedule, map_panorama.in_set(StageSet::Map));
+        }
+    }
+}
+
+/// The steps of the Record set: score the stage, write it, check it.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RecordStep {
+    Score,
+    Write,
+    Check,
+}
