@@ -6,8 +6,8 @@
 
 use saccade::components::detect::Detector;
 use saccade::components::{CameraTiming, MirrorMove, RigTime};
-use saccade::run::default_renderer;
 use saccade::models::onnx::{OnnxDetector, OnnxSpec};
+use saccade::run::default_renderer;
 use saccade::sim::{Knobs, Preset, generate};
 use std::time::Instant;
 

@@ -4,11 +4,11 @@
 //! time goes. Run: `cargo bench --bench replay`.
 
 use saccade::components::search::SearchConfig;
-use saccade::run::{RunSetup, default_renderer, run_search};
 use saccade::recording::ImageMode;
 use saccade::recording::load::Recording;
 use saccade::run::recorder_for;
 use saccade::run::replay::{ReplayOptions, replay};
+use saccade::run::{RunSetup, default_renderer, run_search};
 use saccade::sim::{Knobs, Preset, generate};
 use saccade::timing::HostTimes;
 use std::sync::Arc;

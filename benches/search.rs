@@ -7,10 +7,10 @@ use criterion::{Criterion, criterion_group};
 use saccade::components::detect::Detector;
 use saccade::components::search::{Method, SearchConfig};
 use saccade::components::{CameraTiming, MirrorMove, RigTime};
-use saccade::run::{RunSetup, default_renderer, run_search};
-use saccade::sim::{Knobs, Preset, generate};
 use saccade::models::vision::BuiltinDetector;
 use saccade::models::vision::palette::LabelSet;
+use saccade::run::{RunSetup, default_renderer, run_search};
+use saccade::sim::{Knobs, Preset, generate};
 use std::hint::black_box;
 
 fn bench_detector(c: &mut Criterion) {

@@ -273,8 +273,8 @@ pub fn calibrate(
     let mut pairs = Vec::new();
     let mut rejected = 0;
     for &g in gazes {
-        let out =
-            crate::source::rig::acquire_gaze(mirror, camera, &mut now, g).map_err(|e| e.to_string())?;
+        let out = crate::source::rig::acquire_gaze(mirror, camera, &mut now, g)
+            .map_err(|e| e.to_string())?;
         let Ok(frame) = out.frame else {
             rejected += 1;
             continue;

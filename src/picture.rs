@@ -144,7 +144,12 @@ pub fn snapshot(
 
 /// Tints each map cell by its region's label and reddens it by its share
 /// of the PPM's stage-0 mass (the heat map).
-pub fn paint_map(r: &crate::sim::SceneRenderer, pano: &mut Frame, grid: &PpmGrid, regions: &[Region]) {
+pub fn paint_map(
+    r: &crate::sim::SceneRenderer,
+    pano: &mut Frame,
+    grid: &PpmGrid,
+    regions: &[Region],
+) {
     let peak = grid.prior.iter().copied().fold(0.0, f64::max);
     if peak <= 0.0 {
         return;

@@ -464,9 +464,12 @@ fn the_learned_segmenter_finds_the_targets_the_colour_rule_misses() {
     assert!(n_ours >= 13, "learned objects near {n_ours} of 15 targets");
     assert!(n_ours > n_colour + 4, "{n_ours} against {n_colour}");
     assert!(
-        ours.objects.iter().all(
-            |o| (saccade::models::onnx::panorama::DEFAULT_PANORAMA_SCORE..=1.0).contains(&o.confidence)
-        ),
+        ours.objects
+            .iter()
+            .all(
+                |o| (saccade::models::onnx::panorama::DEFAULT_PANORAMA_SCORE..=1.0)
+                    .contains(&o.confidence)
+            ),
         "confidences at or above the default score"
     );
 }

@@ -5,11 +5,11 @@ mod common;
 use common::saccade;
 
 use saccade::components::search::{Method, SearchConfig};
-use saccade::run::{RunSetup, default_renderer, run_search};
 use saccade::recording::ImageMode;
 use saccade::recording::load::Recording;
 use saccade::run::recorder_for;
 use saccade::run::replay::{ReplayOptions, ReplayReport, replay};
+use saccade::run::{RunSetup, default_renderer, run_search};
 use saccade::sim::{Knobs, Preset, SceneRenderer, SimFaults, generate};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -17,6 +17,9 @@ pub const COORD_MAX_DEG: f64 = 1.0e4;
 pub const SPEED_MAX_DPS: f64 = 1.0e4;
 /// The largest size of a shape or a target's scale factor [3].
 pub const SIZE_MAX_DEG: f64 = 1.0e3;
+/// The largest |angle| or arc length a motion or shape may start from,
+/// degrees (they wrap; beyond this, doubles lose the degree).
+pub const ANGLE_MAX_DEG: f64 = 1.0e9;
 /// Targets in one scene [60].
 pub const TARGETS_MAX: usize = 1_000;
 /// Regions, occluders and distractors, each, in one scene [~150].
@@ -65,6 +68,21 @@ pub fn positive(what: &str, x: f64, max: f64) -> Result<(), String> {
         Ok(())
     } else {
         Err(format!("{what} must be > 0 and at most {max}, found {x}"))
+    }
+}
+
+/// Checks every point is finite and within ±[`COORD_MAX_DEG`].
+pub fn points_within(what: &str, points: &[[f64; 2]]) -> Result<(), String> {
+    let max = COORD_MAX_DEG;
+    match points
+        .iter()
+        .position(|p| !p.iter().all(|c| c.is_finite() && c.abs() <= max))
+    {
+        None => Ok(()),
+        Some(k) => Err(format!(
+            "{what}[{k}] must be two numbers within ±{max}°, found {:?}",
+            points[k]
+        )),
     }
 }
 

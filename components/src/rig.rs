@@ -41,7 +41,6 @@ impl RigDescription {
         self.field.validate()?;
         check_world(&self.field, &self.wide, &self.optics)
     }
-
 }
 
 /// The gaze box the simulator paints: the mirror's reach (the field and

@@ -8,8 +8,8 @@
 //! reported beside them. Runs are made one at a time, so that no run's
 //! timing shares the machine with another's.
 
-use crate::run::{RunReport, RunSetup, build_search, drive};
 use crate::error::Result;
+use crate::run::{RunReport, RunSetup, build_search, drive};
 use crate::sim::{Knobs, Preset, generate};
 use crate::timing::SetTimes;
 use saccade_components::search::{Method, SearchConfig};
@@ -111,7 +111,7 @@ fn run(
     onnxruntime: &Option<PathBuf>,
 ) -> std::result::Result<RunReport, String> {
     let budget = SearchConfig::default().budget;
-    crate::bench::run_outdoor(
+    super::run::run_outdoor(
         method,
         detector,
         seed,
@@ -466,15 +466,16 @@ pub fn write_speed(results: &SpeedResults, dir: &Path) -> std::io::Result<()> {
         .iter()
         .filter(|p| p.skipped.is_none())
         .collect();
-    let line = |name: &str, colour: usize, f: &dyn Fn(&ScalePoint) -> f64| crate::bench::plot::Series {
-        name: name.into(),
-        colour: crate::bench::plot::PALETTE[colour],
-        points: measured
-            .iter()
-            .map(|p| (p.particles as f64, f(p) * 1e3, 0.0))
-            .collect(),
-        scatter: false,
-    };
+    let line =
+        |name: &str, colour: usize, f: &dyn Fn(&ScalePoint) -> f64| crate::bench::plot::Series {
+            name: name.into(),
+            colour: crate::bench::plot::PALETTE[colour],
+            points: measured
+                .iter()
+                .map(|p| (p.particles as f64, f(p) * 1e3, 0.0))
+                .collect(),
+            scatter: false,
+        };
     let hi = measured.last().map_or(1e5, |p| p.particles as f64);
     let top = measured.iter().map(|p| p.total_s * 1e3).fold(1.0, f64::max);
     let low = measured

@@ -3,8 +3,8 @@
 
 use crate::calibrate::{calibrate, grid};
 use crate::cli::args::SceneSource;
-use crate::error::{Error, Result};
 use crate::devices::rig_file::RigFile;
+use crate::error::{Error, Result};
 use crate::sim::{SceneRenderer, SimFaults, SimMirror, SimSearchCamera, SimWideCamera};
 use clap::Args;
 use glam::DVec2;

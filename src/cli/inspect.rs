@@ -37,4 +37,3 @@ pub fn inspect_command(args: InspectArgs) -> Result<()> {
         _ => Ok(()),
     }
 }
-

@@ -125,4 +125,3 @@ fn panic_as_one_line() {
         );
     }));
 }
-

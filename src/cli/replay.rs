@@ -2,8 +2,8 @@
 //! dumps one stage's world with `--until STAGE --dump`.
 
 use crate::error::{Error, Result};
-use crate::recording::records::{Stamped, TargetRecord};
 use crate::recording::load::Recording;
+use crate::recording::records::{Stamped, TargetRecord};
 use crate::run::replay::{ReplayOptions, ReplayReport, replay};
 use clap::Args;
 use saccade_components::search::{Particle, Target};

@@ -3,12 +3,12 @@
 //! `--snapshot`.
 
 use super::args::{SceneSource, interrupt_on_signal, parse_method, print_stage};
+use crate::devices::rig_file::{CameraEntry, RigFile};
+use crate::error::{Error, Result};
 use crate::picture::{paint_map, snapshot, write_png};
+use crate::recording::ImageMode;
 use crate::run::{RunReport, RunSetup, run_search};
 use crate::source::rig::History;
-use crate::error::{Error, Result};
-use crate::recording::ImageMode;
-use crate::devices::rig_file::{CameraEntry, RigFile};
 use clap::Args;
 use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig};
 use saccade_components::{CameraTiming, RigTime};
@@ -82,7 +82,6 @@ pub struct RunArgs {
     #[arg(long, conflicts_with = "budget")]
     pub continuous: bool,
 }
-
 
 fn load_priors(path: &Path) -> Result<Priors> {
     let text = crate::files::read_text(path, crate::files::FileKind::Priors)
@@ -162,12 +161,13 @@ pub fn run_command(args: RunArgs, registry: crate::models::ModelRegistry) -> Res
     setup.wide_camera = devices.wide_camera;
     let renderer = setup.renderer.clone();
     if let Some(path) = &args.record {
-        let recorder = crate::run::recorder_for(path, &setup, args.record_images).map_err(|message| {
-            Error::Write {
-                path: path.clone(),
-                message,
-            }
-        })?;
+        let recorder =
+            crate::run::recorder_for(path, &setup, args.record_images).map_err(|message| {
+                Error::Write {
+                    path: path.clone(),
+                    message,
+                }
+            })?;
         setup.recorder = Some(recorder);
     }
     // A recorded run finishes its file on a signal; a continuous one ends.

@@ -216,4 +216,3 @@ fn print_seed_summary(source: &SceneSource, n: u64) -> Result<()> {
     );
     Ok(())
 }
-

@@ -7,9 +7,9 @@
 pub mod camera;
 pub mod controller;
 pub mod emulate;
-pub mod open;
 #[cfg(feature = "aravis")]
 pub mod genicam;
+pub mod open;
 pub mod pixels;
 pub mod protocol;
 pub mod replies;

@@ -213,4 +213,3 @@ pub fn open_rig(rig: &RigFile) -> std::result::Result<RigDevices, String> {
     d.wide_camera = open_wide_camera(&rig.wide_camera, axis, &mut d.report, &mut d.problems)?;
     Ok(d)
 }
-

@@ -269,10 +269,7 @@ fn frame_size(c: &CameraEntry) -> Option<[u32; 2]> {
 
 impl CameraEntry {
     /// The driver's settings: the role's defaults with the file's fields.
-    pub fn settings(
-        &self,
-        defaults: CameraSettings,
-    ) -> CameraSettings {
+    pub fn settings(&self, defaults: CameraSettings) -> CameraSettings {
         let d = defaults;
         CameraSettings {
             id: self.id.clone(),

@@ -300,7 +300,6 @@ impl SerialMirror {
     }
 }
 
-
 impl Mirror for SerialMirror {
     fn model(&self) -> &MirrorModel {
         &self.model

@@ -82,8 +82,8 @@ impl Corpus {
                 generate(p, s, &Knobs::default()).map(|x| crate::sim::scene_file::scene_to_toml(&x))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let rig =
-            toml::to_string(&crate::devices::rig_file::RigFile::default()).map_err(|e| e.to_string())?;
+        let rig = toml::to_string(&crate::devices::rig_file::RigFile::default())
+            .map_err(|e| e.to_string())?;
         Ok(Corpus {
             recording,
             metadata,

@@ -11,14 +11,14 @@
 pub mod onnx;
 pub mod vision;
 
-use vision::palette::LabelSet;
-use vision::{BuiltinDetector, BuiltinSegmenter};
 use bevy_app::{App, Plugin, Plugins};
 use bevy_ecs::resource::Resource;
 use saccade_components::detect::Detector;
 use saccade_components::segment::Segmenter;
 use std::collections::BTreeMap;
 use std::sync::Arc;
+use vision::palette::LabelSet;
+use vision::{BuiltinDetector, BuiltinSegmenter};
 
 /// What a factory knows about the run it builds for.
 #[derive(Clone, Debug)]

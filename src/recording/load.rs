@@ -281,4 +281,3 @@ fn run_meta(m: &BTreeMap<String, String>) -> Result<RunMeta, String> {
         scene_toml: m.get("scene").cloned(),
     })
 }
-

@@ -5,9 +5,9 @@ pub mod inspect;
 pub mod load;
 pub mod read;
 pub mod records;
+pub mod schemas;
 pub mod verify;
 pub mod write;
-pub mod schemas;
 
 use crate::models::vision::palette::LabelSet;
 pub use saccade_components::rig::RigDescription;

@@ -7,9 +7,7 @@
 //! from the host's clock goes in, so the same run gives the same bytes.
 //! The channels and their fields are documented in `docs/recording.md`.
 
-use super::records::{
-    FrameRecord, ImageMode, ParticleRow, stage_particles, stage_records, topic,
-};
+use super::records::{FrameRecord, ImageMode, ParticleRow, stage_particles, stage_records, topic};
 use super::{PROFILE, RUN_METADATA};
 use crate::timing::HostTimes;
 use bevy_ecs::prelude::*;
@@ -19,10 +17,7 @@ use foxglove::messages::{
     points_annotation::Type as PointsType,
 };
 use mcap::records::MessageHeader;
-use saccade_components::search::{
-    Panorama, PpmGrid, RigGeometry, SearchConfig, StageLog,
-    Target,
-};
+use saccade_components::search::{Panorama, PpmGrid, RigGeometry, SearchConfig, StageLog, Target};
 use saccade_components::{Frame, GazeBox, RigClock, RigTime};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -250,7 +245,6 @@ pub fn record_stage(
         }
     }
 }
-
 
 #[allow(clippy::too_many_arguments)]
 fn write_stage(

@@ -7,16 +7,16 @@
 pub mod replay;
 pub mod report;
 
-pub use report::{DevicesReport, RunReport};
 use report::make_report;
+pub use report::{DevicesReport, RunReport};
 
+use crate::models::vision::palette::LabelSet;
 use crate::models::{ModelContext, ModelRegistry};
 use crate::recording::{ImageMode, Recorder, RunDescription, record_stage};
 use crate::schedule::{MethodPlugin, RecordStep, SearchCorePlugin, StageSchedule};
 use crate::sim::{SceneRenderer, SimFaults};
 use crate::source::sim::SimSourcePlugin;
 use crate::timing::{HostTimes, TimedDetector, TimedSegmenter};
-use crate::models::vision::palette::LabelSet;
 use bevy_app::App;
 use bevy_ecs::prelude::*;
 use saccade_components::search::*;
@@ -328,8 +328,8 @@ pub fn default_renderer(scene: Scene) -> SceneRenderer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use saccade_systems::stages::StageSet;
     use crate::sim::{Knobs, Preset, generate};
+    use saccade_systems::stages::StageSet;
 
     fn setup(method: Method, budget: u32) -> RunSetup {
         let scene = generate(Preset::PaperIndoor, 1, &Knobs::default()).unwrap();

@@ -9,7 +9,8 @@ use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use saccade_components::{
-    CameraTiming, DeviceError, DeviceHealth, Frame, Gaze, Mirror, MirrorModel, MirrorMove, RigTime, SearchCamera, WideCamera,
+    CameraTiming, DeviceError, DeviceHealth, Frame, Gaze, Mirror, MirrorModel, MirrorMove, RigTime,
+    SearchCamera, WideCamera,
 };
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -205,9 +206,9 @@ impl WideCamera for SimWideCamera {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sim::{Knobs, Preset, generate};
     use crate::source::rig::acquire_gaze;
     use saccade_components::RigDuration;
-    use crate::sim::{Knobs, Preset, generate};
     use saccade_components::{SearchOptics, WideCalibration};
 
     fn rig(faults: SimFaults) -> (SimMirror, SimSearchCamera) {

@@ -8,7 +8,7 @@
 
 use super::rig::{RigDevices, RigPlugin};
 use crate::recording::load::{Recording, rgb8_len};
-use crate::recording::records::{stage_particles, stage_records, ParticleRow};
+use crate::recording::records::{ParticleRow, stage_particles, stage_records};
 use crate::recording::verify::compare_stage;
 use crate::schedule::{RecordStep, StageSchedule};
 use crate::sim::SceneRenderer;
@@ -437,4 +437,3 @@ fn check_stage(
         progress.done = true;
     }
 }
-

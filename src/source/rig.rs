@@ -13,8 +13,8 @@ use bevy_ecs::prelude::*;
 use saccade_components::rig::RigDescription;
 use saccade_components::search::*;
 use saccade_components::{
-    DeviceError, DeviceHealth, Frame, Gaze, Mirror, MirrorMove, RigClock, RigDuration, RigTime, Scene,
-    SearchCamera, WideCamera,
+    DeviceError, DeviceHealth, Frame, Gaze, Mirror, MirrorMove, RigClock, RigDuration, RigTime,
+    Scene, SearchCamera, WideCamera,
 };
 use saccade_systems::stages::StageSet;
 use std::sync::{Arc, Mutex};

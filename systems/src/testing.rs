@@ -67,3 +67,16 @@ pub fn world(config: SearchConfig) -> World {
     world.init_resource::<LearnedSigma>();
     world
 }
+
+/// The car of [`target`] seen once at 1 s.
+pub fn seen_once() -> Target {
+    Target {
+        observations: 1,
+        ..target(0.6, DVec2::ZERO, 1.0)
+    }
+}
+
+/// A 0.4° square centred at (`x`, 0°).
+pub fn square_at(x: f64) -> GazeBox {
+    GazeBox::from_centre_size(DVec2::new(x, 0.0), DVec2::splat(0.4))
+}

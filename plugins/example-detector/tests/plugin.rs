@@ -1,8 +1,8 @@
 //! The plugin registered, a search run with it, and the plugin's own binary.
 
 use saccade::components::search::SearchConfig;
-use saccade::run::{RunSetup, run_search};
 use saccade::models::ModelRegistry;
+use saccade::run::{RunSetup, run_search};
 use saccade::sim::{Knobs, Preset, generate};
 use saccade_example_detector::ContrastDetectorPlugin;
 

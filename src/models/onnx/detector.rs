@@ -13,11 +13,15 @@
 //! learned detector"), so it is off by default.
 
 use super::decode::{self, Keep, Layout, Letterbox};
+use super::input::{letterbox_into, mirror_rows};
 use super::outputs::{Outputs, Values, candidates, gaussian_outputs, split_gaussian};
 use super::runtime;
-use ort::session::builder::GraphOptimizationLevel;
+use super::session::{
+    BATCH_INPUT_BYTES, TensorShape, describe_outlets, input_bytes, load_session, model_bytes,
+    tensor_shape,
+};
 use ort::session::{Session, SessionOutputs};
-use ort::value::{Tensor, TensorElementType, ValueType};
+use ort::value::{Tensor, TensorElementType};
 use saccade_components::Frame;
 use saccade_components::detect::{DetectError, Detection, Detector};
 use std::path::{Path, PathBuf};
@@ -122,51 +126,6 @@ pub struct OnnxDetector {
     mirror_cols: Option<usize>,
 }
 
-/// Each of a model's inputs or outputs as `` `name` [shape] type``.
-pub(crate) fn describe_outlets(outlets: &[ort::value::Outlet]) -> String {
-    outlets
-        .iter()
-        .map(|o| format!("`{}` {}", o.name(), describe(o.dtype())))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-fn describe(v: &ValueType) -> String {
-    match v {
-        ValueType::Tensor { ty, shape, .. } => format!("{:?} {ty}", &shape[..]),
-        other => format!("{other:?}"),
-    }
-}
-
-/// A tensor's element type and shape (-1 where dynamic).
-type TensorShape = (TensorElementType, Vec<i64>);
-
-fn tensor_shape(v: &ValueType) -> Option<TensorShape> {
-    match v {
-        ValueType::Tensor { ty, shape, .. } => Some((*ty, shape.to_vec())),
-        _ => None,
-    }
-}
-
-/// The ONNX IR version a model file declares (field 1 of ModelProto, which
-/// exporters write first), if it can be read.
-pub fn ir_version(bytes: &[u8]) -> Option<u64> {
-    if bytes.first() != Some(&0x08) {
-        return None;
-    }
-    let mut v = 0u64;
-    for (i, b) in bytes[1..].iter().take(10).enumerate() {
-        v |= ((b & 0x7f) as u64) << (7 * i);
-        if b & 0x80 == 0 {
-            return Some(v);
-        }
-    }
-    None
-}
-
-/// The highest IR version ONNX Runtime 1.31 reads.
-pub const MAX_IR: u64 = 13;
-
 impl OnnxDetector {
     pub fn load(spec: &OnnxSpec, runtime_flag: Option<&Path>) -> Result<OnnxDetector, String> {
         let (shown, bytes) = model_bytes(
@@ -247,13 +206,6 @@ impl OnnxDetector {
     }
 }
 
-/// The model's input `data` mirrored left-right, rows `w` wide.
-fn mirror_rows(data: &[f32], w: usize) -> Vec<f32> {
-    let mut out = data.to_vec();
-    out.chunks_exact_mut(w).for_each(|row| row.reverse());
-    out
-}
-
 /// ONNX Runtime's outputs copied out as [`Outputs`] (float32 and int64
 /// tensors; others are left out, and a decoder that needs one names it).
 fn copy_outputs(outputs: &SessionOutputs<'_>) -> Outputs {
@@ -307,126 +259,6 @@ fn mirror_columns(
             describe_outlets(session.outputs())
         )),
     }
-}
-
-/// The bytes of the model file named, or of the shipped model (`what`
-/// names it) when none is, and how errors name the model. A file that
-/// cannot be read is an error prefixed by `kind` and the file.
-pub fn model_bytes(
-    model: Option<&Path>,
-    shipped: &[u8],
-    what: &str,
-    kind: &str,
-) -> Result<(String, Vec<u8>), String> {
-    match model {
-        Some(path) => {
-            let shown = path.display().to_string();
-            let bytes = crate::files::read(path, crate::files::FileKind::Model)
-                .map_err(|e| format!("{kind} {shown}: {e}"))?;
-            Ok((shown, bytes))
-        }
-        None => Ok((format!("(shipped {what})"), shipped.to_vec())),
-    }
-}
-
-/// A session on `bytes` (IR checked first, one inter-op thread,
-/// deterministic compute) and its checked input: name, size, and whether the
-/// batch is fixed at 1.
-pub fn load_session(
-    env: &ort::environment::Environment,
-    bytes: &[u8],
-    threads: usize,
-) -> Result<(Session, String, (u32, u32), bool), String> {
-    let session = build_session(env, bytes, threads)?;
-    let (input, size, single) = check_input(&session)?;
-    Ok((session, input, size, single))
-}
-
-/// A session on `bytes`: IR checked first, `threads` intra-op threads, one
-/// inter-op thread, deterministic compute.
-pub fn build_session(
-    env: &ort::environment::Environment,
-    bytes: &[u8],
-    threads: usize,
-) -> Result<Session, String> {
-    if let Some(ir) = ir_version(bytes).filter(|&v| v > MAX_IR) {
-        return Err(format!(
-            "it is ONNX IR version {ir}, and ONNX Runtime 1.31 reads IR ≤ {MAX_IR}; \
-             save it again with `model.ir_version = 9` (opset ≤ 21)"
-        ));
-    }
-    let opt = |e: ort::Error<ort::session::builder::SessionBuilder>| e.to_string();
-    let builder = Session::builder(env).map_err(|e| e.to_string())?;
-    let builder = builder.with_intra_threads(threads).map_err(opt)?;
-    let builder = builder.with_inter_threads(1).map_err(opt)?;
-    let builder = builder.with_deterministic_compute(true).map_err(opt)?;
-    let mut builder = builder
-        .with_optimization_level(GraphOptimizationLevel::Level3)
-        .map_err(opt)?;
-    builder
-        .commit_from_memory(bytes)
-        .map_err(|e| format!("ONNX Runtime cannot load it (expected an ONNX model file): {e}"))
-}
-
-/// The most memory one frame's input may take, bytes: 64 MiB, a 2048×2048
-/// RGB input in float32 and more (224×224 takes 0.6 MB).
-pub const FRAME_INPUT_BYTES: u64 = 64 << 20;
-/// The most memory one batch's input may take, bytes; a stage's frames
-/// beyond it run in further batches (445 frames at 224×224).
-pub const BATCH_INPUT_BYTES: u64 = 256 << 20;
-
-/// Bytes of one frame's float32 RGB input of `(w, h)`.
-pub fn input_bytes((w, h): (u32, u32)) -> u64 {
-    12 * w as u64 * h as u64
-}
-
-/// Checks a model input `[batch, 3, h, w]` fits [`FRAME_INPUT_BYTES`],
-/// before anything is allocated for it; the error gives the shape.
-pub fn check_input_budget(shape: &[i64]) -> Result<(), String> {
-    let (h, w) = (shape[2], shape[3]);
-    let bytes = 12u64.saturating_mul(h as u64).saturating_mul(w as u64);
-    if bytes <= FRAME_INPUT_BYTES {
-        return Ok(());
-    }
-    Err(format!(
-        "its input {shape:?} needs {} MiB a frame, more than the {} MiB a frame allowed \
-         (3 × H × W float32); export it with a smaller input size",
-        bytes >> 20,
-        FRAME_INPUT_BYTES >> 20
-    ))
-}
-
-/// Checks the model takes `[batch, 3, H, W]` float32 within the input
-/// budget; its name, size and whether the batch is fixed at 1.
-fn check_input(session: &Session) -> Result<(String, (u32, u32), bool), String> {
-    let found = || describe_outlets(session.inputs());
-    let expected =
-        "expected one input [batch, 3, H, W] float32 (RGB, channels first, fixed H and W)";
-    let [input] = session.inputs() else {
-        return Err(format!("{expected}, found {}", found()));
-    };
-    let ok = tensor_shape(input.dtype()).filter(|(ty, s)| {
-        *ty == TensorElementType::Float32
-            && s.len() == 4
-            && s[1] == 3
-            && (1..=i64::from(u32::MAX)).contains(&s[2])
-            && (1..=i64::from(u32::MAX)).contains(&s[3])
-    });
-    let Some((_, s)) = ok else {
-        return Err(format!("{expected}, found {}", found()));
-    };
-    check_input_budget(&s)?;
-    if s[0] > 1 {
-        return Err(format!(
-            "its batch is fixed at {}; export it with a dynamic batch (or 1)",
-            s[0]
-        ));
-    }
-    Ok((
-        input.name().to_string(),
-        (s[3] as u32, s[2] as u32),
-        s[0] == 1,
-    ))
 }
 
 /// The layout asked for, checked against the outputs, or the one they show.
@@ -490,45 +322,6 @@ fn layout_help(l: Layout) -> &'static str {
         Layout::YoloNasFlat => "YOLO-NAS flat one output [N, 7]",
         Layout::Gaussian => "saccade's `boxes`, `scores`, `log_var`",
     }
-}
-
-/// Writes `frame` letterboxed into a `w`×`h` input, RGB in [0, 1], channels
-/// first; padding is grey 114 as in ultralytics. Bilinear sampling.
-pub fn letterbox_into(frame: &Frame, fit: &Letterbox, (w, h): (u32, u32), out: &mut [f32]) {
-    let plane = (w * h) as usize;
-    out.fill(114.0 / 255.0);
-    let (fw, fh) = (frame.width as usize, frame.height as usize);
-    let (x0, y0) = (fit.pad.x as usize, fit.pad.y as usize);
-    let identity = fit.scale == 1.0 && fit.size == (frame.width, frame.height);
-    for y in 0..fit.size.1 as usize {
-        for x in 0..fit.size.0 as usize {
-            let rgb = if identity {
-                let i = 3 * (y * fw + x);
-                [frame.rgb[i], frame.rgb[i + 1], frame.rgb[i + 2]].map(|v| v as f32)
-            } else {
-                let sx = ((x as f64 + 0.5) / fit.scale - 0.5).clamp(0.0, (fw - 1) as f64);
-                let sy = ((y as f64 + 0.5) / fit.scale - 0.5).clamp(0.0, (fh - 1) as f64);
-                bilinear(frame, sx, sy)
-            };
-            let o = (y0 + y) * w as usize + x0 + x;
-            for (c, v) in rgb.iter().enumerate() {
-                out[c * plane + o] = v / 255.0;
-            }
-        }
-    }
-}
-
-fn bilinear(f: &Frame, x: f64, y: f64) -> [f32; 3] {
-    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
-    let (x1, y1) = ((x0 + 1).min(f.width - 1), (y0 + 1).min(f.height - 1));
-    let (tx, ty) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-    let p = |x, y| f.pixel(x, y).map(|v| v as f32);
-    let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
-    std::array::from_fn(|k| {
-        let top = a[k] + (b[k] - a[k]) * tx;
-        let bottom = c[k] + (d[k] - c[k]) * tx;
-        top + (bottom - top) * ty
-    })
 }
 
 impl Detector for OnnxDetector {
@@ -598,40 +391,5 @@ mod tests {
             let e = OnnxSpec::parse(bad).unwrap_err();
             assert!(e.contains("use onnx[:model=FILE.onnx]"), "{bad}: {e}");
         }
-    }
-
-    #[test]
-    fn the_ir_version_is_read_from_the_first_field() {
-        assert_eq!(ir_version(&[0x08, 0x09, 0x12]), Some(9));
-        assert_eq!(ir_version(&[0x08, 0x0e]), Some(14));
-        assert_eq!(ir_version(&[0x08, 0x81, 0x01]), Some(129));
-        assert_eq!(ir_version(b"this is not"), None);
-    }
-
-    #[test]
-    fn letterboxing_scales_and_pads_with_grey() {
-        let frame = Frame {
-            width: 2,
-            height: 1,
-            rgb: vec![255, 0, 0, 0, 0, 255],
-            exposure_start: saccade_components::RigTime::ZERO,
-            exposure: saccade_components::RigDuration(0),
-            gaze: glam::DVec2::ZERO,
-            sequence: 0,
-            device_time_ns: None,
-        };
-        let fit = Letterbox::fit(2, 1, 4, 4);
-        assert_eq!(
-            (fit.scale, fit.pad, fit.size),
-            (2.0, glam::DVec2::new(0.0, 1.0), (4, 2))
-        );
-        let mut out = vec![0.0; 3 * 16];
-        letterbox_into(&frame, &fit, (4, 4), &mut out);
-        let grey = 114.0 / 255.0;
-        // Row 0 is padding; row 1 starts with the red pixel.
-        assert_eq!(out[0], grey);
-        assert_eq!((out[4], out[16 + 4], out[32 + 4]), (1.0, 0.0, 0.0));
-        // The right end of the row is the blue pixel.
-        assert_eq!((out[7], out[32 + 7]), (0.0, 1.0));
     }
 }

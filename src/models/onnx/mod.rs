@@ -5,10 +5,12 @@
 
 pub mod decode;
 pub mod detector;
+pub mod input;
 pub mod outputs;
 pub mod panorama;
 pub mod runtime;
 pub mod segmenter;
+pub mod session;
 
 pub use decode::Layout;
 pub use detector::{OnnxDetector, OnnxSpec};

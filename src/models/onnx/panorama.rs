@@ -19,8 +19,8 @@
 //! scores are calibrated on held-out tiles, so the confidence reads as the
 //! chance that the object is a target.
 
-use super::detector::{build_session, describe_outlets, model_bytes};
 use super::runtime;
+use super::session::{build_session, describe_outlets, model_bytes};
 use crate::models::vision::BuiltinSegmenter;
 use crate::models::vision::palette::LabelSet;
 use glam::DVec2;

@@ -11,8 +11,9 @@
 //! softmax probability of `car`) and take the best ground label beneath.
 
 use super::decode::Letterbox;
-use super::detector::{letterbox_into, load_session};
+use super::input::letterbox_into;
 use super::runtime;
+use super::session::load_session;
 use ort::session::Session;
 use ort::value::Tensor;
 use saccade_components::segment::{

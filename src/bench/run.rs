@@ -1,0 +1,61 @@
+//! What both suites share: one `paper-outdoor` run of a method with a
+//! detector, and a run's recall read off at a budget or a rig time.
+
+use crate::models::ModelRegistry;
+use crate::run::{RunReport, RunSetup, run_search};
+use crate::sim::{Knobs, Preset, generate};
+use saccade_components::search::{Method, SearchConfig};
+use std::path::PathBuf;
+
+/// One `paper-outdoor` run of `method` with `detector` (`DETECTOR[+SEGMENTER]`)
+/// on scene `seed`.
+pub fn run_outdoor(
+    method: Method,
+    detector: &str,
+    scene_seed: u64,
+    budget: u32,
+    knobs: &Knobs,
+    onnxruntime: &Option<PathBuf>,
+) -> std::result::Result<RunReport, String> {
+    let scene = generate(Preset::PaperOutdoor, scene_seed, knobs)?;
+    let config = SearchConfig {
+        method,
+        budget,
+        ..Default::default()
+    };
+    let (detector, segmenter) = detector.split_once('+').unwrap_or((detector, "builtin"));
+    let setup = RunSetup {
+        detector: detector.into(),
+        segmenter: segmenter.into(),
+        onnxruntime: onnxruntime.clone(),
+        registry: ModelRegistry::default(),
+        ..RunSetup::simulated(scene, config)
+    };
+    run_search(setup, |_| {}).map(|(r, _)| r)
+}
+
+/// Recall after the last stage within `budget` gazes; before any gaze,
+/// what the panorama alone found.
+pub fn recall_at_budget(r: &RunReport, budget: u32) -> f64 {
+    let mut used = 0;
+    let mut recall = r.panorama_recall;
+    for row in &r.per_stage {
+        used += row.particles;
+        if used > budget {
+            break;
+        }
+        recall = row.recall.unwrap_or(recall);
+    }
+    recall
+}
+
+/// Recall after the last stage that ended by rig time `t` seconds (the
+/// panorama's before the first).
+pub fn recall_at_rig_time(r: &RunReport, t: f64) -> f64 {
+    r.per_stage
+        .iter()
+        .take_while(|row| row.rig_time_s <= t)
+        .filter_map(|row| row.recall)
+        .last()
+        .unwrap_or(r.panorama_recall)
+}
