@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Recall of every method at several gaze budgets, mean ± sd over scene
-# seeds 0..N-1 of paper-outdoor: the table in the README.
+# seeds 0..N-1 of paper-outdoor: the table in docs/search.md.
 # Usage: bash scripts/compare.sh [SEEDS=11] [DETECTOR=builtin [SEGMENTER=builtin]]
 # (`bash scripts/compare.sh 11 onnx learned`: every method with the
 # learned pair).

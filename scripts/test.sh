@@ -51,6 +51,14 @@ for replay in replays/*.mcap; do
     status=1
   fi
 done
+# The layout's rules: no import cycle between modules, no file over 600 lines.
+if python3 scripts/check_modules.py >/dev/null; then
+  echo "test result: ok. 1 passed; 0 failed (module layout)" | tee -a "$log"
+else
+  python3 scripts/check_modules.py | grep -E "CYCLE|TOO LONG" >&2 || true
+  echo "test result: FAILED. 0 passed; 1 failed (module layout)" | tee -a "$log"
+  status=1
+fi
 # The MCAP conformance files on disk are byte for byte the upstream ones.
 if python3 scripts/build_conformance.py --check >/dev/null; then
   echo "test result: ok. 1 passed; 0 failed (conformance files)" | tee -a "$log"

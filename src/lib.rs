@@ -17,6 +17,7 @@ pub mod files;
 pub mod fuzz;
 pub mod models;
 pub mod picture;
+pub mod prelude;
 pub mod recording;
 pub mod run;
 pub mod schedule;

@@ -1,8 +1,7 @@
 //! The `saccade` command.
 
-use saccade::models::ModelRegistry;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    saccade::cli::main_with(ModelRegistry::default())
+    saccade::cli::main()
 }

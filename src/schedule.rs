@@ -16,6 +16,7 @@ use saccade_systems::stages::{
     StageSet, detect_stage, forget_targets, map_panorama, refine_stage, reweight_stage,
     sample_stage, steer_stage,
 };
+use std::sync::Arc;
 
 /// The schedule one update of which is one stage.
 #[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
@@ -110,4 +111,62 @@ pub enum RecordStep {
     Score,
     Write,
     Check,
+}
+
+/// The plugins every search of a program is built with (what
+/// [`crate::cli::main_with`] is given): each is added to the App that runs
+/// the search, after the stage schedule and its sets exist and before the
+/// models are looked up, so a plugin can register detectors and segmenters
+/// (`app.register_detector`) and add systems to the stage sets. Its
+/// systems must be ordered against the others they share data with: the
+/// schedule refuses ambiguous pairs (DESIGN §7).
+#[derive(Clone, Default)]
+pub struct SearchPlugins(Vec<Arc<dyn Plugin>>);
+
+impl SearchPlugins {
+    pub fn new() -> SearchPlugins {
+        SearchPlugins::default()
+    }
+
+    /// These plugins and `plugin`.
+    pub fn with(mut self, plugin: impl Plugin) -> SearchPlugins {
+        self.0.push(Arc::new(plugin));
+        self
+    }
+
+    /// Adds every plugin to `app`.
+    pub fn add_to(&self, app: &mut App) {
+        for p in &self.0 {
+            app.add_plugins(Shared(p.clone()));
+        }
+    }
+}
+
+/// A plugin shared by every App a program builds (a bench builds many).
+struct Shared(Arc<dyn Plugin>);
+
+impl Plugin for Shared {
+    fn build(&self, app: &mut App) {
+        self.0.build(app);
+    }
+
+    fn ready(&self, app: &App) -> bool {
+        self.0.ready(app)
+    }
+
+    fn finish(&self, app: &mut App) {
+        self.0.finish(app);
+    }
+
+    fn cleanup(&self, app: &mut App) {
+        self.0.cleanup(app);
+    }
+
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+
+    fn is_unique(&self) -> bool {
+        self.0.is_unique()
+    }
 }

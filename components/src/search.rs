@@ -401,11 +401,29 @@ pub struct StageRow {
 }
 
 /// The run's log of stages.
+///
+/// A stage's row is opened by Steer (`open`), which knows the stage's gazes
+/// and their tour, and filled in by the sets that run after it in the same
+/// stage (`current_mut`): Refine its detections, Reweight its targets and
+/// rig time, the scorer its recall. The order is the schedule's, so the row
+/// is complete when the recorder reads it after Reweight.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct StageLog {
     pub rows: Vec<StageRow>,
     pub next_target_id: u32,
     pub panorama_targets: Vec<(u32, GazeBox, f64)>,
+}
+
+impl StageLog {
+    /// Opens the row of a new stage.
+    pub fn open(&mut self, row: StageRow) {
+        self.rows.push(row);
+    }
+
+    /// The row of the stage in progress (none before Steer's first).
+    pub fn current_mut(&mut self) -> Option<&mut StageRow> {
+        self.rows.last_mut()
+    }
 }
 
 /// The active detector.

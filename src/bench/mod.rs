@@ -1,4 +1,4 @@
-//! `saccade bench --suite paper`: the paper's section IV in one command —
+//! `saccade bench --suite paper`: the paper's section III in one command —
 //! recall against gazes and rig time for every method, recall against the
 //! share of high-probability regions (Table I), every detector with and
 //! without the PPM (Table II), and the deviation of found targets from the
@@ -17,7 +17,7 @@ pub mod run;
 pub mod speed;
 
 pub use report::write_outputs;
-pub use run::{recall_at_budget, recall_at_rig_time, run_outdoor};
+pub use run::{BenchContext, recall_at_budget, recall_at_rig_time, run_outdoor};
 
 use crate::error::{Error, Result};
 use crate::run::RunReport;
@@ -31,7 +31,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// Which experiments: `paper` (section IV) or `speed` (host time per
+    /// Which experiments: `paper` (section III) or `speed` (host time per
     /// stage and set, gazes per second, a stage's cost from 10² to 10⁵
     /// particles).
     #[arg(long, default_value = "paper", value_parser = ["paper", "speed"])]
@@ -138,7 +138,7 @@ pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32
     (jobs, budgets)
 }
 
-fn run_job(job: &Job, onnxruntime: &Option<PathBuf>) -> Outcome {
+fn run_job(job: &Job, ctx: &BenchContext) -> Outcome {
     let knobs = Knobs {
         high_prob: job.high_prob,
         ..Default::default()
@@ -150,7 +150,7 @@ fn run_job(job: &Job, onnxruntime: &Option<PathBuf>) -> Outcome {
         job.scene_seed,
         job.budget,
         &knobs,
-        onnxruntime,
+        ctx,
     );
     match result {
         Ok(report) => Outcome {
@@ -167,12 +167,7 @@ fn run_job(job: &Job, onnxruntime: &Option<PathBuf>) -> Outcome {
 }
 
 /// Runs `jobs` on `threads` threads; outcomes in job order.
-pub fn run_all(
-    jobs: &[Job],
-    threads: usize,
-    onnxruntime: &Option<PathBuf>,
-    progress: bool,
-) -> Vec<Outcome> {
+pub fn run_all(jobs: &[Job], threads: usize, ctx: &BenchContext, progress: bool) -> Vec<Outcome> {
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let slots: Vec<Mutex<Option<Outcome>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
@@ -182,7 +177,7 @@ pub fn run_all(
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(job) = jobs.get(i) else { break };
-                    let outcome = run_job(job, onnxruntime);
+                    let outcome = run_job(job, ctx);
                     *slots[i].lock().expect("slot") = Some(outcome);
                     let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                     if progress {
@@ -211,7 +206,11 @@ fn progress_bar(done: usize, total: usize) {
     );
 }
 
-pub fn bench_command(args: BenchArgs) -> Result<()> {
+pub fn bench_command(args: BenchArgs, plugins: crate::schedule::SearchPlugins) -> Result<()> {
+    let ctx = BenchContext {
+        onnxruntime: args.onnxruntime.clone(),
+        plugins,
+    };
     if args.seeds == 0 {
         return Err(Error::Usage("--seeds must be at least 1".into()));
     }
@@ -225,7 +224,7 @@ pub fn bench_command(args: BenchArgs) -> Result<()> {
             args.seeds,
             args.quick,
             &args.detectors,
-            &args.onnxruntime,
+            &ctx,
             args.max_particles,
             &args.out,
         );
@@ -240,7 +239,7 @@ pub fn bench_command(args: BenchArgs) -> Result<()> {
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let start = std::time::Instant::now();
-    let runs = run_all(&jobs, threads, &args.onnxruntime, true);
+    let runs = run_all(&jobs, threads, &ctx, true);
     let results = Results {
         seeds,
         budgets,

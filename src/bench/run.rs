@@ -1,11 +1,19 @@
 //! What both suites share: one `paper-outdoor` run of a method with a
 //! detector, and a run's recall read off at a budget or a rig time.
 
-use crate::models::ModelRegistry;
 use crate::run::{RunReport, RunSetup, run_search};
+use crate::schedule::SearchPlugins;
 use crate::sim::{Knobs, Preset, generate};
 use saccade_components::search::{Method, SearchConfig};
 use std::path::PathBuf;
+
+/// What every bench run is built with besides its job: where ONNX Runtime
+/// is, and the program's plugins (so `--detectors` may name theirs).
+#[derive(Clone, Default)]
+pub struct BenchContext {
+    pub onnxruntime: Option<PathBuf>,
+    pub plugins: SearchPlugins,
+}
 
 /// One `paper-outdoor` run of `method` with `detector` (`DETECTOR[+SEGMENTER]`)
 /// on scene `seed`.
@@ -15,7 +23,7 @@ pub fn run_outdoor(
     scene_seed: u64,
     budget: u32,
     knobs: &Knobs,
-    onnxruntime: &Option<PathBuf>,
+    ctx: &BenchContext,
 ) -> std::result::Result<RunReport, String> {
     let scene = generate(Preset::PaperOutdoor, scene_seed, knobs)?;
     let config = SearchConfig {
@@ -27,8 +35,8 @@ pub fn run_outdoor(
     let setup = RunSetup {
         detector: detector.into(),
         segmenter: segmenter.into(),
-        onnxruntime: onnxruntime.clone(),
-        registry: ModelRegistry::default(),
+        onnxruntime: ctx.onnxruntime.clone(),
+        plugins: ctx.plugins.clone(),
         ..RunSetup::simulated(scene, config)
     };
     run_search(setup, |_| {}).map(|(r, _)| r)

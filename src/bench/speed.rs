@@ -15,7 +15,7 @@ use crate::timing::SetTimes;
 use saccade_components::search::{Method, SearchConfig};
 use serde::Serialize;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::Ordering;
 
 /// The search camera's frame rate: the most gazes a second the rig makes.
@@ -108,17 +108,10 @@ fn run(
     method: Method,
     seed: u64,
     detector: &str,
-    onnxruntime: &Option<PathBuf>,
+    ctx: &super::run::BenchContext,
 ) -> std::result::Result<RunReport, String> {
     let budget = SearchConfig::default().budget;
-    super::run::run_outdoor(
-        method,
-        detector,
-        seed,
-        budget,
-        &Knobs::default(),
-        onnxruntime,
-    )
+    super::run::run_outdoor(method, detector, seed, budget, &Knobs::default(), ctx)
 }
 
 /// Host time of the simulator's own work in a run: rendering and scoring.
@@ -237,7 +230,7 @@ pub fn run_speed(
     seeds: u64,
     quick: bool,
     detectors: &[String],
-    onnxruntime: &Option<PathBuf>,
+    ctx: &super::run::BenchContext,
     max_particles: u32,
 ) -> std::result::Result<SpeedResults, String> {
     let seeds = if quick { 1 } else { seeds.min(5) };
@@ -257,7 +250,7 @@ pub fn run_speed(
         let mut reports = Vec::new();
         for seed in 0..seeds {
             tick(&format!("{} seed {seed}", m.name()));
-            reports.push(run(m, seed, "builtin", onnxruntime)?);
+            reports.push(run(m, seed, "builtin", ctx)?);
         }
         stage_costs.push(stage_cost(m, &reports));
     }
@@ -267,7 +260,7 @@ pub fn run_speed(
         let mut error = None;
         for seed in 0..seeds {
             tick(&format!("{d} seed {seed}"));
-            match run(Method::PpmPs, seed, d, onnxruntime) {
+            match run(Method::PpmPs, seed, d, ctx) {
                 Ok(r) => reports.push(r),
                 Err(e) => {
                     error = Some(e);
@@ -525,12 +518,12 @@ pub fn speed_command(
     seeds: u64,
     quick: bool,
     detectors: &[String],
-    onnxruntime: &Option<PathBuf>,
+    ctx: &super::run::BenchContext,
     max_particles: u32,
     out: &Path,
 ) -> Result<()> {
     let start = std::time::Instant::now();
-    let results = run_speed(seeds, quick, detectors, onnxruntime, max_particles)
+    let results = run_speed(seeds, quick, detectors, ctx, max_particles)
         .map_err(crate::error::Error::Usage)?;
     write_speed(&results, out).map_err(|e| crate::error::Error::Write {
         path: out.to_path_buf(),

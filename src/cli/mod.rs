@@ -3,6 +3,7 @@
 //! input, 101 a bug (a panic, printed as one line).
 
 use crate::error::Result;
+use crate::schedule::SearchPlugins;
 use clap::{Parser, Subcommand};
 
 pub mod args;
@@ -56,19 +57,19 @@ pub enum Command {
     Calibrate(calibrate::CalibrateArgs),
 }
 
-/// Runs the command line with the built-in models only.
+/// Runs the command line with no plugins.
 pub fn run(cli: Cli) -> Result<()> {
-    run_with(cli, crate::models::ModelRegistry::default())
+    run_with(cli, SearchPlugins::default())
 }
 
-/// Runs the command line with `registry`'s models (`--detector NAME`).
-pub fn run_with(cli: Cli, registry: crate::models::ModelRegistry) -> Result<()> {
+/// Runs the command line with `plugins` added to every search.
+pub fn run_with(cli: Cli, plugins: SearchPlugins) -> Result<()> {
     match cli.command {
         Command::Scene(args) => scene::scene_command(args),
-        Command::Run(args) => run::run_command(args, registry),
+        Command::Run(args) => run::run_command(args, plugins),
         Command::Inspect(args) => inspect::inspect_command(args),
-        Command::Replay(args) => replay::replay_command(args, registry),
-        Command::Bench(args) => crate::bench::bench_command(args),
+        Command::Replay(args) => replay::replay_command(args, plugins),
+        Command::Bench(args) => crate::bench::bench_command(args, plugins),
         Command::Emulate(cmd) => emulate::emulate_command(cmd),
         Command::Devices => devices::devices_command(),
         Command::Rig(cmd) => rig::rig_command(cmd),
@@ -76,20 +77,30 @@ pub fn run_with(cli: Cli, registry: crate::models::ModelRegistry) -> Result<()> 
     }
 }
 
-/// The whole `saccade` program with `registry`'s models: what a plugin's
-/// own binary calls from `main`
-/// (`saccade::cli::main_with(ModelRegistry::with_plugins(MyPlugin))`).
+/// The whole `saccade` program, as `src/main.rs` runs it.
+pub fn main() -> std::process::ExitCode {
+    main_with_plugins(SearchPlugins::default())
+}
+
+/// The whole `saccade` program with `plugin` added to every search it
+/// builds: what a plugin's own binary calls from `main`
+/// (`saccade::cli::main_with(MyPlugin)`).
+pub fn main_with(plugin: impl bevy_app::Plugin) -> std::process::ExitCode {
+    main_with_plugins(SearchPlugins::new().with(plugin))
+}
+
+/// [`main_with`] for several plugins.
 ///
 /// Exit codes: 0 done, 1 the rig or a replay failed, 2 bad input (flags,
 /// files, recordings), [`PANIC_EXIT`] a bug.
-pub fn main_with(registry: crate::models::ModelRegistry) -> std::process::ExitCode {
+pub fn main_with_plugins(plugins: SearchPlugins) -> std::process::ExitCode {
     crate::keep_freed_memory();
     crate::die_quietly_on_closed_pipe();
     panic_as_one_line();
     let cli = <Cli as clap::Parser>::parse();
     // The backstop: input is checked where it enters, so a panic is a bug;
     // it still ends in one line and an exit code, not a backtrace.
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_with(cli, registry))) {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_with(cli, plugins))) {
         Ok(Ok(())) => std::process::ExitCode::SUCCESS,
         Ok(Err(e)) => {
             eprintln!("error: {e}");

@@ -48,7 +48,7 @@ pub struct ReplayArgs {
     pub quiet: bool,
 }
 
-pub fn replay_command(args: ReplayArgs, registry: crate::models::ModelRegistry) -> Result<()> {
+pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins) -> Result<()> {
     let fail = |message: String| Error::Recording {
         path: args.file.clone(),
         message,
@@ -71,7 +71,7 @@ pub fn replay_command(args: ReplayArgs, registry: crate::models::ModelRegistry) 
         until: args.until,
         without_scene: args.without_scene,
         onnxruntime: args.onnxruntime.clone(),
-        registry,
+        plugins,
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
     };

@@ -93,7 +93,7 @@ fn load_priors(path: &Path) -> Result<Priors> {
     Ok(all)
 }
 
-pub fn run_command(args: RunArgs, registry: crate::models::ModelRegistry) -> Result<()> {
+pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Result<()> {
     let scene = args.source.load()?;
     let mut config = SearchConfig {
         method: args.method,
@@ -149,7 +149,7 @@ pub fn run_command(args: RunArgs, registry: crate::models::ModelRegistry) -> Res
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
         onnxruntime: args.onnxruntime.clone(),
-        registry,
+        plugins,
         ..RunSetup::on(renderer, config)
     };
     let devices = crate::devices::open::open_rig(&rig).map_err(Error::Usage)?;

@@ -3,15 +3,16 @@
 //! finds detectors and segmenters by name, so plugins slot in beside the
 //! built-in ones: `--detector NAME[:ARGS]`, `--segmenter NAME[:ARGS]`.
 //!
-//! A plugin is a bevy [`Plugin`] whose `build` registers factories with
-//! [`RegisterModels`]; a program that wants it builds its registry with
-//! [`ModelRegistry::with_plugins`] and hands it to
-//! [`crate::cli::main_with`]. `plugins/example-detector` is a complete one.
+//! A plugin is a bevy `Plugin` whose `build` registers factories with
+//! [`RegisterModels`] on the App of a search; a program that wants it hands
+//! it to [`crate::cli::main_with`], which adds it to every search it builds
+//! ([`crate::schedule::SearchPlugins`]). `plugins/example-detector` is a
+//! complete one.
 
 pub mod onnx;
 pub mod vision;
 
-use bevy_app::{App, Plugin, Plugins};
+use bevy_app::App;
 use bevy_ecs::resource::Resource;
 use saccade_components::detect::Detector;
 use saccade_components::segment::Segmenter;
@@ -97,16 +98,6 @@ impl Default for ModelRegistry {
 }
 
 impl ModelRegistry {
-    /// The built-in models and those `plugins` register.
-    pub fn with_plugins<M>(plugins: impl Plugins<M>) -> ModelRegistry {
-        let mut app = App::empty();
-        app.insert_resource(ModelRegistry::default());
-        app.add_plugins(plugins);
-        app.world_mut()
-            .remove_resource::<ModelRegistry>()
-            .expect("the registry was inserted above")
-    }
-
     /// Registers (or replaces) the detector `name`.
     pub fn register_detector(&mut self, name: &str, factory: impl DetectorFn) {
         self.detectors.insert(name.to_owned(), Arc::new(factory));
@@ -164,11 +155,4 @@ impl RegisterModels for App {
             .register_segmenter(name, factory);
         self
     }
-}
-
-/// A plugin that registers nothing, for programs without plugins.
-pub struct NoPlugins;
-
-impl Plugin for NoPlugins {
-    fn build(&self, _: &mut App) {}
 }

@@ -197,42 +197,54 @@ fn run_metadata(run: &RunDescription) -> BTreeMap<String, String> {
     m
 }
 
+/// What a stage's records are made of: the world as the Record set sees
+/// it.
+#[derive(bevy_ecs::system::SystemParam)]
+pub struct StageWorld<'w, 's> {
+    clock: Res<'w, RigClock>,
+    log: Res<'w, StageLog>,
+    pano: Res<'w, Panorama>,
+    geom: Res<'w, RigGeometry>,
+    grid: Res<'w, PpmGrid>,
+    particles: Query<'w, 's, ParticleRow<'static>>,
+    targets: Query<'w, 's, &'static Target>,
+}
+
+/// One stage to write: its row, the panorama, the map and its particles
+/// (index order) and targets (id order).
+struct StageView<'a> {
+    now: RigTime,
+    row: &'a saccade_components::search::StageRow,
+    pano: &'a Panorama,
+    geom: &'a RigGeometry,
+    grid: &'a PpmGrid,
+    ps: &'a [ParticleRow<'a>],
+    ts: &'a [&'a Target],
+}
+
 /// Writes this stage to the recording.
-#[allow(clippy::too_many_arguments)]
-pub fn record_stage(
-    recorder: Res<Recorder>,
-    clock: Res<RigClock>,
-    log: Res<StageLog>,
-    pano: Res<Panorama>,
-    geom: Res<RigGeometry>,
-    grid: Res<PpmGrid>,
-    particles: Query<ParticleRow>,
-    targets: Query<&Target>,
-) {
+pub fn record_stage(recorder: Res<Recorder>, world: StageWorld) {
     let mut guard = recorder.open.lock().expect("recorder lock");
     let Some(open) = guard.as_mut() else {
         return;
     };
-    let Some(row) = log.rows.last() else {
+    let Some(row) = world.log.rows.last() else {
         return;
     };
-    let stage = row.stage;
-    let ps = stage_particles(stage, &particles);
-    let mut ts: Vec<&Target> = targets.iter().collect();
+    let ps = stage_particles(row.stage, &world.particles);
+    let mut ts: Vec<&Target> = world.targets.iter().collect();
     ts.sort_by_key(|t| t.id);
+    let view = StageView {
+        now: world.clock.now(),
+        row,
+        pano: &world.pano,
+        geom: &world.geom,
+        grid: &world.grid,
+        ps: &ps,
+        ts: &ts,
+    };
     let result = HostTimes::time(&recorder.times.recording_ns, || {
-        write_stage(
-            open,
-            recorder.images,
-            stage,
-            &clock,
-            row,
-            &pano,
-            &geom,
-            &grid,
-            &ps,
-            &ts,
-        )
+        write_stage(open, recorder.images, &view)
     });
     drop(guard);
     if recorder
@@ -246,20 +258,9 @@ pub fn record_stage(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn write_stage(
-    open: &mut Open,
-    images: ImageMode,
-    stage: u32,
-    clock: &RigClock,
-    row: &saccade_components::search::StageRow,
-    pano: &Panorama,
-    geom: &RigGeometry,
-    grid: &PpmGrid,
-    ps: &[ParticleRow],
-    ts: &[&Target],
-) -> mcap::McapResult<()> {
-    let now = clock.now();
+fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapResult<()> {
+    let (now, row, pano, geom, grid, ps, ts) = (v.now, v.row, v.pano, v.geom, v.grid, v.ps, v.ts);
+    let stage = row.stage;
     if let Some(frame) = &pano.frame
         && open.last_panorama != Some(frame.sequence)
     {

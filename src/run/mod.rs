@@ -13,7 +13,7 @@ pub use report::{DevicesReport, RunReport};
 use crate::models::vision::palette::LabelSet;
 use crate::models::{ModelContext, ModelRegistry};
 use crate::recording::{ImageMode, Recorder, RunDescription, record_stage};
-use crate::schedule::{MethodPlugin, RecordStep, SearchCorePlugin, StageSchedule};
+use crate::schedule::{MethodPlugin, RecordStep, SearchCorePlugin, SearchPlugins, StageSchedule};
 use crate::sim::{SceneRenderer, SimFaults};
 use crate::source::sim::SimSourcePlugin;
 use crate::timing::{HostTimes, TimedDetector, TimedSegmenter};
@@ -34,7 +34,8 @@ pub struct RunSetup {
     pub detector: String,
     pub segmenter: String,
     pub labels: LabelSet,
-    pub registry: ModelRegistry,
+    /// Plugins added to the search's App (models, systems).
+    pub plugins: SearchPlugins,
     /// Where to record the run, if anywhere.
     pub recorder: Option<Recorder>,
     /// Set (by a signal handler) to end the run after the current stage.
@@ -65,7 +66,7 @@ impl RunSetup {
             faults: SimFaults::default(),
             detector: "builtin".into(),
             segmenter: "builtin".into(),
-            registry: ModelRegistry::default(),
+            plugins: SearchPlugins::default(),
             recorder: None,
             interrupt: None,
             onnxruntime: None,
@@ -87,16 +88,16 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
     let (renderer, faults, seed) = (setup.renderer, setup.faults, setup.config.seed);
     let (mirror, search_camera, wide_camera) =
         (setup.mirror, setup.search_camera, setup.wide_camera);
-    let models = Models {
+    let spec = SearchSpec {
         config: setup.config,
         detector: setup.detector,
         segmenter: setup.segmenter,
         labels: setup.labels,
-        registry: setup.registry,
+        plugins: setup.plugins,
         recorder: setup.recorder,
         onnxruntime: setup.onnxruntime,
     };
-    build_with(models, |app, times| {
+    build_with(spec, |app, times| {
         app.add_plugins(SimSourcePlugin {
             renderer,
             faults,
@@ -110,33 +111,40 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
 }
 
 /// What a search runs with, whatever its source.
-pub struct Models {
+pub struct SearchSpec {
     pub config: SearchConfig,
     pub detector: String,
     pub segmenter: String,
     pub labels: LabelSet,
-    pub registry: ModelRegistry,
+    pub plugins: SearchPlugins,
     pub recorder: Option<Recorder>,
-    /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
+    /// Where ONNX Runtime is (`--onnxruntime`), for ONNX spec.
     pub onnxruntime: Option<std::path::PathBuf>,
 }
 
 /// Builds the world with `add_source` adding the plugin that feeds Capture
-/// and Acquire; checks the schedule (no ambiguity).
+/// and Acquire; checks the schedule (no ambiguity). The order matters: the
+/// schedule and its sets first, then the program's plugins (which may
+/// register models and add systems), then the models named, the method and
+/// the source.
 pub fn build_with(
-    models: Models,
+    spec: SearchSpec,
     add_source: impl FnOnce(&mut App, &Arc<HostTimes>),
 ) -> Result<Search, String> {
-    models.config.validate()?;
+    spec.config.validate()?;
     let times = Arc::new(HostTimes::default());
-    let ctx = ModelContext {
-        labels: models.labels,
-        onnxruntime: models.onnxruntime.clone(),
-    };
-    let detector = models.registry.detector(&models.detector, &ctx)?;
-    let segmenter = models.registry.segmenter(&models.segmenter, &ctx)?;
     let mut app = App::empty();
-    app.insert_resource(models.config.clone());
+    app.insert_resource(spec.config.clone());
+    app.insert_resource(ModelRegistry::default());
+    app.add_plugins(SearchCorePlugin);
+    spec.plugins.add_to(&mut app);
+    let ctx = ModelContext {
+        labels: spec.labels,
+        onnxruntime: spec.onnxruntime.clone(),
+    };
+    let registry = app.world().resource::<ModelRegistry>();
+    let detector = registry.detector(&spec.detector, &ctx)?;
+    let segmenter = registry.segmenter(&spec.segmenter, &ctx)?;
     app.insert_resource(LearnedSigma(detector.learned_sigma()));
     app.insert_resource(ActiveDetector(Box::new(TimedDetector {
         inner: detector,
@@ -146,11 +154,9 @@ pub fn build_with(
         inner: segmenter,
         times: times.clone(),
     })));
-    app.insert_resource(models.registry);
-    app.add_plugins(SearchCorePlugin);
-    app.add_plugins(MethodPlugin(models.config.method));
+    app.add_plugins(MethodPlugin(spec.config.method));
     add_source(&mut app, &times);
-    if let Some(mut recorder) = models.recorder {
+    if let Some(mut recorder) = spec.recorder {
         recorder.times = times.clone();
         app.insert_resource(recorder);
         app.add_systems(StageSchedule, record_stage.in_set(RecordStep::Write));
@@ -258,7 +264,13 @@ pub fn drive(
 pub const ROWS_KEPT: usize = 10_000;
 
 /// Drops all but the latest [`ROWS_KEPT`] once there are twice as many.
+/// The room for them is taken at once: a vector left to double would grow
+/// in steps for the first 16 384 stages (half an hour), which a soak run
+/// cannot tell from a leak.
 fn keep_latest<T>(rows: &mut Vec<T>) {
+    if rows.capacity() <= 2 * ROWS_KEPT {
+        rows.reserve_exact(2 * ROWS_KEPT + 1 - rows.len());
+    }
     if rows.len() > 2 * ROWS_KEPT {
         rows.drain(..rows.len() - ROWS_KEPT);
     }
@@ -330,6 +342,21 @@ mod tests {
     use super::*;
     use crate::sim::{Knobs, Preset, generate};
     use saccade_systems::stages::StageSet;
+
+    #[test]
+    fn a_continuous_log_keeps_the_latest_rows_in_room_taken_once() {
+        let mut rows: Vec<u32> = Vec::new();
+        keep_latest(&mut rows);
+        let room = rows.capacity();
+        assert!(room > 2 * ROWS_KEPT);
+        for i in 0..(5 * ROWS_KEPT) as u32 {
+            rows.push(i);
+            keep_latest(&mut rows);
+            assert!(rows.len() <= 2 * ROWS_KEPT);
+        }
+        assert_eq!(rows.capacity(), room);
+        assert_eq!(*rows.last().unwrap(), 5 * ROWS_KEPT as u32 - 1);
+    }
 
     fn setup(method: Method, budget: u32) -> RunSetup {
         let scene = generate(Preset::PaperIndoor, 1, &Knobs::default()).unwrap();

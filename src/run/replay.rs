@@ -17,8 +17,9 @@ pub struct ReplayOptions {
     pub without_scene: bool,
     /// Where ONNX Runtime is, for a run recorded with an ONNX model.
     pub onnxruntime: Option<std::path::PathBuf>,
-    /// The models the recorded run may name.
-    pub registry: crate::models::ModelRegistry,
+    /// The program's plugins (the models the recorded run may name, and
+    /// its systems).
+    pub plugins: crate::schedule::SearchPlugins,
     /// `--detector`, `--segmenter`: models named on the command line, used
     /// instead of the recorded ones (a replay loads no file the recording
     /// names; see [`replayed_model`]).
@@ -102,16 +103,16 @@ pub fn replay(
     };
     let start = std::time::Instant::now();
     let state = ReplayState::new(recording.clone(), scene);
-    let models = crate::run::Models {
+    let spec = crate::run::SearchSpec {
         config: run.config.clone(),
         detector: replayed_model(&run.detector, options.detector.as_deref(), "detector")?,
         segmenter: replayed_model(&run.segmenter, options.segmenter.as_deref(), "segmenter")?,
         labels: run.labels,
-        registry: options.registry.clone(),
+        plugins: options.plugins.clone(),
         recorder: None,
         onnxruntime: options.onnxruntime.clone(),
     };
-    let mut search = crate::run::build_with(models, |app, times| {
+    let mut search = crate::run::build_with(spec, |app, times| {
         app.add_plugins(ReplaySourcePlugin {
             state,
             times: times.clone(),

@@ -243,7 +243,7 @@ fn score_stage(truth: Res<GroundTruth>, targets: Query<&Target>, mut log: ResMut
     let (_, recall) = HostTimes::time(&truth.times.scoring_ns, || {
         eval::recall(&truth.scene, &outputs)
     });
-    if let Some(row) = log.rows.last_mut() {
+    if let Some(row) = log.current_mut() {
         row.recall = Some(recall);
     }
 }
@@ -262,11 +262,17 @@ fn keep_history(
 ) {
     let mut ps: Vec<_> = particles.iter().collect();
     ps.sort_by_key(|(p, _)| p.index);
+    // A continuous run keeps the latest gazes only, in room taken at once
+    // (see `run::keep_latest`).
+    let room = 2 * HISTORY_LIMIT + ps.len();
+    if cfg.is_continuous() && history.particles.capacity() < room {
+        let more = room - history.particles.len();
+        history.particles.reserve_exact(more);
+    }
     for (p, d) in ps {
         let found = d.is_some_and(|d| d.0.iter().any(|x| x.score >= cfg.min_score));
         history.particles.push((p.stage, p.gaze, found));
     }
-    // A continuous run keeps the latest gazes only.
     let len = history.particles.len();
     if len > 2 * HISTORY_LIMIT {
         history.particles.drain(..len - HISTORY_LIMIT);
@@ -325,4 +331,207 @@ pub fn acquire_gaze(
         trigger,
         frame,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{SimFaults, SimMirror};
+    use bevy_ecs::system::RunSystemOnce;
+    use glam::DVec2;
+    use saccade_components::{CameraTiming, MirrorModel};
+
+    /// A camera that is always ready and gives black frames.
+    struct Black(u64);
+
+    fn black(w: u32, h: u32, start: RigTime, gaze: Gaze, sequence: u64) -> Frame {
+        Frame {
+            width: w,
+            height: h,
+            rgb: vec![0; (3 * w * h) as usize],
+            exposure_start: start,
+            exposure: CameraTiming::SEARCH.exposure(),
+            gaze,
+            sequence,
+            device_time_ns: None,
+        }
+    }
+
+    impl SearchCamera for Black {
+        fn timing(&self) -> CameraTiming {
+            CameraTiming::SEARCH
+        }
+        fn size(&self) -> (u32, u32) {
+            (8, 8)
+        }
+        fn ready_at(&self) -> RigTime {
+            RigTime::ZERO
+        }
+        fn capture(
+            &mut self,
+            trigger: RigTime,
+            pointing: &MirrorMove,
+        ) -> Result<Frame, DeviceError> {
+            self.0 += 1;
+            Ok(black(8, 8, trigger, pointing.position_at(trigger), self.0))
+        }
+        fn health(&self) -> DeviceHealth {
+            DeviceHealth::default()
+        }
+    }
+
+    impl WideCamera for Black {
+        fn timing(&self) -> CameraTiming {
+            CameraTiming::WIDE
+        }
+        fn size(&self) -> (u32, u32) {
+            (16, 12)
+        }
+        fn capture(&mut self, at: RigTime) -> Result<Frame, DeviceError> {
+            self.0 += 1;
+            Ok(black(16, 12, at, Gaze::ZERO, self.0))
+        }
+        fn health(&self) -> DeviceHealth {
+            DeviceHealth::default()
+        }
+    }
+
+    /// A world with the rig plugin's resources and entities, and devices
+    /// that answer at once.
+    fn world() -> World {
+        let mut app = App::empty();
+        app.insert_resource(SearchConfig::default());
+        app.init_resource::<Progress>()
+            .init_resource::<Panorama>()
+            .init_resource::<RigClock>();
+        let faults = SimFaults::default();
+        let description = RigDescription {
+            optics: Default::default(),
+            wide: Default::default(),
+            mirror: MirrorModel::default(),
+            search_timing: CameraTiming::SEARCH,
+            wide_timing: CameraTiming::WIDE,
+            field: Default::default(),
+        };
+        app.add_plugins(RigPlugin {
+            devices: Mutex::new(Some(RigDevices {
+                mirror: Box::new(SimMirror::new(MirrorModel::default(), &faults, 0)),
+                camera: Box::new(Black(0)),
+                wide: Box::new(Black(0)),
+            })),
+            description,
+            truth: None,
+            times: Arc::default(),
+        });
+        std::mem::take(app.world_mut())
+    }
+
+    #[test]
+    fn capture_takes_a_panorama_when_one_is_due() {
+        let mut world = world();
+        world.run_system_once(capture_panorama).unwrap();
+        let pano = world.resource::<Panorama>();
+        assert!(pano.fresh && pano.frame.as_ref().is_some_and(|f| f.sequence == 1));
+        // 0.5 s later none is due (one a rig second); 1 s later one is.
+        world.resource_mut::<Panorama>().fresh = false;
+        world
+            .resource_mut::<RigClock>()
+            .advance_to(RigTime::from_secs_f64(0.5));
+        world.run_system_once(capture_panorama).unwrap();
+        assert!(!world.resource::<Panorama>().fresh);
+        world
+            .resource_mut::<RigClock>()
+            .advance_to(RigTime::from_secs_f64(1.0));
+        world.run_system_once(capture_panorama).unwrap();
+        assert!(world.resource::<Panorama>().fresh);
+    }
+
+    #[test]
+    fn acquire_gazes_in_visit_order_and_spends_one_gaze_each() {
+        let mut world = world();
+        // Drawn at 4°, 0.4°; visited 0.4° first.
+        for (index, (x, order)) in [(4.0, 1), (0.4, 0)].into_iter().enumerate() {
+            world.spawn((
+                Particle {
+                    gaze: DVec2::new(x, 0.0),
+                    weight: 1.0,
+                    stage: 0,
+                    sigma: DVec2::splat(0.1),
+                    origin: Origin::Explore,
+                    index: index as u32,
+                },
+                Visit {
+                    order,
+                    predicted: RigTime::ZERO,
+                },
+            ));
+        }
+        world.run_system_once(acquire_stage).unwrap();
+        let mut seen: Vec<(f64, u64, RigTime)> = world
+            .query::<(&Particle, &Observation)>()
+            .iter(&world)
+            .map(|(p, o)| (p.gaze.x, o.frame.as_ref().unwrap().sequence, o.trigger))
+            .collect();
+        seen.sort_by_key(|s| s.1);
+        assert_eq!((seen[0].0, seen[1].0), (0.4, 4.0), "visit order");
+        // 0.4° is one step (0.25 ms) from 0°; then 3.6° is nine steps.
+        assert_eq!(seen[0].2, RigTime(250_000));
+        assert_eq!(seen[1].2, RigTime(1_050_000 + 2_250_000));
+        assert_eq!(world.resource::<Progress>().gazes_used, 2);
+        assert_eq!(
+            world.resource::<RigClock>().now(),
+            RigTime(3_300_000 + 800_000)
+        );
+    }
+
+    #[test]
+    fn scoring_sets_the_stage_rows_recall_and_history_keeps_the_gazes() {
+        use crate::sim::{Knobs, Preset, generate};
+        let mut world = world();
+        let scene = generate(Preset::PaperIndoor, 1, &Knobs::default()).unwrap();
+        // A target on the scene's first car, where it is at rig time 0.
+        let truth = crate::sim::truth_at(&scene, 0.0);
+        let car = truth.iter().find(|t| t.visible_fraction > 0.9).unwrap();
+        world.insert_resource(GroundTruth {
+            scene: Arc::new(scene.clone()),
+            times: Arc::default(),
+        });
+        world.init_resource::<StageLog>();
+        world
+            .resource_mut::<StageLog>()
+            .rows
+            .push(Default::default());
+        world.spawn(Target {
+            id: 1,
+            bbox: car.visible_box.unwrap(),
+            confidence: 0.9,
+            sigma: DVec2::splat(0.01),
+            first_sigma: DVec2::splat(0.01),
+            first_seen: RigTime::ZERO,
+            last_seen: RigTime::ZERO,
+            observations: 1,
+            velocity: DVec2::ZERO,
+            from_panorama: false,
+            last_offset_px: None,
+        });
+        world.run_system_once(score_stage).unwrap();
+        let recall = world.resource::<StageLog>().rows[0].recall.unwrap();
+        assert!(
+            (recall - 1.0 / scene.targets.len() as f64).abs() < 1e-12,
+            "{recall}"
+        );
+        world.spawn(Particle {
+            gaze: DVec2::new(1.0, 2.0),
+            weight: 1.0,
+            stage: 3,
+            sigma: DVec2::splat(0.1),
+            origin: Origin::Explore,
+            index: 0,
+        });
+        world.run_system_once(keep_history).unwrap();
+        assert_eq!(
+            world.resource::<History>().particles,
+            vec![(3, DVec2::new(1.0, 2.0), false)]
+        );
+    }
 }

@@ -1,9 +1,14 @@
-//! An example detector plugin: copy this crate to add your own detector.
+//! An example plugin crate: copy it to add your own detector or search
+//! rule.
 //!
-//! A plugin is a bevy `Plugin` whose `build` registers a factory by name;
-//! the factory turns the `ARGS` of `--detector NAME[:ARGS]` into a boxed
-//! [`Detector`]. `src/main.rs` builds the whole `saccade` program with the
-//! plugin added, so `saccade-example run --detector contrast` uses it.
+//! A plugin is a bevy `Plugin` added to the App of every search the
+//! program builds. [`ContrastDetectorPlugin`] registers a detector factory
+//! by name; the factory turns the `ARGS` of `--detector NAME[:ARGS]` into a
+//! boxed [`Detector`]. [`EdgeMarginPlugin`] adds a system to a stage set: a
+//! sampling rule that keeps every gaze a margin inside the field (say the
+//! rig's mount blocks the edges). `src/main.rs` builds the whole `saccade`
+//! program with both, so `saccade-example run --detector contrast` uses
+//! them.
 //!
 //! The detector itself is deliberately simple and works from pixels only:
 //! it marks pixels whose colour is far from the frame's median colour (the
@@ -12,11 +17,7 @@
 //! much of the box the blob fills; its σ grows for boxes cut by the frame
 //! edge, where the object goes on beyond what is seen.
 
-use bevy_app::{App, Plugin};
-use glam::DVec2;
-use saccade::components::Frame;
-use saccade::components::detect::{DetectError, Detection, Detector};
-use saccade::models::RegisterModels;
+use saccade::prelude::*;
 
 /// Registers the `contrast` detector.
 pub struct ContrastDetectorPlugin;
@@ -27,6 +28,58 @@ impl Plugin for ContrastDetectorPlugin {
             Ok(Box::new(ContrastDetector::from_args(args)?))
         });
     }
+}
+
+/// Keeps every gaze of a stage `margin_deg` inside the field of regard.
+pub struct EdgeMarginPlugin {
+    pub margin_deg: f64,
+}
+
+/// How far inside the field gazes are kept, and how many were moved.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct EdgeMargin {
+    pub margin_deg: f64,
+    pub moved: u64,
+}
+
+impl Plugin for EdgeMarginPlugin {
+    fn build(&self, app: &mut App) {
+        app.insert_resource(EdgeMargin {
+            margin_deg: self.margin_deg,
+            moved: 0,
+        });
+        // After the stage's particles are drawn, before Steer orders them.
+        app.add_systems(
+            StageSchedule,
+            keep_off_the_edge
+                .in_set(StageSet::Sample)
+                .after(sample_stage),
+        );
+    }
+}
+
+/// Moves the stage's gazes that lie within the margin of the field's edge
+/// to the margin, and says on stderr how many it moved so far.
+pub fn keep_off_the_edge(
+    geom: Res<RigGeometry>,
+    progress: Res<Progress>,
+    mut margin: ResMut<EdgeMargin>,
+    mut particles: Query<&mut Particle>,
+) {
+    let inside = geom.field.as_box().expanded(-margin.margin_deg);
+    let mut moved = 0;
+    for mut p in &mut particles {
+        let kept = p.gaze.clamp(inside.min, inside.max);
+        if p.stage == progress.stage && kept != p.gaze {
+            p.gaze = kept;
+            moved += 1;
+        }
+    }
+    margin.moved += moved;
+    eprintln!(
+        "edge-margin: stage {}: {moved} gazes kept {}° inside the field ({} in all)",
+        progress.stage, margin.margin_deg, margin.moved
+    );
 }
 
 /// Blobs of off-ground colour, as boxes.

@@ -1,10 +1,14 @@
-//! `saccade-example`: the `saccade` program with the contrast detector
-//! plugin added. Try `saccade-example run --detector contrast`.
+//! `saccade-example`: the `saccade` program with the example plugins
+//! added. Try `saccade-example run --detector contrast`.
 
-use saccade::models::ModelRegistry;
-use saccade_example_detector::ContrastDetectorPlugin;
+use saccade::prelude::*;
+use saccade_example_detector::{ContrastDetectorPlugin, EdgeMarginPlugin};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    saccade::cli::main_with(ModelRegistry::with_plugins(ContrastDetectorPlugin))
+    main_with_plugins(
+        SearchPlugins::new()
+            .with(ContrastDetectorPlugin)
+            .with(EdgeMarginPlugin { margin_deg: 2.0 }),
+    )
 }

@@ -9,8 +9,8 @@
 //! left-right, and each cell's outputs are averaged with its mirror cell's
 //! ([`decode::average_mirror_views`]), for twice the model's time: with the
 //! learned panorama the shipped detector then ranks cars above spurious
-//! boxes better, but without it the search finds fewer cars (README, "The
-//! learned detector"), so it is off by default.
+//! boxes better, but without it the search finds fewer cars (docs/models.md,
+//! "Mirror averaging"), so it is off by default.
 
 use super::decode::{self, Keep, Layout, Letterbox};
 use super::input::{letterbox_into, mirror_rows};

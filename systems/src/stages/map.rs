@@ -410,3 +410,105 @@ fn panorama_targets(
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bevy_ecs::system::RunSystemOnce;
+    use saccade_components::segment::{PanoramaObject, SegmentError, Segmenter};
+    use saccade_components::{Label, WideCalibration};
+
+    /// A segmenter whose map is road on the left half, grass on the right,
+    /// with one panorama object on the road.
+    struct Halves;
+
+    impl Segmenter for Halves {
+        fn name(&self) -> &str {
+            "halves"
+        }
+
+        fn segment(&mut self, p: &saccade_components::Frame) -> Result<Segmentation, SegmentError> {
+            let (cols, rows) = (p.width as usize / 4, p.height as usize / 4);
+            let labels = (0..cols * rows)
+                .map(|i| {
+                    if i % cols < cols / 2 {
+                        Label::Road
+                    } else {
+                        Label::Grass
+                    }
+                })
+                .collect();
+            Ok(Segmentation {
+                map: LabelMap {
+                    cols,
+                    rows,
+                    cell: 4,
+                    labels,
+                },
+                objects: vec![PanoramaObject {
+                    min: DVec2::new(36.0, 56.0),
+                    max: DVec2::new(44.0, 60.0),
+                    confidence: 0.8,
+                }],
+            })
+        }
+    }
+
+    /// A world on a 160×120 wide camera at 4 px a degree (no distortion)
+    /// whose panorama is fresh.
+    fn world() -> World {
+        let mut world = crate::testing::world(SearchConfig::default());
+        world.resource_mut::<RigGeometry>().wide = WideCalibration {
+            width: 160,
+            height: 120,
+            principal_px: [80.0, 60.0],
+            axis_gaze: [0.0, 0.0],
+            px_per_deg: 4.0,
+            k1: 0.0,
+            norm_deg: 20.0,
+        };
+        world.insert_resource(ActiveSegmenter(Box::new(Halves)));
+        world.insert_resource(Panorama {
+            frame: Some(crate::testing::frame(160, 120, DVec2::ZERO)),
+            fresh: true,
+        });
+        world
+    }
+
+    #[test]
+    fn a_panorama_becomes_regions_an_object_and_the_stage_0_allocation() {
+        let mut world = world();
+        world.run_system_once(map_panorama).unwrap();
+        let mut regions: Vec<Region> = world.query::<&Region>().iter(&world).cloned().collect();
+        regions.sort_by_key(|r| r.index);
+        assert_eq!(regions.len(), 2);
+        // Equal areas: F = P(T|S) share, 0.85 / (0.85 + 0.03) for the road.
+        let road = regions.iter().find(|r| r.label == Label::Road).unwrap();
+        assert!((road.f - 0.85 / 0.88).abs() < 1e-12, "{}", road.f);
+        assert!((road.x_r - 64.0 * road.f).abs() < 1e-9);
+        let objects: Vec<ObjectRegion> = world
+            .query::<&ObjectRegion>()
+            .iter(&world)
+            .cloned()
+            .collect();
+        assert_eq!(objects.len(), 1);
+        // x_ro + x_rm = x_r; the grid holds all 64 stage-0 particles.
+        assert!((objects[0].x_ro + road.x_rm - road.x_r).abs() < 1e-9);
+        let grid = world.resource::<PpmGrid>();
+        assert!((grid.prior.iter().sum::<f64>() - 64.0).abs() < 1e-9);
+        assert!(!grid.posterior.is_empty());
+        // The object is a target found before any gaze, at (−10°, −0.5°).
+        let t = world.query::<&Target>().single(&world).unwrap();
+        assert!(t.from_panorama && t.observations == 0);
+        assert!((t.bbox.centre() - DVec2::new(-10.0, -0.5)).length() < 1e-9);
+        assert!(!world.resource::<Panorama>().fresh, "used once");
+    }
+
+    #[test]
+    fn a_used_panorama_is_not_mapped_again() {
+        let mut world = world();
+        world.resource_mut::<Panorama>().fresh = false;
+        world.run_system_once(map_panorama).unwrap();
+        assert_eq!(world.query::<&Region>().iter(&world).count(), 0);
+    }
+}

@@ -90,7 +90,7 @@ pub fn refine_stage(
     }
     let mut es: Vec<(Entity, Mut<Target>)> = entities.into_iter().zip(ts).collect();
     join_tracks(&mut es, &run.vacated, run.learned_sigma.0, &mut commands);
-    if let Some(row) = log.rows.last_mut() {
+    if let Some(row) = log.current_mut() {
         row.detections = dets.len() as u32;
     }
 }

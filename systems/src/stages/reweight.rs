@@ -65,7 +65,7 @@ pub fn reweight_stage(
     let mut ts: Vec<&Target> = targets.iter().collect();
     ts.sort_by_key(|t| t.id);
     state.proposal.components = retained(&run, &ps, &ts);
-    if let Some(row) = state.log.rows.last_mut() {
+    if let Some(row) = state.log.current_mut() {
         row.targets = ts.len() as u32;
         row.rig_time_s = run.clock.now().as_secs_f64();
     }

@@ -347,3 +347,95 @@ fn jitter(grid: &PpmGrid, cell: usize, rng: &mut ChaCha8Rng) -> Gaze {
     let h = grid.half_cell_deg;
     grid.gaze[cell] + DVec2::new(rng.random_range(-h..=h), rng.random_range(-h..=h))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bevy_ecs::system::RunSystemOnce;
+    use saccade_components::Label;
+
+    /// A world whose map is two regions of four cells each, one object
+    /// sub-region, and stage 0 to draw.
+    fn stage_0(budget: u32) -> World {
+        let mut world = crate::testing::world(SearchConfig {
+            budget,
+            first_stage: 8,
+            ..Default::default()
+        });
+        let gaze: Vec<Gaze> = (0..8)
+            .map(|i| DVec2::new(-7.0 + 2.0 * i as f64, 3.0))
+            .collect();
+        let mut grid = world.resource_mut::<PpmGrid>();
+        grid.gaze = gaze.into();
+        grid.prior = vec![1.0; 8];
+        grid.half_cell_deg = 0.5;
+        let parent = world.spawn_empty().id();
+        for (index, (label, cells, x_rm)) in [(Label::Road, 0..4, 4.0), (Label::Grass, 4..8, 2.0)]
+            .into_iter()
+            .enumerate()
+        {
+            world.spawn(Region {
+                index: index as u32,
+                label,
+                cells: cells.collect(),
+                p_area: 0.5,
+                prior: 0.5,
+                f: 0.5,
+                x_r: x_rm,
+                x_rm,
+            });
+        }
+        world.spawn(ObjectRegion {
+            index: 0,
+            parent,
+            centre: DVec2::new(5.0, 5.0),
+            radius_px: 10.0,
+            radius_deg: 0.3,
+            sigma_o: 0.2,
+            confidence: 0.8,
+            x_ro: 2.0,
+        });
+        world
+    }
+
+    fn drawn(world: &mut World) -> Vec<Particle> {
+        let mut ps: Vec<Particle> = world.query::<&Particle>().iter(world).cloned().collect();
+        ps.sort_by_key(|p| p.index);
+        ps
+    }
+
+    #[test]
+    fn stage_0_follows_the_allocation_and_repeats_itself() {
+        let mut world = stage_0(100);
+        world.run_system_once(sample_stage).unwrap();
+        let ps = drawn(&mut world);
+        assert_eq!(ps.len(), 8, "first_stage");
+        // x_ro 2 : x_rm 4 : 2 of 8 draws, the object one at least.
+        let count = |o: Origin| ps.iter().filter(|p| p.origin == o).count();
+        let (obj, road, grass) = (
+            count(Origin::Object(0)),
+            count(Origin::Region(0)),
+            count(Origin::Region(1)),
+        );
+        assert_eq!(obj + road + grass, 8);
+        assert!(obj >= 1 && road > grass, "{obj} {road} {grass}");
+        for p in &ps {
+            if p.origin == Origin::Object(0) {
+                assert!((p.gaze - DVec2::new(5.0, 5.0)).length() <= 0.3 + 1e-12);
+            }
+            assert!(saccade_components::FieldOfRegard::default().contains(p.gaze));
+        }
+        let mut again = stage_0(100);
+        again.run_system_once(sample_stage).unwrap();
+        assert_eq!(drawn(&mut again), ps, "the same seed draws the same gazes");
+    }
+
+    #[test]
+    fn a_spent_budget_ends_the_run() {
+        let mut world = stage_0(10);
+        world.resource_mut::<Progress>().gazes_used = 10;
+        world.run_system_once(sample_stage).unwrap();
+        assert!(world.resource::<Progress>().done);
+        assert!(drawn(&mut world).is_empty());
+    }
+}

@@ -45,7 +45,7 @@ pub fn steer_stage(
             predicted: clock.now() + t,
         });
     }
-    log.rows.push(StageRow {
+    log.open(StageRow {
         stage: progress.stage,
         particles: gazes.len() as u32,
         sampled_order_s: before as f64 * 1e-9,
