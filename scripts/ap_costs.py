@@ -1,6 +1,6 @@
 """Where AP goes: reads the JSON lines of
 
-    cargo run --release --example diagnose -- dump onnx+learned 64 100 > /tmp/dump.jsonl
+    cargo run --release --example diagnose -- dump learned 64 100 > /tmp/dump.jsonl
     python3 scripts/ap_costs.py /tmp/dump.jsonl
 
 and sorts every output target that is not a truth's first match (in

@@ -2,20 +2,21 @@
 # Every detector with and without the PPM, in the shape of the paper's
 # Table II: recall and AP at 200 and 400 gazes and host gazes per second,
 # mean over scene seeds 0..N-1 of paper-outdoor. "With PPM" is ppm-ps,
-# "without" the MPF baseline (uniform global sampling). `onnx+learned` is
-# the learned detector with the learned panorama segmenter; a detector may
-# carry arguments (`onnx:mirror=on+learned`).
+# "without" the MPF baseline (uniform global sampling). `DETECTOR+SEGMENTER`
+# pairs a detector with a segmenter (`builtin+builtin`, the pixel-rule
+# pair), the default segmenter (`learned`) otherwise; a detector may carry
+# arguments (`learned:mirror=on`, `learned:backend=ort+learned:backend=ort`).
 # Recall and AP have three decimals, so that 0.945 does not read as 0.95.
 # Usage: bash scripts/detector_table.sh [SEEDS=11 [DETECTOR[+SEGMENTER]...]]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-11}
 dets=("${@:2}")
-[ ${#dets[@]} -gt 0 ] || dets=(builtin onnx onnx+learned)
+[ ${#dets[@]} -gt 0 ] || dets=(learned builtin builtin+builtin)
 cargo build --release --quiet
 for d in "${dets[@]}"; do
   det=${d%%+*}
-  seg=builtin
+  seg=learned
   [[ $d == *+* ]] && seg=${d#*+}
   for m in ppm-ps mpf; do
     for b in 200 400; do

@@ -5,9 +5,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --bin saccade
-for preset in paper-outdoor paper-indoor; do
-  ./target/release/saccade run --preset "$preset" --budget 200 --quiet \
-    --record "replays/$preset.mcap" --record-images none >/dev/null
-  ./target/release/saccade replay "replays/$preset.mcap" --verify --quiet | tail -1
-  ls -l "replays/$preset.mcap"
-done
+# name, then the run's flags: the default pair on both presets, and the
+# pixel-rule pair on one.
+while read -r name flags; do
+  # shellcheck disable=SC2086
+  ./target/release/saccade run $flags --budget 200 --quiet \
+    --record "replays/$name.mcap" --record-images none >/dev/null
+  ./target/release/saccade replay "replays/$name.mcap" --verify --quiet | tail -1
+  ls -l "replays/$name.mcap"
+done <<'EOF'
+paper-outdoor --preset paper-outdoor
+paper-indoor --preset paper-indoor
+paper-outdoor-builtin --preset paper-outdoor --detector builtin --segmenter builtin
+EOF

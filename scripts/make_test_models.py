@@ -74,6 +74,70 @@ def yolov8():
     save(helper.make_graph(nodes, "yolov8", [images(448)], [out], inits), "yolov8.onnx")
 
 
+def yolov8_640():
+    """An Ultralytics-style export (`imgsz=640`, `batch=1`): a fixed input
+    [1, 3, 640, 640], the YOLOv8 head [1, 4 + 3 classes, 4 anchors] in
+    640-px input space, and the class names in the model's metadata as
+    Ultralytics writes them (a Python dict's repr)."""
+    anchors = [
+        (320, 320, 160, 100, 0.05, 0.1, 0.9),  # a car
+        (100, 120, 40, 80, 0.85, 0.0, 0.05),  # a person
+        (500, 500, 60, 40, 0.0, 0.7, 0.1),  # a bicycle
+        (330, 322, 150, 96, 0.0, 0.0, 0.6),  # the car again, weaker
+    ]
+    value = np.array(anchors, np.float32).T[None]
+    nodes = []
+    zero, inits = batch_zeros(nodes, 3)
+    constant_output("output0", value, nodes, inits, zero)
+    # Declared with the batch fixed at 1, as such an export is.
+    out = helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 7, 4])
+    inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 640, 640])
+    model = helper.make_model(
+        helper.make_graph(nodes, "yolov8_640", [inp], [out], inits),
+        opset_imports=[helper.make_opsetid("", 17)],
+    )
+    model.ir_version = 9
+    for k, v in [
+        ("description", "Ultralytics YOLOv8n model (a test stand-in)"),
+        ("stride", "32"),
+        ("task", "detect"),
+        ("batch", "1"),
+        ("imgsz", "[640, 640]"),
+        ("names", "{0: 'person', 1: 'bicycle', 2: 'car'}"),
+    ]:
+        entry = model.metadata_props.add()
+        entry.key, entry.value = k, v
+    onnx.checker.check_model(model)
+    onnx.save(model, os.path.join(OUT, "yolov8_640.onnx"))
+
+
+def unsupported_op():
+    """A YOLOv8-layout model (yolov8.onnx's head) with one operator the
+    built-in engine does not implement (Det, on a 2×2 corner of the first
+    channel, times zero): ONNX Runtime runs it, tract refuses it."""
+    anchors = [(224, 224, 100, 60, 0.1, 0.0, 0.9)]
+    value = np.array(anchors, np.float32).T[None]
+    nodes = []
+    zero, inits = batch_zeros(nodes, 3)
+    inits += [
+        numpy_helper.from_array(np.array([0, 0, 0], np.int64), "starts"),
+        numpy_helper.from_array(np.array([1, 2, 2], np.int64), "ends"),
+        numpy_helper.from_array(np.array([1, 2, 3], np.int64), "axes"),
+        numpy_helper.from_array(np.array([1, 2], np.int64), "det_axes"),
+    ]
+    nodes += [
+        helper.make_node("Slice", ["images", "starts", "ends", "axes"], ["corner4"]),
+        helper.make_node("Squeeze", ["corner4", "ax2_1"], ["corner"]),
+        helper.make_node("Det", ["corner"], ["det"]),
+        helper.make_node("Mul", ["det", "zero"], ["det0"]),
+        helper.make_node("Unsqueeze", ["det0", "det_axes"], ["det3"]),
+        helper.make_node("Add", [zero, "det3"], ["zero_det"]),
+    ]
+    inits.append(numpy_helper.from_array(np.array([1], np.int64), "ax2_1"))
+    out = constant_output("output0", value, nodes, inits, "zero_det")
+    save(helper.make_graph(nodes, "unsupported_op", [images(224)], [out], inits), "unsupported_op.onnx")
+
+
 def yolo_nas_batch():
     boxes = np.array([[[174, 194, 274, 254], [10, 10, 50, 50], [360, 40, 440, 80], [0, 0, 0, 0]]], np.float32)
     scores = np.array([[0.9, 0.8, 0.6, 0.0]], np.float32)
@@ -162,6 +226,22 @@ def bad_models():
     nodes = [helper.make_node("Identity", ["images"], ["output0"])]
     out = helper.make_tensor_value_info("output0", TensorProto.FLOAT, ["batch", 3, 224, 224])
     save(helper.make_graph(nodes, "ir14", [images(224)], [out]), "ir14.onnx", ir=14)
+    # A YOLOv8-shaped output that first builds a 256 GiB constant
+    # (ConstantOfShape [65536, 65536, 16]) and sums it: a few hundred bytes
+    # that would exhaust memory while an engine folds constants.
+    shape = numpy_helper.from_array(np.array([65536, 65536, 16], np.int64), "shape")
+    c = numpy_helper.from_array(np.zeros((1, 7, 6), np.float32), "c")
+    one = numpy_helper.from_array(np.array([1.0], np.float32))
+    nodes = [
+        helper.make_node("ConstantOfShape", ["shape"], ["big"], value=one),
+        helper.make_node("ReduceSum", ["big"], ["s"], keepdims=0),
+        helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0),
+        helper.make_node("Add", ["s", "m"], ["sm"]),
+        helper.make_node("Add", ["c", "sm"], ["output0"]),
+    ]
+    out = helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 7, 6])
+    inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 224, 224])
+    save(helper.make_graph(nodes, "huge_constant", [inp], [out], [shape, c]), "huge_constant.onnx")
     with open(os.path.join(OUT, "not_onnx.onnx"), "wb") as f:
         f.write(b"this is not a model\n")
 
@@ -199,5 +279,7 @@ if __name__ == "__main__":
     segmenter()
     bad_models()
     bench_conv()
+    yolov8_640()
+    unsupported_op()
     for name in sorted(os.listdir(OUT)):
         print(name, os.path.getsize(os.path.join(OUT, name)))

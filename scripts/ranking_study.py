@@ -1,7 +1,7 @@
 """Can a ranking of the output targets do better than
 `Target::output_score()`? Reads the JSON lines of
 
-    cargo run --release --example diagnose -- dump onnx+learned 16 100 > /tmp/dump.jsonl
+    cargo run --release --example diagnose -- dump learned 16 100 > /tmp/dump.jsonl
     python3 scripts/ranking_study.py /tmp/dump.jsonl
 
 and prints the mean AP per scene (VOC all-point, as `saccade::eval`) of the

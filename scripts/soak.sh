@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # A continuous run with its resident memory sampled (docs/hardening.md):
 #   bash scripts/soak.sh [MINUTES] [EVERY_S] [saccade run flags…]
-# e.g. `bash scripts/soak.sh 30 10 --detector onnx --segmenter learned`.
+# e.g. `bash scripts/soak.sh 30 10 --detector builtin --segmenter builtin`.
 # Writes target/soak.csv (seconds, RSS KiB, stages done) and prints the RSS
-# after warm-up (the first tenth of the run), at the end, and the largest,
+# after warm-up (the first tenth of the run and 4 000 stages), at the end,
+# and the largest,
 # and the growth per hour fitted after warm-up. Not part of CI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,7 +34,11 @@ tail -n 1 "$log"
 python3 - "$csv" <<'EOF'
 import csv, sys
 rows = [(int(r["seconds"]), int(r["rss_kib"]), int(r["stages"])) for r in csv.DictReader(open(sys.argv[1]))]
-warm = [r for r in rows if r[0] >= rows[-1][0] / 10] or rows
+# Warm-up: the first tenth of the run, and until the bounded logs of a
+# continuous run are full (2 x ROWS_KEPT = 4 000 stage rows, src/run/mod.rs;
+# 2 x HISTORY_LIMIT gazes fill sooner), since their room is touched as it
+# is written.
+warm = [r for r in rows if r[0] >= rows[-1][0] / 10 and r[2] >= 4000] or rows
 n = len(warm)
 mt = sum(r[0] for r in warm) / n
 mr = sum(r[1] for r in warm) / n

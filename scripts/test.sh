@@ -5,8 +5,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # The official Python MCAP reader, to read our recordings as others will;
-# ONNX Runtime (the wheel ships libonnxruntime.so, which saccade loads at
-# run time and finds through python3) for the ONNX backend's tests.
+# ONNX Runtime for the tests of `backend=ort` and of the two engines'
+# agreement (the default run needs none; the wheel ships libonnxruntime.so,
+# which saccade loads at run time and finds through python3).
 python3 -m pip install --quiet --disable-pip-version-check \
   "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" \
   "onnxruntime==1.31.1"

@@ -58,6 +58,10 @@ impl Detector for TimedDetector {
         self.inner.learned_sigma()
     }
 
+    fn engine(&self) -> Option<&str> {
+        self.inner.engine()
+    }
+
     fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
         let t = Instant::now();
         let out = self.inner.detect(frames);
@@ -78,6 +82,10 @@ pub struct TimedSegmenter {
 impl Segmenter for TimedSegmenter {
     fn name(&self) -> &str {
         self.inner.name()
+    }
+
+    fn engine(&self) -> Option<&str> {
+        self.inner.engine()
     }
 
     fn segment(&mut self, panorama: &Frame) -> Result<Segmentation, SegmentError> {

@@ -55,8 +55,15 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
         assert!(md.contains(&format!("| {m} |")), "report.md lacks {m}");
     }
     assert!(md.contains("σ after the search"), "report.md lacks σ");
-    // Table II has every default detector, the learned pair included.
-    for d in ["builtin", "onnx", "onnx+learned"] {
+    // Table II has every default detector: the learned pair on both
+    // engines, the pixel rule with the learned segmenter and the
+    // pixel-rule pair.
+    for d in [
+        "learned",
+        "learned:backend=ort+learned:backend=ort",
+        "builtin",
+        "builtin+builtin",
+    ] {
         let row = format!("| {d} | yes (ppm-ps) | ");
         assert!(md.contains(&row), "Table II lacks {d}");
         assert!(!md.contains(&format!("{row}not run")), "{d} did not run");

@@ -255,7 +255,7 @@ fn a_tampered_recorded_rig_scene_or_detector_is_refused() {
         "--verify",
         "--quiet",
         "--detector",
-        "builtin",
+        "learned",
     ]);
     assert_eq!(o.code, Some(0), "{}", o.stderr);
     assert!(o.stdout.contains("verified"), "{}", o.stdout);
@@ -478,6 +478,22 @@ fn a_model_declaring_an_8192_square_input_is_refused_with_its_shape() {
     let spec = format!("onnx:model={},labels=road", path(&p));
     let e = refused(&["run", "--segmenter", &spec, "--budget", "10", "--quiet"]);
     assert!(e.contains("[1, 3, 8192, 8192]"), "{e}");
+    // The same on the built-in engine.
+    let spec = format!("onnx:model={},backend=tract", path(&p));
+    let e = refused(&["run", "--detector", &spec, "--budget", "10", "--quiet"]);
+    assert!(e.contains("[1, 3, 8192, 8192]"), "{e}");
+}
+
+#[test]
+fn a_model_that_builds_a_256_gib_constant_is_refused_by_the_built_in_engine() {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/onnx/huge_constant.onnx");
+    assert!(std::fs::metadata(&model).unwrap().len() < 600);
+    let spec = format!("onnx:model={},backend=tract,layout=yolov8", path(&model));
+    let e = refused(&["run", "--detector", &spec, "--budget", "10", "--quiet"]);
+    assert!(
+        e.contains("[65536, 65536, 16]") && e.contains("beyond the 1 GiB a tensor may take"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -19,7 +19,7 @@ fn model(name: &str) -> PathBuf {
 }
 
 fn load(args: &str) -> OnnxDetector {
-    let spec = OnnxSpec::parse(args).unwrap();
+    let spec = OnnxSpec::onnx(args).unwrap();
     OnnxDetector::load(&spec, None).unwrap_or_else(|e| panic!("{args}: {e}"))
 }
 
@@ -209,7 +209,7 @@ fn the_shipped_detector_sees_a_frame_and_its_mirror_alike() {
 #[test]
 fn mirror_averaging_needs_a_gaussian_model_on_a_grid() {
     let refused = |args: String| {
-        let spec = OnnxSpec::parse(&args).unwrap();
+        let spec = OnnxSpec::onnx(&args).unwrap();
         OnnxDetector::load(&spec, None)
             .err()
             .unwrap_or_else(|| panic!("{args} loaded"))
@@ -492,8 +492,95 @@ fn each_bad_panorama_model_gets_one_error() {
         e.contains("missing.onnx") && e.contains("cannot read it"),
         "{e}"
     );
-    let e = refused(&["--segmenter", &seg("ir14.onnx")]);
+    // IR 14 is newer than ONNX Runtime 1.31 reads; tract reads it, and
+    // finds the outputs are not a panorama model's.
+    let e = refused(&["--segmenter", &format!("{},backend=ort", seg("ir14.onnx"))]);
     assert!(e.contains("IR version 14"), "{e}");
+    let e = refused(&["--segmenter", &seg("ir14.onnx")]);
+    assert!(e.contains("expected one output [1, 5, H/4, W/4]"), "{e}");
     let e = refused(&["--segmenter", "learned:score=2"]);
     assert!(e.contains("score=2 is not a score in [0, 1]"), "{e}");
+}
+
+/// An Ultralytics-style export (`imgsz=640`, `batch=1`) on `backend`,
+/// keeping `classes`.
+fn yolov8_640(backend: &str, classes: &str) -> Result<OnnxDetector, String> {
+    let spec = OnnxSpec::onnx(&format!(
+        "model={},backend={backend},{classes}",
+        model("yolov8_640.onnx").display()
+    ))?;
+    OnnxDetector::load(&spec, None)
+}
+
+#[test]
+fn a_fixed_batch_640_export_runs_frame_by_frame_on_both_engines_with_its_class_names() {
+    let fs = frames(3);
+    let refs: Vec<&Frame> = fs.iter().collect();
+    for backend in ["tract", "ort"] {
+        // Class names from the model's `names` metadata: person 0,
+        // bicycle 1, car 2.
+        let mut det =
+            yolov8_640(backend, "classes=car,person").unwrap_or_else(|e| panic!("{backend}: {e}"));
+        assert_eq!(det.classes(), &[0, 2], "{backend}");
+        assert_eq!(det.layout(), Layout::YoloV8);
+        assert_eq!(det.engine(), Some(backend));
+        // Three frames through a model that takes one at a time.
+        let out = det
+            .detect(&refs)
+            .unwrap_or_else(|e| panic!("{backend}: {e:?}"));
+        assert_eq!(out.len(), 3, "{backend}: one list per frame");
+        for dets in &out {
+            // 640-px input, 224-px frames: coordinates × 224/640 = 0.35.
+            // The car (320, 320, 160 × 100) is (84, 94.5)–(140, 129.5);
+            // its weaker twin overlaps it by IoU 0.84 and is suppressed;
+            // the person (100, 120, 40 × 80) is (28, 28)–(42, 56); the
+            // bicycle is not asked for.
+            let got = boxes(dets);
+            let want = [([84.0, 94.5], [140.0, 129.5]), ([28.0, 28.0], [42.0, 56.0])];
+            assert_eq!(got.len(), 2, "{backend}: {got:?}");
+            for ((gmin, gmax), (wmin, wmax)) in got.iter().zip(want) {
+                for (g, w) in gmin.iter().chain(gmax).zip(wmin.iter().chain(&wmax)) {
+                    assert!((g - w).abs() < 1e-3, "{backend}: {got:?}");
+                }
+            }
+            assert!((dets[0].score - 0.9).abs() < 1e-6);
+            assert!((dets[1].score - 0.85).abs() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn a_class_the_model_does_not_name_is_refused_with_its_names() {
+    let e = yolov8_640("tract", "classes=car,truck").err().unwrap();
+    assert!(
+        e.contains("no class `truck`") && e.contains("person, bicycle, car"),
+        "{e}"
+    );
+    // A model without names takes indices, and says so for a name.
+    let spec = OnnxSpec::onnx(&format!(
+        "model={},classes=car",
+        model("yolov8.onnx").display()
+    ))
+    .unwrap();
+    let e = OnnxDetector::load(&spec, None).err().unwrap();
+    assert!(e.contains("carries no class names"), "{e}");
+}
+
+#[test]
+fn an_operator_the_built_in_engine_lacks_is_named_and_onnx_runtime_runs_it() {
+    let path = model("unsupported_op.onnx");
+    let spec = OnnxSpec::onnx(&format!("model={},backend=tract", path.display())).unwrap();
+    let e = OnnxDetector::load(&spec, None).err().unwrap();
+    assert!(
+        e.contains("does not implement the ONNX operator Det") && e.contains("backend=ort"),
+        "{e}"
+    );
+    assert_eq!(e.lines().count(), 1, "{e}");
+    // What the error suggests works.
+    let mut det = load(&format!("model={},class=2", path.display()));
+    let fs = frames(2);
+    let refs: Vec<&Frame> = fs.iter().collect();
+    let out = det.detect(&refs).unwrap();
+    assert_eq!(out[0].len(), 1, "{:?}", out[0]);
+    assert!((out[0][0].score - 0.9).abs() < 1e-6);
 }

@@ -261,7 +261,11 @@ fn cut_recordings_replay_up_to_their_last_complete_stage() {
 #[test]
 fn the_shipped_replays_verify() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("replays");
-    for name in ["paper-outdoor.mcap", "paper-indoor.mcap"] {
+    for name in [
+        "paper-outdoor.mcap",
+        "paper-indoor.mcap",
+        "paper-outdoor-builtin.mcap",
+    ] {
         let file = root.join(name);
         let size = std::fs::metadata(&file).unwrap().len();
         assert!(size <= 5 << 20, "{name} is {size} bytes");

@@ -74,4 +74,9 @@ pub trait Detector: Send + Sync {
     fn learned_sigma(&self) -> bool {
         false
     }
+    /// The inference engine that runs the detector's model (`tract`,
+    /// `ort`), if it has one.
+    fn engine(&self) -> Option<&str> {
+        None
+    }
 }

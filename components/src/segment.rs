@@ -92,6 +92,11 @@ pub struct SegmentError {
 pub trait Segmenter: Send + Sync {
     fn name(&self) -> &str;
     fn segment(&mut self, panorama: &Frame) -> Result<Segmentation, SegmentError>;
+    /// The inference engine that runs the segmenter's model (`tract`,
+    /// `ort`), if it has one.
+    fn engine(&self) -> Option<&str> {
+        None
+    }
 }
 
 #[cfg(test)]

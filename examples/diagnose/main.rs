@@ -8,6 +8,7 @@ mod outputs;
 
 use looks::{frames, hits, looks, poor_boxes, trace};
 use outputs::{ap_variants, dump_outputs, false_positives, panorama_objects};
+use saccade::models::DEFAULT_DETECTOR;
 use saccade::run::*;
 use saccade::sim::{Knobs, Preset, generate, visible_box, visible_fraction};
 use saccade::source::rig::History;
@@ -18,25 +19,25 @@ fn main() {
     let text = |k: usize, default: &str| args.get(k).cloned().unwrap_or_else(|| default.into());
     let num = |k: usize, default: u64| args.get(k).and_then(|s| s.parse().ok()).unwrap_or(default);
     match args.first().map(String::as_str) {
-        Some("hits") => hits(num(1, 11), &text(2, "builtin")),
+        Some("hits") => hits(num(1, 11), &text(2, DEFAULT_DETECTOR)),
         Some("fp") => false_positives(
-            &text(1, "builtin"),
+            &text(1, DEFAULT_DETECTOR),
             num(2, 6),
             num(3, 0),
             text(4, "0.9").parse().expect("a confidence"),
         ),
-        Some("dump") => dump_outputs(&text(1, "builtin"), num(2, 8), num(3, 100)),
-        Some("ap") => ap_variants(&text(1, "builtin"), num(2, 8), num(3, 100)),
-        Some("poor") => poor_boxes(&text(1, "builtin"), num(2, 6), num(3, 100)),
-        Some("trace") => trace(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
-        Some("looks") => looks(&text(1, "builtin"), num(2, 0), num(3, 0) as u32),
-        Some("pano") => panorama_objects(&text(1, "builtin"), num(2, 11), num(3, 0)),
+        Some("dump") => dump_outputs(&text(1, DEFAULT_DETECTOR), num(2, 8), num(3, 100)),
+        Some("ap") => ap_variants(&text(1, DEFAULT_DETECTOR), num(2, 8), num(3, 100)),
+        Some("poor") => poor_boxes(&text(1, DEFAULT_DETECTOR), num(2, 6), num(3, 100)),
+        Some("trace") => trace(&text(1, DEFAULT_DETECTOR), num(2, 0), num(3, 0) as u32),
+        Some("looks") => looks(&text(1, DEFAULT_DETECTOR), num(2, 0), num(3, 0) as u32),
+        Some("pano") => panorama_objects(&text(1, DEFAULT_DETECTOR), num(2, 11), num(3, 0)),
         Some("frames") => frames(num(1, 0), args.get(2).map(std::path::Path::new)),
         _ => sort_misses(
             Method::from_name(&text(0, "ppm-ps")).expect("a method name"),
             num(1, 400) as u32,
             num(2, 4),
-            &text(3, "builtin"),
+            &text(3, DEFAULT_DETECTOR),
             num(4, 0),
         ),
     }
@@ -120,10 +121,12 @@ fn sort_misses(method: Method, budget: u32, seeds: u64, detector: &str, first: u
 /// A simulated run of `config` on `paper-outdoor` scene `seed` with
 /// `detector`.
 /// `detector` may name a segmenter too, as `DETECTOR+SEGMENTER`
-/// (`onnx+learned`).
+/// (`builtin+builtin`); the default segmenter otherwise.
 fn setup_for(seed: u64, detector: &str, config: SearchConfig) -> RunSetup {
     let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default()).expect("preset");
-    let (detector, segmenter) = detector.split_once('+').unwrap_or((detector, "builtin"));
+    let (detector, segmenter) = detector
+        .split_once('+')
+        .unwrap_or((detector, saccade::models::DEFAULT_SEGMENTER));
     RunSetup {
         detector: detector.into(),
         segmenter: segmenter.into(),

@@ -20,6 +20,7 @@ pub use report::write_outputs;
 pub use run::{BenchContext, recall_at_budget, recall_at_rig_time, run_outdoor};
 
 use crate::error::{Error, Result};
+use crate::models::DEFAULT_DETECTOR;
 use crate::run::RunReport;
 use crate::sim::Knobs;
 use clap::Args;
@@ -48,14 +49,23 @@ pub struct BenchArgs {
     /// Threads (default: the machine's cores).
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
-    /// Detectors for Table II, by registered name; `DETECTOR+SEGMENTER`
-    /// pairs one with a segmenter (`onnx+learned`), the built-in one
-    /// otherwise.
+    /// Detectors for Table II and the speed suite's throughput, by
+    /// registered name; `DETECTOR+SEGMENTER` pairs one with a segmenter
+    /// (`builtin+builtin`, the pixel-rule pair), the default segmenter
+    /// (`learned`) otherwise. The default list: the default pair on each
+    /// engine, then the pixel-rule detector with the default segmenter and
+    /// the pixel-rule pair. Names are separated by spaces
+    /// (`--detectors learned builtin+builtin`), since arguments have commas.
     #[arg(
         long,
-        value_delimiter = ',',
-        default_value = "builtin,onnx,onnx+learned",
-        value_name = "NAME,…"
+        num_args = 1..,
+        default_values = [
+            "learned",
+            "learned:backend=ort+learned:backend=ort",
+            "builtin",
+            "builtin+builtin",
+        ],
+        value_name = "NAME[:ARGS][+SEGMENTER]"
     )]
     pub detectors: Vec<String>,
     /// Where ONNX Runtime is, for ONNX detectors.
@@ -117,14 +127,21 @@ pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32
     };
     for method in Method::ALL {
         for seed in 0..seeds {
-            jobs.push(job("recall", method, "builtin", seed, top, None));
+            jobs.push(job("recall", method, DEFAULT_DETECTOR, seed, top, None));
         }
     }
     let table_seeds = if quick { 1 } else { seeds };
     for p in HIGH_PROB {
         for method in [Method::PpmPs, Method::Rpm, Method::Mpf] {
             for seed in 0..table_seeds {
-                jobs.push(job("high-prob", method, "builtin", seed, 400, Some(p)));
+                jobs.push(job(
+                    "high-prob",
+                    method,
+                    DEFAULT_DETECTOR,
+                    seed,
+                    400,
+                    Some(p),
+                ));
             }
         }
     }

@@ -114,9 +114,10 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "# saccade bench --suite paper\n\npaper-outdoor, scene seeds 0..{}, search seed 0, built-in detector unless said. \
+        "# saccade bench --suite paper\n\npaper-outdoor, scene seeds 0..{}, search seed 0, the default pair (`{}`) unless said. \
          Mean ± sd over seeds.",
-        results.seeds
+        results.seeds,
+        crate::models::DEFAULT_DETECTOR
     );
     // 1. Recall against gazes and against rig time.
     let budgets: Vec<(String, f64)> = results

@@ -31,7 +31,9 @@ pub fn run_outdoor(
         budget,
         ..Default::default()
     };
-    let (detector, segmenter) = detector.split_once('+').unwrap_or((detector, "builtin"));
+    let (detector, segmenter) = detector
+        .split_once('+')
+        .unwrap_or((detector, crate::models::DEFAULT_SEGMENTER));
     let setup = RunSetup {
         detector: detector.into(),
         segmenter: segmenter.into(),

@@ -197,7 +197,14 @@ pub fn scale_point(n: u32) -> std::result::Result<ScalePoint, String> {
         budget: first + n,
         ..Default::default()
     };
-    let mut search = build_search(RunSetup::simulated(scene, config))?;
+    // The pixel-rule pair: the framework's growth is the point, and a
+    // learned detector would spend minutes on the largest stage's frames.
+    let setup = RunSetup {
+        detector: "builtin".into(),
+        segmenter: "builtin".into(),
+        ..RunSetup::simulated(scene, config)
+    };
+    let mut search = build_search(setup)?;
     // Stage 0, then stage 1 with the render and detector clocks read apart.
     search.step();
     let (render0, detect0) = (
@@ -250,7 +257,7 @@ pub fn run_speed(
         let mut reports = Vec::new();
         for seed in 0..seeds {
             tick(&format!("{} seed {seed}", m.name()));
-            reports.push(run(m, seed, "builtin", ctx)?);
+            reports.push(run(m, seed, crate::models::DEFAULT_DETECTOR, ctx)?);
         }
         stage_costs.push(stage_cost(m, &reports));
     }
@@ -320,7 +327,7 @@ pub fn write_speed(results: &SpeedResults, dir: &Path) -> std::io::Result<()> {
     let names = SetTimes::NAMES;
     let _ = writeln!(
         md,
-        "\n## Host time per stage, ms (mean over stages; built-in detector, 400 gazes)\n\n| method | {} | total | of which rendering | per gaze, µs |\n| --- |{}",
+        "\n## Host time per stage, ms (mean over stages; the default learned pair, 400 gazes)\n\n| method | {} | total | of which rendering | per gaze, µs |\n| --- |{}",
         names.join(" | "),
         " --- |".repeat(names.len() + 3)
     );

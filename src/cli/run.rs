@@ -27,19 +27,23 @@ pub struct RunArgs {
     /// Seed of the search's random draws.
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub seed: u64,
-    /// Detector, by registered name: builtin, onnx (the shipped learned
-    /// detector, or onnx:model=FILE.onnx,…), or a plugin's.
-    #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
+    /// Detector, by registered name: learned (the shipped learned detector,
+    /// on the built-in engine; learned:backend=ort on ONNX Runtime),
+    /// builtin (the pixel rule), onnx:model=FILE.onnx,… (a model of your
+    /// own, on ONNX Runtime), or a plugin's.
+    #[arg(long, default_value = crate::models::DEFAULT_DETECTOR, value_name = "NAME[:ARGS]")]
     pub detector: String,
     /// Where ONNX Runtime is (libonnxruntime.so, or the folder of the
     /// `onnxruntime` wheel); else $SACCADE_ONNXRUNTIME, else the wheel
     /// python3 imports.
     #[arg(long, value_name = "PATH")]
     pub onnxruntime: Option<PathBuf>,
-    /// Panorama segmenter, by registered name: builtin, learned (its label
-    /// map with the shipped learned panorama detector's objects), onnx
-    /// (onnx:model=FILE.onnx,labels=…), or a plugin's.
-    #[arg(long, default_value = "builtin", value_name = "NAME[:ARGS]")]
+    /// Panorama segmenter, by registered name: learned (the built-in label
+    /// map with the shipped panorama model's objects, on the built-in
+    /// engine; learned:backend=ort on ONNX Runtime), builtin (the pixel
+    /// rule), onnx:model=FILE.onnx,labels=… (a model of your own), or a
+    /// plugin's.
+    #[arg(long, default_value = crate::models::DEFAULT_SEGMENTER, value_name = "NAME[:ARGS]")]
     pub segmenter: String,
     /// P(T|S) per label as a TOML table (`road = 0.85`, …).
     #[arg(long, value_name = "FILE.toml")]

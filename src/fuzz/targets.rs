@@ -290,7 +290,7 @@ pub fn onnx_outputs(rng: &mut ChaCha8Rng, _: &Corpus, input: &mut Vec<u8>) {
     let n = rng.random_range(0..4);
     if let Ok(per_frame) = crate::models::onnx::outputs::candidates(layout, &outputs, n) {
         let keep = Keep {
-            class: rng.random_range(0..3),
+            classes: vec![rng.random_range(0..3)],
             min_score: rng.random_range(0.0..1.0),
             nms_iou: rng.random_range(0.0..1.0),
         };

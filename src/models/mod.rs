@@ -1,7 +1,10 @@
-//! Models: the built-in pixel-rule detector and segmenter ([`vision`]),
-//! ONNX models through ONNX Runtime ([`onnx`]), and the registry that
-//! finds detectors and segmenters by name, so plugins slot in beside the
-//! built-in ones: `--detector NAME[:ARGS]`, `--segmenter NAME[:ARGS]`.
+//! Models: the learned pair shipped inside the program and users' ONNX
+//! models ([`onnx`]) on two engines ([`engine`]: tract built in, ONNX
+//! Runtime loaded at run time), the pixel-rule detector and segmenter
+//! ([`vision`]), and the registry that finds detectors and segmenters by
+//! name, so plugins slot in beside the built-in ones: `--detector
+//! NAME[:ARGS]`, `--segmenter NAME[:ARGS]`. The default is the learned
+//! pair on tract ([`DEFAULT_DETECTOR`], [`DEFAULT_SEGMENTER`]).
 //!
 //! A plugin is a bevy `Plugin` whose `build` registers factories with
 //! [`RegisterModels`] on the App of a search; a program that wants it hands
@@ -9,8 +12,16 @@
 //! ([`crate::schedule::SearchPlugins`]). `plugins/example-detector` is a
 //! complete one.
 
+pub mod engine;
 pub mod onnx;
 pub mod vision;
+
+/// The detector a run uses unless told otherwise: the shipped learned
+/// detector on the built-in engine.
+pub const DEFAULT_DETECTOR: &str = "learned";
+/// The segmenter a run uses unless told otherwise: the built-in label map
+/// with the shipped panorama model's objects, on the built-in engine.
+pub const DEFAULT_SEGMENTER: &str = "learned";
 
 use bevy_app::App;
 use bevy_ecs::resource::Resource;
@@ -68,8 +79,15 @@ impl Default for ModelRegistry {
         r.register_detector("builtin", |_, ctx| {
             Ok(Box::new(BuiltinDetector::new(ctx.labels)))
         });
+        r.register_detector("learned", |args, ctx| {
+            let spec = onnx::OnnxSpec::learned(args)?;
+            Ok(Box::new(onnx::OnnxDetector::load(
+                &spec,
+                ctx.onnxruntime.as_deref(),
+            )?))
+        });
         r.register_detector("onnx", |args, ctx| {
-            let spec = onnx::OnnxSpec::parse(args)?;
+            let spec = onnx::OnnxSpec::onnx(args)?;
             Ok(Box::new(onnx::OnnxDetector::load(
                 &spec,
                 ctx.onnxruntime.as_deref(),

@@ -64,8 +64,8 @@ impl RunSetup {
             labels: labels_for(&renderer.scene),
             renderer,
             faults: SimFaults::default(),
-            detector: "builtin".into(),
-            segmenter: "builtin".into(),
+            detector: crate::models::DEFAULT_DETECTOR.into(),
+            segmenter: crate::models::DEFAULT_SEGMENTER.into(),
             plugins: SearchPlugins::default(),
             recorder: None,
             interrupt: None,
@@ -219,7 +219,10 @@ pub fn run_search(
     setup: RunSetup,
     mut on_stage: impl FnMut(&StageRow),
 ) -> Result<(RunReport, Search), String> {
-    let detector = setup.detector.clone();
+    let models = report::ModelNames {
+        detector: setup.detector.clone(),
+        segmenter: setup.segmenter.clone(),
+    };
     let renderer = setup.renderer.clone();
     let config = setup.config.clone();
     let interrupt = setup.interrupt.clone();
@@ -229,7 +232,7 @@ pub fn run_search(
     drive(&mut search, interrupt.as_deref(), &mut on_stage);
     let compute = start.elapsed().as_secs_f64();
     finish_recording(&mut search);
-    let report = make_report(&config, &detector, &renderer, &mut search, compute, setup);
+    let report = make_report(&config, &models, &renderer, &mut search, compute, setup);
     Ok((report, search))
 }
 
@@ -259,14 +262,16 @@ pub fn drive(
 }
 
 /// Stage rows a continuous run keeps (in its log and its set clock): the
-/// latest, between this many and twice as many (each under 100 bytes), so
-/// that hours of stages do not pile up.
-pub const ROWS_KEPT: usize = 10_000;
+/// latest, between this many and twice as many (each under 200 bytes), so
+/// that hours of stages do not pile up. 2 000 stages are about 280 s of
+/// rig time.
+pub const ROWS_KEPT: usize = 2_000;
 
 /// Drops all but the latest [`ROWS_KEPT`] once there are twice as many.
 /// The room for them is taken at once: a vector left to double would grow
-/// in steps for the first 16 384 stages (half an hour), which a soak run
-/// cannot tell from a leak.
+/// in steps, which a soak run cannot tell from a leak. (The room's pages
+/// are still touched only as rows are written, so resident memory rises
+/// until the first 2 × [`ROWS_KEPT`] stages are done: the soak's warm-up.)
 fn keep_latest<T>(rows: &mut Vec<T>) {
     if rows.capacity() <= 2 * ROWS_KEPT {
         rows.reserve_exact(2 * ROWS_KEPT + 1 - rows.len());

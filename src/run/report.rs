@@ -13,7 +13,13 @@ use saccade_components::{DeviceHealth, RigClock, RigTime, Scene};
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct RunReport {
     pub method: String,
+    /// The detector and segmenter as named (`--detector`, `--segmenter`).
     pub detector: String,
+    pub segmenter: String,
+    /// The inference engines that ran their models (`tract`, `ort`); none
+    /// for a model without one (the pixel rules, most plugins).
+    pub detector_engine: Option<String>,
+    pub segmenter_engine: Option<String>,
     pub scene: String,
     pub seed: u64,
     pub budget: u32,
@@ -105,9 +111,15 @@ fn set_times(search: &Search, stages: usize) -> (SetTimes, Vec<SetTimes>) {
     (SetTimes::from_array(total), rows)
 }
 
+/// The detector and segmenter a run was asked for, as named.
+pub(super) struct ModelNames {
+    pub detector: String,
+    pub segmenter: String,
+}
+
 pub(super) fn make_report(
     config: &SearchConfig,
-    detector: &str,
+    models: &ModelNames,
     renderer: &SceneRenderer,
     search: &mut Search,
     compute: f64,
@@ -129,6 +141,17 @@ pub(super) fn make_report(
     let progress = search.progress().clone();
     let (set_time_s, per_stage_set_time_s) = set_times(search, log.rows.len());
     let devices = devices_report(search);
+    let world = search.app.world();
+    let detector_engine = world
+        .resource::<ActiveDetector>()
+        .0
+        .engine()
+        .map(String::from);
+    let segmenter_engine = world
+        .resource::<ActiveSegmenter>()
+        .0
+        .engine()
+        .map(String::from);
     let times = &search.times;
     let detector_s = HostTimes::secs(&times.detector_ns);
     let segmenter_s = HostTimes::secs(&times.segmenter_ns);
@@ -145,7 +168,10 @@ pub(super) fn make_report(
     });
     RunReport {
         method: config.method.name().into(),
-        detector: detector.into(),
+        detector: models.detector.clone(),
+        segmenter: models.segmenter.clone(),
+        detector_engine,
+        segmenter_engine,
         scene: scene.name.clone(),
         seed: config.seed,
         budget: config.budget,

@@ -280,8 +280,8 @@ fn keep_history(
 }
 
 /// Gazes the history keeps for pictures: between this many and twice as
-/// many of the latest (32 bytes each).
-pub const HISTORY_LIMIT: usize = 100_000;
+/// many of the latest (32 bytes each); 50 000 gazes are 1 250 stages.
+pub const HISTORY_LIMIT: usize = 50_000;
 
 /// What one gaze did: the move, the trigger and the frame (or why not).
 #[derive(Debug)]

@@ -28,8 +28,12 @@ fn with_both_plugins() -> RunSetup {
     let plugins = SearchPlugins::new()
         .with(ContrastDetectorPlugin)
         .with(EdgeMarginPlugin { margin_deg: 2.0 });
+    // With the pixel-rule segmenter: the learned one puts the first 104
+    // gazes on targets away from the field's edge, and the test wants the
+    // margin to have moved some.
     RunSetup {
         detector: "contrast:threshold=70".into(),
+        segmenter: "builtin".into(),
         ..setup(104, plugins)
     }
 }
@@ -44,7 +48,7 @@ fn a_search_runs_with_the_plugins_detector_and_its_system_in_its_app() {
         .resource::<saccade::models::ModelRegistry>();
     assert_eq!(
         registry.detector_names(),
-        vec!["builtin", "contrast", "onnx"]
+        vec!["builtin", "contrast", "learned", "onnx"]
     );
     let s = with_both_plugins();
     let (report, search) = run_search(s, |_| {}).unwrap();
@@ -129,6 +133,9 @@ fn the_plugin_binary_runs_the_whole_program_and_its_system_changes_the_run() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("known: builtin, contrast, onnx"), "{err}");
+    assert!(
+        err.contains("known: builtin, contrast, learned, onnx"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

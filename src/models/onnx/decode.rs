@@ -252,11 +252,12 @@ fn iou(a: &Detection, b: &Detection) -> f64 {
 }
 
 /// What to keep of a model's candidates.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Keep {
-    /// The model's class that is our target (COCO car = 2); reported as
-    /// class 0.
-    pub class: u32,
+    /// The model's classes that are our targets (COCO car = 2, truck = 7),
+    /// all reported as class 0 and suppressed together: a box that is a
+    /// car to one cell and a truck to the next is one target.
+    pub classes: Vec<u32>,
     pub min_score: f64,
     /// Boxes overlapping a better one by more than this are duplicates.
     pub nms_iou: f64,
@@ -274,7 +275,7 @@ pub fn finish(
     let size = DVec2::new(frame.0 as f64, frame.1 as f64);
     let mut dets: Vec<Detection> = cands
         .into_iter()
-        .filter(|c| c.class == keep.class && c.score >= keep.min_score)
+        .filter(|c| keep.classes.contains(&c.class) && c.score >= keep.min_score)
         .filter_map(|c| {
             let min = fit.to_frame(c.min).clamp(DVec2::ZERO, size);
             let max = fit.to_frame(c.max).clamp(DVec2::ZERO, size);
@@ -310,10 +311,17 @@ mod tests {
     use super::*;
 
     const KEEP_CAR: Keep = Keep {
-        class: 2,
+        classes: Vec::new(),
         min_score: 0.25,
         nms_iou: 0.5,
     };
+
+    fn keep_car() -> Keep {
+        Keep {
+            classes: vec![2],
+            ..KEEP_CAR
+        }
+    }
 
     fn yolov8_anchors() -> Vec<f32> {
         // The tensor tests/data/onnx/yolov8.onnx emits, [7, 6].
@@ -361,7 +369,7 @@ mod tests {
         // Anchor 2's best class is 0 (a person), anchor 5's is 1.
         assert_eq!((cands[2].class, cands[5].class), (0, 1));
         let fit = Letterbox::fit(224, 224, 448, 448);
-        let dets = finish(cands, &KEEP_CAR, &fit, (224, 224));
+        let dets = finish(cands, &keep_car(), &fit, (224, 224));
         // Anchor 1 overlaps anchor 0 (IoU ≈ 0.83) and is dropped; 2 and 5
         // are not cars; 4 is below 0.25. Left: anchors 0 and 3.
         assert_eq!(dets.len(), 2);
@@ -398,7 +406,7 @@ mod tests {
         let cands = decode_yolo_nas(3, &boxes, &scores, &classes);
         assert_eq!(cands.len(), 3);
         let fit = Letterbox::fit(224, 224, 448, 448);
-        let batch = finish(cands, &KEEP_CAR, &fit, (224, 224));
+        let batch = finish(cands, &keep_car(), &fit, (224, 224));
         assert_eq!(batch.len(), 2);
         assert_eq!(batch[1].min, DVec2::new(180.0, 20.0));
         let rows = [
@@ -406,8 +414,18 @@ mod tests {
             1., 360., 40., 440., 80., 0.6, 2., //
             1., 10., 10., 50., 50., 0.8, 0.,
         ];
-        let f0 = finish(decode_yolo_nas_flat(&rows, 0), &KEEP_CAR, &fit, (224, 224));
-        let f1 = finish(decode_yolo_nas_flat(&rows, 1), &KEEP_CAR, &fit, (224, 224));
+        let f0 = finish(
+            decode_yolo_nas_flat(&rows, 0),
+            &keep_car(),
+            &fit,
+            (224, 224),
+        );
+        let f1 = finish(
+            decode_yolo_nas_flat(&rows, 1),
+            &keep_car(),
+            &fit,
+            (224, 224),
+        );
         assert_eq!((f0.len(), f1.len()), (1, 1));
         assert_eq!(f0[0].min, batch[0].min);
         assert_eq!(f1[0].max, DVec2::new(220.0, 40.0));
@@ -420,7 +438,7 @@ mod tests {
         let log_var = [4f32.ln(), 9f32.ln(), 0.0, 16f32.ln(), 0., 0., 0., 0.];
         let cands = decode_gaussian(&boxes, &scores, &log_var);
         let keep = Keep {
-            class: 0,
+            classes: vec![0],
             ..KEEP_CAR
         };
         let dets = finish(

@@ -1,21 +1,25 @@
-//! The ONNX Runtime backend: detectors users export themselves (YOLOv8 /
-//! YOLO11, YOLO-NAS) and saccade's own uncertainty detector, run through
-//! `ort` with the runtime library loaded at run time, and segmenters that
-//! give per-pixel logits, and a learned panorama object detector.
+//! ONNX models: saccade's own uncertainty detector and panorama model
+//! (shipped inside the program), detectors users export themselves
+//! (YOLOv8 / YOLO11, YOLO-NAS), and segmenters that give per-pixel logits;
+//! each on either engine ([`crate::models::engine`]). This module reads
+//! what the models say: their inputs, their outputs in each layout, their
+//! class names.
 
+pub mod classes;
 pub mod decode;
 pub mod detector;
 pub mod input;
 pub mod outputs;
 pub mod panorama;
-pub mod runtime;
 pub mod segmenter;
 pub mod session;
+pub mod spec;
 
 pub use decode::Layout;
-pub use detector::{OnnxDetector, OnnxSpec};
+pub use detector::OnnxDetector;
 pub use panorama::{LearnedSegmenter, PanoramaSpec};
 pub use segmenter::{OnnxSegmenter, SegmenterSpec};
+pub use spec::OnnxSpec;
 
 /// What `threads=` takes, for messages.
 pub const THREADS: &str = "a thread count from 1 to 64";

@@ -1,5 +1,6 @@
 //! The learned panorama segmenter: `--segmenter learned[:model=FILE.onnx]
-//! [,score=S][,iou=I][,threads=N]`.
+//! [,backend=tract|ort][,score=S][,iou=I][,threads=N]`, on the built-in
+//! engine unless `backend=ort` says otherwise.
 //!
 //! The built-in segmenter's label map, with the panorama objects found by a
 //! small fully convolutional net instead of by colour blobs
@@ -19,13 +20,11 @@
 //! scores are calibrated on held-out tiles, so the confidence reads as the
 //! chance that the object is a target.
 
-use super::runtime;
-use super::session::{build_session, describe_outlets, model_bytes};
+use super::session::model_bytes;
+use crate::models::engine::{self, Backend, Elem, Session, TensorInfo, describe_all};
 use crate::models::vision::BuiltinSegmenter;
 use crate::models::vision::palette::LabelSet;
 use glam::DVec2;
-use ort::session::Session;
-use ort::value::{Tensor, TensorElementType, ValueType};
 use saccade_components::segment::{PanoramaObject, SegmentError, Segmentation, Segmenter};
 use saccade_components::{Frame, GazeBox};
 use std::path::{Path, PathBuf};
@@ -48,6 +47,7 @@ pub const DEFAULT_PANORAMA_SCORE: f64 = 0.05;
 pub struct PanoramaSpec {
     /// The model file; none for the shipped one.
     pub model: Option<PathBuf>,
+    pub backend: Backend,
     pub min_score: f64,
     pub nms_iou: f64,
     pub threads: usize,
@@ -56,9 +56,11 @@ pub struct PanoramaSpec {
 impl PanoramaSpec {
     /// Parses `key=value` pairs separated by commas.
     pub fn parse(args: &str) -> Result<PanoramaSpec, String> {
-        let usage = "use learned[:model=FILE.onnx][,score=S][,iou=I][,threads=N]";
+        let usage =
+            "use learned[:model=FILE.onnx][,backend=tract|ort][,score=S][,iou=I][,threads=N]";
         let mut spec = PanoramaSpec {
             model: None,
+            backend: Backend::Tract,
             min_score: DEFAULT_PANORAMA_SCORE,
             nms_iou: 0.3,
             threads: 1,
@@ -76,6 +78,7 @@ impl PanoramaSpec {
             };
             match k {
                 "model" if !v.is_empty() => spec.model = Some(PathBuf::from(v)),
+                "backend" => spec.backend = Backend::named(v).ok_or_else(|| bad("tract or ort"))?,
                 "score" => spec.min_score = unit("a score in [0, 1]")?,
                 "iou" => spec.nms_iou = unit("an IoU in [0, 1]")?,
                 "threads" => {
@@ -92,8 +95,7 @@ impl PanoramaSpec {
 pub struct LearnedSegmenter {
     name: String,
     ground: BuiltinSegmenter,
-    session: Session,
-    input: String,
+    session: Box<dyn Session>,
     min_score: f64,
     nms_iou: f64,
 }
@@ -111,14 +113,12 @@ impl LearnedSegmenter {
             "learned segmenter model",
         )?;
         let at = |m: String| format!("learned segmenter model {shown}: {m}");
-        let env = runtime::environment(runtime_flag)?;
-        let session = build_session(&env, &bytes, spec.threads).map_err(at)?;
-        let input = check_shapes(&session).map_err(at)?;
+        let session = engine::open(spec.backend, &bytes, spec.threads, runtime_flag).map_err(at)?;
+        check_shapes(session.inputs(), session.outputs()).map_err(at)?;
         Ok(LearnedSegmenter {
-            name: format!("learned {shown}"),
+            name: format!("learned {shown} on {}", spec.backend.name()),
             ground: BuiltinSegmenter::new(labels),
             session,
-            input,
             min_score: spec.min_score,
             nms_iou: spec.nms_iou,
         })
@@ -132,20 +132,13 @@ impl LearnedSegmenter {
                 "panorama of {w}×{h} pixels is too small or malformed"
             ));
         }
-        let tensor = Tensor::from_array(([1i64, 3, ch as i64, cw as i64], planes(pano, cw, ch)))
-            .map_err(|e| e.to_string())?;
-        let outputs = self
-            .session
-            .run(ort::inputs![self.input.as_str() => tensor])
-            .map_err(|e| e.to_string())?;
-        let (shape, raw) = outputs[0]
-            .try_extract_tensor::<f32>()
-            .map_err(|e| e.to_string())?;
+        let outputs = self.session.run([1, 3, ch, cw], planes(pano, cw, ch))?;
+        let name = self.session.outputs()[0].name.clone();
+        let (shape, raw) = outputs.f32(&name)?;
         let (rows, cols) = (ch / STRIDE, cw / STRIDE);
-        if shape[..] != [1, 5, rows as i64, cols as i64] {
+        if shape != [1, 5, rows as i64, cols as i64] || raw.len() < 5 * rows * cols {
             return Err(format!(
-                "for a {cw}×{ch} panorama the output has shape {:?}; expected [1, 5, {rows}, {cols}]",
-                &shape[..]
+                "for a {cw}×{ch} panorama the output has shape {shape:?}; expected [1, 5, {rows}, {cols}]"
             ));
         }
         Ok(decode_objects(
@@ -175,30 +168,23 @@ fn planes(pano: &Frame, w: usize, h: usize) -> Vec<f32> {
 }
 
 /// Checks the model takes one `[1, 3, H, W]` float32 and gives one output
-/// with 5 channels; the input's name.
-fn check_shapes(session: &Session) -> Result<String, String> {
-    let shape = |v: &ValueType| match v {
-        ValueType::Tensor { ty, shape, .. } if *ty == TensorElementType::Float32 => {
-            Some(shape.to_vec())
-        }
-        _ => None,
-    };
-    let input = match session.inputs() {
-        [i] if shape(i.dtype()).is_some_and(|s| s.len() == 4 && s[1] == 3 && s[0] <= 1) => i,
+/// with 5 channels.
+fn check_shapes(inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Result<(), String> {
+    let f32_of_rank_4 = |t: &TensorInfo| t.elem == Elem::F32 && t.shape.len() == 4;
+    match inputs {
+        [i] if f32_of_rank_4(i) && i.shape[1] == 3 && i.shape[0] <= 1 => {}
         _ => {
             return Err(format!(
                 "expected one input [1, 3, H, W] float32 (RGB in [0, 1], any H and W), found {}",
-                describe_outlets(session.inputs())
+                describe_all(inputs)
             ));
         }
-    };
-    match session.outputs() {
-        [o] if shape(o.dtype()).is_some_and(|s| s.len() == 4 && s[1] == 5) => {
-            Ok(input.name().to_string())
-        }
+    }
+    match outputs {
+        [o] if f32_of_rank_4(o) && o.shape[1] == 5 => Ok(()),
         _ => Err(format!(
             "expected one output [1, 5, H/4, W/4] (a logit and four log edge distances per 4×4 cell), found {}",
-            describe_outlets(session.outputs())
+            describe_all(outputs)
         )),
     }
 }
@@ -256,6 +242,10 @@ impl Segmenter for LearnedSegmenter {
         })?;
         Ok(Segmentation { map, objects })
     }
+
+    fn engine(&self) -> Option<&str> {
+        Some(self.session.backend().name())
+    }
 }
 
 #[cfg(test)]
@@ -266,7 +256,19 @@ mod tests {
     fn arguments_parse_and_bad_ones_say_how_to_write_them() {
         let s = PanoramaSpec::parse("score=0.5,threads=2").unwrap();
         assert_eq!((s.model, s.min_score, s.threads), (None, 0.5, 2));
-        for bad in ["score=2", "threads=0", "colour=red", "model", "model="] {
+        assert_eq!(s.backend, Backend::Tract, "built in by default");
+        assert_eq!(
+            PanoramaSpec::parse("backend=ort").unwrap().backend,
+            Backend::Ort
+        );
+        for bad in [
+            "score=2",
+            "threads=0",
+            "colour=red",
+            "model",
+            "model=",
+            "backend=gpu",
+        ] {
             let e = PanoramaSpec::parse(bad).unwrap_err();
             assert!(e.contains("use learned["), "{bad}: {e}");
         }

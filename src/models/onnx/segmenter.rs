@@ -1,5 +1,6 @@
 //! The ONNX segmenter: `--segmenter onnx:model=FILE.onnx,labels=road;grass;…
-//! [,threads=N]`.
+//! [,backend=ort|tract][,threads=N]`, on ONNX Runtime unless `backend=tract`
+//! says otherwise.
 //!
 //! The model takes the panorama letterboxed into its `[1, 3, H, W]` input and
 //! gives logits `[1, C, h, w]`, one channel per name in `labels` (in order;
@@ -12,10 +13,8 @@
 
 use super::decode::Letterbox;
 use super::input::letterbox_into;
-use super::runtime;
-use super::session::load_session;
-use ort::session::Session;
-use ort::value::Tensor;
+use super::session::{Loaded, load_session};
+use crate::models::engine::{Backend, Session};
 use saccade_components::segment::{
     LabelMap, PanoramaObject, SegmentError, Segmentation, Segmenter,
 };
@@ -37,14 +36,16 @@ pub enum Channel {
 pub struct SegmenterSpec {
     pub model: PathBuf,
     pub channels: Vec<Channel>,
+    pub backend: Backend,
     pub threads: usize,
 }
 
 impl SegmenterSpec {
     pub fn parse(args: &str) -> Result<SegmenterSpec, String> {
-        let usage = "use onnx:model=FILE.onnx,labels=NAME;NAME;…[,threads=N] with one name per output channel \
+        let usage = "use onnx:model=FILE.onnx,labels=NAME;NAME;…[,backend=ort|tract][,threads=N] with one name per output channel \
                      (road, sidewalk, parking, grass, tree, building, water, sky, floor, wall, furniture, car)";
         let (mut model, mut channels, mut threads) = (None, None, 1);
+        let mut backend = Backend::Ort;
         for pair in args.split(',').filter(|p| !p.is_empty()) {
             let bad = || format!("onnx segmenter: bad argument `{pair}`; {usage}");
             match pair.split_once('=').ok_or_else(bad)? {
@@ -70,6 +71,7 @@ impl SegmenterSpec {
                 ("threads", v) => {
                     threads = super::parse_threads(v).ok_or_else(bad)?;
                 }
+                ("backend", v) => backend = Backend::named(v).ok_or_else(bad)?,
                 _ => return Err(bad()),
             }
         }
@@ -84,6 +86,7 @@ impl SegmenterSpec {
         Ok(SegmenterSpec {
             model,
             channels,
+            backend,
             threads,
         })
     }
@@ -92,8 +95,7 @@ impl SegmenterSpec {
 /// A segmenter running an ONNX model.
 pub struct OnnxSegmenter {
     name: String,
-    session: Session,
-    input: String,
+    session: Box<dyn Session>,
     size: (u32, u32),
     channels: Vec<Channel>,
 }
@@ -106,23 +108,21 @@ impl OnnxSegmenter {
         let shown = spec.model.display().to_string();
         let at = |m: String| format!("onnx segmenter model {shown}: {m}");
         let bytes = crate::files::read(&spec.model, crate::files::FileKind::Model).map_err(at)?;
-        let env = runtime::environment(runtime_flag)?;
-        let (session, input, size, _) = load_session(&env, &bytes, spec.threads).map_err(at)?;
+        let Loaded { session, size, .. } =
+            load_session(spec.backend, &bytes, spec.threads, runtime_flag).map_err(at)?;
         let [out] = session.outputs() else {
             return Err(at(format!(
                 "expected one output [1, C, h, w] of logits, found {} outputs",
                 session.outputs().len()
             )));
         };
-        let channels = match out.dtype() {
-            ort::value::ValueType::Tensor { shape, .. } if shape.len() == 4 => shape[1],
-            other => {
-                return Err(at(format!(
-                    "expected one output [1, C, h, w] of logits, found `{}` {other:?}",
-                    out.name()
-                )));
-            }
-        };
+        if out.shape.len() != 4 {
+            return Err(at(format!(
+                "expected one output [1, C, h, w] of logits, found {}",
+                out.describe()
+            )));
+        }
+        let channels = out.shape[1];
         if channels != spec.channels.len() as i64 {
             return Err(at(format!(
                 "its output has {channels} channels and labels= names {}; name one label per channel, in order",
@@ -130,9 +130,8 @@ impl OnnxSegmenter {
             )));
         }
         Ok(OnnxSegmenter {
-            name: format!("onnx {shown}"),
+            name: format!("onnx {shown} on {}", spec.backend.name()),
             session,
-            input,
             size,
             channels: spec.channels.clone(),
         })
@@ -143,15 +142,9 @@ impl OnnxSegmenter {
         let fit = Letterbox::fit(pano.width, pano.height, w, h);
         let mut data = vec![0f32; 3 * (w * h) as usize];
         letterbox_into(pano, &fit, (w, h), &mut data);
-        let tensor =
-            Tensor::from_array(([1i64, 3, h as i64, w as i64], data)).map_err(|e| e.to_string())?;
-        let outputs = self
-            .session
-            .run(ort::inputs![self.input.as_str() => tensor])
-            .map_err(|e| e.to_string())?;
-        let (shape, logits) = outputs[0]
-            .try_extract_tensor::<f32>()
-            .map_err(|e| e.to_string())?;
+        let outputs = self.session.run([1, 3, h as usize, w as usize], data)?;
+        let name = self.session.outputs()[0].name.clone();
+        let (shape, logits) = outputs.f32(&name)?;
         let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
         let [_, c, oh, ow] = dims[..] else {
             return Err(format!(
@@ -277,6 +270,10 @@ impl Segmenter for OnnxSegmenter {
             segmenter: self.name.clone(),
             message,
         })
+    }
+
+    fn engine(&self) -> Option<&str> {
+        Some(self.session.backend().name())
     }
 }
 

@@ -1,57 +1,9 @@
-//! Loading an ONNX model into an ONNX Runtime session, checked before
-//! anything is allocated for it: the IR version the runtime reads, one
-//! input `[batch, 3, H, W]` float32 within the memory budget, the thread
-//! count; and how a model's inputs and outputs are described in errors.
+//! Loading an ONNX model into an engine ([`crate::models::engine`]),
+//! checked before anything is allocated for its input: one input
+//! `[batch, 3, H, W]` float32 within the memory budget.
 
-use ort::session::Session;
-use ort::session::builder::GraphOptimizationLevel;
-use ort::value::{TensorElementType, ValueType};
+use crate::models::engine::{self, Backend, Elem, Session, TensorInfo, describe_all};
 use std::path::Path;
-
-/// Each of a model's inputs or outputs as `` `name` [shape] type``.
-pub(crate) fn describe_outlets(outlets: &[ort::value::Outlet]) -> String {
-    outlets
-        .iter()
-        .map(|o| format!("`{}` {}", o.name(), describe(o.dtype())))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-pub(crate) fn describe(v: &ValueType) -> String {
-    match v {
-        ValueType::Tensor { ty, shape, .. } => format!("{:?} {ty}", &shape[..]),
-        other => format!("{other:?}"),
-    }
-}
-
-/// A tensor's element type and shape (-1 where dynamic).
-pub(crate) type TensorShape = (TensorElementType, Vec<i64>);
-
-pub(crate) fn tensor_shape(v: &ValueType) -> Option<TensorShape> {
-    match v {
-        ValueType::Tensor { ty, shape, .. } => Some((*ty, shape.to_vec())),
-        _ => None,
-    }
-}
-
-/// The ONNX IR version a model file declares (field 1 of ModelProto, which
-/// exporters write first), if it can be read.
-pub fn ir_version(bytes: &[u8]) -> Option<u64> {
-    if bytes.first() != Some(&0x08) {
-        return None;
-    }
-    let mut v = 0u64;
-    for (i, b) in bytes[1..].iter().take(10).enumerate() {
-        v |= ((b & 0x7f) as u64) << (7 * i);
-        if b & 0x80 == 0 {
-            return Some(v);
-        }
-    }
-    None
-}
-
-/// The highest IR version ONNX Runtime 1.31 reads.
-pub const MAX_IR: u64 = 13;
 
 /// The bytes of the model file named, or of the shipped model (`what`
 /// names it) when none is, and how errors name the model. A file that
@@ -73,43 +25,29 @@ pub fn model_bytes(
     }
 }
 
-/// A session on `bytes` (IR checked first, one inter-op thread,
-/// deterministic compute) and its checked input: name, size, and whether the
-/// batch is fixed at 1.
-pub fn load_session(
-    env: &ort::environment::Environment,
-    bytes: &[u8],
-    threads: usize,
-) -> Result<(Session, String, (u32, u32), bool), String> {
-    let session = build_session(env, bytes, threads)?;
-    let (input, size, single) = check_input(&session)?;
-    Ok((session, input, size, single))
+/// A model loaded into an engine, with its checked input.
+pub struct Loaded {
+    pub session: Box<dyn Session>,
+    /// The input's width and height.
+    pub size: (u32, u32),
+    /// Whether the batch is fixed at 1.
+    pub single: bool,
 }
 
-/// A session on `bytes`: IR checked first, `threads` intra-op threads, one
-/// inter-op thread, deterministic compute.
-pub fn build_session(
-    env: &ort::environment::Environment,
+/// A model loaded into `backend` and its input checked.
+pub fn load_session(
+    backend: Backend,
     bytes: &[u8],
     threads: usize,
-) -> Result<Session, String> {
-    if let Some(ir) = ir_version(bytes).filter(|&v| v > MAX_IR) {
-        return Err(format!(
-            "it is ONNX IR version {ir}, and ONNX Runtime 1.31 reads IR ≤ {MAX_IR}; \
-             save it again with `model.ir_version = 9` (opset ≤ 21)"
-        ));
-    }
-    let opt = |e: ort::Error<ort::session::builder::SessionBuilder>| e.to_string();
-    let builder = Session::builder(env).map_err(|e| e.to_string())?;
-    let builder = builder.with_intra_threads(threads).map_err(opt)?;
-    let builder = builder.with_inter_threads(1).map_err(opt)?;
-    let builder = builder.with_deterministic_compute(true).map_err(opt)?;
-    let mut builder = builder
-        .with_optimization_level(GraphOptimizationLevel::Level3)
-        .map_err(opt)?;
-    builder
-        .commit_from_memory(bytes)
-        .map_err(|e| format!("ONNX Runtime cannot load it (expected an ONNX model file): {e}"))
+    onnxruntime: Option<&Path>,
+) -> Result<Loaded, String> {
+    let session = engine::open(backend, bytes, threads, onnxruntime)?;
+    let (size, single) = check_input(session.inputs())?;
+    Ok(Loaded {
+        session,
+        size,
+        single,
+    })
 }
 
 /// The most memory one frame's input may take, bytes: 64 MiB, a 2048×2048
@@ -141,47 +79,65 @@ pub fn check_input_budget(shape: &[i64]) -> Result<(), String> {
 }
 
 /// Checks the model takes `[batch, 3, H, W]` float32 within the input
-/// budget; its name, size and whether the batch is fixed at 1.
-fn check_input(session: &Session) -> Result<(String, (u32, u32), bool), String> {
-    let found = || describe_outlets(session.inputs());
+/// budget; its size and whether the batch is fixed at 1.
+pub fn check_input(inputs: &[TensorInfo]) -> Result<((u32, u32), bool), String> {
     let expected =
         "expected one input [batch, 3, H, W] float32 (RGB, channels first, fixed H and W)";
-    let [input] = session.inputs() else {
-        return Err(format!("{expected}, found {}", found()));
+    let [input] = inputs else {
+        return Err(format!("{expected}, found {}", describe_all(inputs)));
     };
-    let ok = tensor_shape(input.dtype()).filter(|(ty, s)| {
-        *ty == TensorElementType::Float32
-            && s.len() == 4
-            && s[1] == 3
-            && (1..=i64::from(u32::MAX)).contains(&s[2])
-            && (1..=i64::from(u32::MAX)).contains(&s[3])
-    });
-    let Some((_, s)) = ok else {
-        return Err(format!("{expected}, found {}", found()));
-    };
-    check_input_budget(&s)?;
+    let s = &input.shape;
+    let ok = input.elem == Elem::F32
+        && s.len() == 4
+        && s[1] == 3
+        && (1..=i64::from(u32::MAX)).contains(&s[2])
+        && (1..=i64::from(u32::MAX)).contains(&s[3]);
+    if !ok {
+        return Err(format!("{expected}, found {}", describe_all(inputs)));
+    }
+    check_input_budget(s)?;
     if s[0] > 1 {
         return Err(format!(
             "its batch is fixed at {}; export it with a dynamic batch (or 1)",
             s[0]
         ));
     }
-    Ok((
-        input.name().to_string(),
-        (s[3] as u32, s[2] as u32),
-        s[0] == 1,
-    ))
+    Ok(((s[3] as u32, s[2] as u32), s[0] == 1))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn input(shape: &[i64]) -> Vec<TensorInfo> {
+        vec![TensorInfo {
+            name: "images".into(),
+            elem: Elem::F32,
+            shape: shape.to_vec(),
+        }]
+    }
+
     #[test]
-    fn the_ir_version_is_read_from_the_first_field() {
-        assert_eq!(ir_version(&[0x08, 0x09, 0x12]), Some(9));
-        assert_eq!(ir_version(&[0x08, 0x0e]), Some(14));
-        assert_eq!(ir_version(&[0x08, 0x81, 0x01]), Some(129));
-        assert_eq!(ir_version(b"this is not"), None);
+    fn an_input_is_checked_for_its_layout_its_budget_and_its_batch() {
+        assert_eq!(
+            check_input(&input(&[-1, 3, 224, 224])),
+            Ok(((224, 224), false))
+        );
+        assert_eq!(
+            check_input(&input(&[1, 3, 640, 480])),
+            Ok(((480, 640), true))
+        );
+        let e = check_input(&input(&[1, 3, 8192, 8192])).unwrap_err();
+        assert!(
+            e.contains("[1, 3, 8192, 8192]") && e.contains("768 MiB"),
+            "{e}"
+        );
+        let e = check_input(&input(&[4, 3, 224, 224])).unwrap_err();
+        assert!(e.contains("batch is fixed at 4"), "{e}");
+        for bad in [&[-1, 1, 224, 224][..], &[-1, 3, -1, 224], &[3, 224, 224]] {
+            let e = check_input(&input(bad)).unwrap_err();
+            assert!(e.contains("expected one input [batch, 3, H, W]"), "{e}");
+        }
+        assert!(check_input(&[]).unwrap_err().contains("found none"));
     }
 }
