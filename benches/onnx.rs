@@ -4,7 +4,11 @@
 //! small convolutional YOLOv8-shaped model (tests/data/onnx/bench_conv.onnx),
 //! at batches of 1, 8 and 40 (a stage's frames); then the shipped model's
 //! plain sessions at the same batches, which is why the detector runs
-//! tract frame by frame. ONNX Runtime's rows are
+//! tract frame by frame, with beside them tract on the model as ONNX lays
+//! it out (`nchw`, without the engine's channels-last depthwise
+//! convolutions). The columns of a row run in turns, one round of each
+//! after the other, so they share the machine's slow and fast seconds (its
+//! timings swing by tens of per cent). ONNX Runtime's rows are
 //! skipped with the reason when it is not installed
 //! (`python3 -m pip install onnxruntime==1.31.1`).
 //! Run: `cargo bench --bench onnx`.
@@ -36,32 +40,50 @@ fn frames() -> Vec<Frame> {
         .collect()
 }
 
-/// The median over [`ROUNDS`] rounds of `work` on about 80 frames in
-/// calls of `batch`, ms per frame (the median, as this machine's timings
-/// vary by tens of per cent from one second to the next).
-fn median_ms(batch: usize, mut work: impl FnMut(usize)) -> f64 {
-    work(0);
-    let reps = 80usize.div_ceil(batch);
-    let mut rounds: Vec<f64> = (0..ROUNDS)
-        .map(|_| {
+/// Per workload, the median over [`ROUNDS`] rounds of about 20 frames in
+/// calls of `batch`, ms per frame. The workloads take turns round by round,
+/// so a slow second of the machine falls on all of them.
+fn medians(batch: usize, work: &mut [&mut dyn FnMut(usize)]) -> Vec<f64> {
+    work.iter_mut().for_each(|w| w(0));
+    let reps = 20usize.div_ceil(batch);
+    let mut rounds = vec![Vec::with_capacity(ROUNDS); work.len()];
+    for _ in 0..ROUNDS {
+        for (w, r) in work.iter_mut().zip(rounds.iter_mut()) {
             let t = Instant::now();
             for k in 0..reps {
-                work(k);
+                w(k);
             }
-            t.elapsed().as_secs_f64() / (reps * batch) as f64 * 1e3
+            r.push(t.elapsed().as_secs_f64() / (reps * batch) as f64 * 1e3);
+        }
+    }
+    rounds
+        .into_iter()
+        .map(|mut r| {
+            r.sort_by(f64::total_cmp);
+            r[ROUNDS / 2]
         })
-        .collect();
-    rounds.sort_by(f64::total_cmp);
-    rounds[ROUNDS / 2]
+        .collect()
 }
 
-const ROUNDS: usize = 7;
+const ROUNDS: usize = 61;
 
-fn time(det: &mut OnnxDetector, refs: &[&Frame], batch: usize) -> f64 {
-    median_ms(batch, |k| {
-        let start = (k * batch) % (refs.len() - batch + 1);
-        det.detect(&refs[start..start + batch]).expect("detects");
-    })
+/// One cell's workload: a call of `batch` frames, given the call's number.
+type Work<'a> = Box<dyn FnMut(usize) + 'a>;
+
+/// A row's cells: each loaded workload's median, "—" for one not loaded.
+fn row(batch: usize, work: Vec<Option<Work<'_>>>) -> Vec<String> {
+    let mut present: Vec<Work<'_>> = Vec::new();
+    let loaded: Vec<bool> = work.iter().map(Option::is_some).collect();
+    present.extend(work.into_iter().flatten());
+    let mut refs: Vec<&mut dyn FnMut(usize)> = present.iter_mut().map(|w| &mut **w as _).collect();
+    let mut times = medians(batch, &mut refs).into_iter();
+    loaded
+        .iter()
+        .map(|&l| match l {
+            true => format!("{:.3}", times.next().expect("one a workload")),
+            false => "—".to_string(),
+        })
+        .collect()
 }
 
 fn main() {
@@ -98,39 +120,71 @@ fn main() {
             }
         }
         for batch in [1usize, 8, 40] {
-            let cell = |d: &mut Option<OnnxDetector>| match d {
-                Some(d) => format!("{:.3}", time(d, &refs, batch)),
-                None => "—".to_string(),
-            };
-            let (a, b) = loaded.split_at_mut(1);
-            let (ta, tb) = (cell(&mut a[0]), cell(&mut b[0]));
-            println!("{name:<18} {batch:>5} {ta:>9} {tb:>9}");
+            let refs = &refs;
+            let work = loaded
+                .iter_mut()
+                .map(|d| {
+                    d.as_mut().map(|d| {
+                        Box::new(move |k: usize| {
+                            let start = (k * batch) % (refs.len() - batch + 1);
+                            d.detect(&refs[start..start + batch]).expect("detects");
+                        }) as Box<dyn FnMut(usize)>
+                    })
+                })
+                .collect();
+            let cells = row(batch, work);
+            println!("{name:<18} {batch:>5} {:>9} {:>9}", cells[0], cells[1]);
         }
     }
     println!("\nthe shipped model's sessions, whole batches, ms per frame");
-    println!("{:<18} {:>5} {:>9} {:>9}", "model", "batch", "tract", "ort");
+    println!(
+        "{:<18} {:>5} {:>9} {:>9} {:>9}",
+        "model", "batch", "tract", "ort", "nchw"
+    );
     let mut sessions: Vec<_> = [Backend::Tract, Backend::Ort]
         .iter()
         .map(|&b| engine::open(b, SHIPPED_MODEL, 1, None).ok())
         .collect();
     for batch in [1usize, 8, 40] {
         let data = vec![0.5f32; batch * 3 * 224 * 224];
-        let mut cells = Vec::new();
-        for s in sessions.iter_mut() {
-            cells.push(match s {
-                Some(s) => {
-                    let shape = [batch, 3, 224, 224];
-                    let ms = median_ms(batch, |_| {
+        let shape = [batch, 3, 224, 224];
+        let mut work: Vec<Option<Work>> = sessions
+            .iter_mut()
+            .map(|s| {
+                s.as_mut().map(|s| {
+                    let data = &data;
+                    Box::new(move |_: usize| {
                         s.run(shape, data.clone()).expect("runs");
-                    });
-                    format!("{ms:.3}")
-                }
-                None => "—".to_string(),
-            });
-        }
+                    }) as Box<dyn FnMut(usize)>
+                })
+            })
+            .collect();
+        work.push(Some(nchw(batch, &data)));
+        let cells = row(batch, work);
         println!(
-            "{:<18} {batch:>5} {:>9} {:>9}",
-            "session", cells[0], cells[1]
+            "{:<18} {batch:>5} {:>9} {:>9} {:>9}",
+            "session", cells[0], cells[1], cells[2]
         );
     }
+}
+
+/// The shipped detector in tract on `data`, `batch` frames, optimised by
+/// tract alone: the layout ONNX gives it, channels first throughout.
+fn nchw(batch: usize, data: &[f32]) -> Box<dyn FnMut(usize)> {
+    use tract_onnx::prelude::*;
+    let plan = tract_onnx::onnx()
+        .model_for_read(&mut &SHIPPED_MODEL[..])
+        .and_then(|m| m.with_input_fact(0, f32::fact([batch, 3, 224, 224]).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .expect("tract builds the shipped detector");
+    let data = data.to_vec();
+    Box::new(move |_| {
+        // The same copy of the input a session's run makes.
+        let input: Tensor =
+            tract_ndarray::Array4::from_shape_vec([batch, 3, 224, 224], data.clone())
+                .expect("shape")
+                .into();
+        plan.run(tvec![input.into()]).expect("runs");
+    })
 }

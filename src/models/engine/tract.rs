@@ -124,6 +124,8 @@ fn optimise(
             .and_then(|m| m.into_typed())
             .map_err(|e| format!("{e:#}"))?;
         check_tensor_sizes(&typed)?;
+        let mut typed = typed.into_decluttered().map_err(|e| format!("{e:#}"))?;
+        channels_last_if_depthwise(&mut typed).map_err(|e| format!("{e:#}"))?;
         let options = RunOptions {
             executor,
             ..Default::default()
@@ -135,6 +137,32 @@ fn optimise(
     };
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(build))
         .unwrap_or_else(|_| Err("tract failed while building it (see the message above)".into()))
+}
+
+/// Runs a model with depthwise convolutions channels-last.
+///
+/// tract's depthwise kernel is vectorised over channels when they are the
+/// innermost axis, and walks each channel's plane on its own when they are
+/// not (ONNX's NCHW). tract's `conv_nhwc` transform moves every
+/// convolution channels-last. Measured side by side
+/// (`cargo bench --bench onnx`, columns `tract` and `nchw`), it makes the
+/// shipped detector, whose body is depthwise blocks, about 10 % faster at
+/// batch 1 and 25 % at batch 8, with bit-identical outputs; it made the
+/// panorama model (plain convolutions and residual sums) twice as slow, and
+/// moving only the depthwise convolutions gained nothing at batch 1 (the
+/// moves around each cost what the kernel saved). So a model is moved only
+/// when it has a depthwise convolution.
+fn channels_last_if_depthwise(model: &mut TypedModel) -> TractResult<()> {
+    use tract_onnx::tract_core::ops::cnn::Conv;
+    let depthwise = model.nodes().iter().any(|n| {
+        n.op_as::<Conv>().is_some_and(|c| {
+            c.group != 1 && c.group == c.input_channels() && c.group == c.output_channels()
+        })
+    });
+    if depthwise && let Some(t) = tract_onnx::tract_core::transform::get_transform("conv_nhwc")? {
+        model.transform(&*t)?;
+    }
+    Ok(())
 }
 
 /// Refuses a model whose operators make a tensor from a constant shape

@@ -239,8 +239,8 @@ impl Detector for OnnxDetector {
         // One batch up to the input budget (a whole stage at the search's
         // own sizes) on ONNX Runtime; one frame at a time for a batch fixed
         // at 1, and on tract, which is fastest frame by frame (the shipped
-        // detector, one thread: 1.85 ms a frame alone, 2.65 in batches of
-        // 8, 4.03 in batches of 40; `cargo bench --bench onnx`).
+        // detector, one thread: 1.7–1.8 ms a frame alone, 1.9–2.1 in
+        // batches of 8, 2.4–3.4 in batches of 40; `cargo bench --bench onnx`).
         let per_batch = if self.single || self.session.backend() == Backend::Tract {
             1
         } else {

@@ -7,12 +7,26 @@ use saccade_components::Frame;
 
 /// Writes `frame` letterboxed into a `w`×`h` input, RGB in [0, 1], channels
 /// first; padding is grey 114 as in ultralytics. Bilinear sampling.
+///
+/// A frame of the input's own size (the search camera's 224×224 and the
+/// shipped detector's input) is copied plane by plane through a table of
+/// the 256 values `v / 255`, which gives the same bits as dividing each
+/// pixel and runs a frame in a few tens of microseconds.
 pub fn letterbox_into(frame: &Frame, fit: &Letterbox, (w, h): (u32, u32), out: &mut [f32]) {
     let plane = (w * h) as usize;
-    out.fill(114.0 / 255.0);
     let (fw, fh) = (frame.width as usize, frame.height as usize);
-    let (x0, y0) = (fit.pad.x as usize, fit.pad.y as usize);
     let identity = fit.scale == 1.0 && fit.size == (frame.width, frame.height);
+    if identity && fit.size == (w, h) {
+        let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
+        for (c, out) in out.chunks_exact_mut(plane).take(3).enumerate() {
+            for (o, px) in out.iter_mut().zip(frame.rgb.chunks_exact(3)) {
+                *o = unit[px[c] as usize];
+            }
+        }
+        return;
+    }
+    out.fill(114.0 / 255.0);
+    let (x0, y0) = (fit.pad.x as usize, fit.pad.y as usize);
     for y in 0..fit.size.1 as usize {
         for x in 0..fit.size.0 as usize {
             let rgb = if identity {
@@ -54,6 +68,31 @@ pub fn mirror_rows(data: &[f32], w: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_of_the_input_size_is_copied_exactly() {
+        let rgb: Vec<u8> = (0..3 * 6).map(|i| (i * 37 % 256) as u8).collect();
+        let frame = Frame {
+            width: 3,
+            height: 2,
+            rgb: rgb.clone(),
+            exposure_start: saccade_components::RigTime::ZERO,
+            exposure: saccade_components::RigDuration(0),
+            gaze: glam::DVec2::ZERO,
+            sequence: 0,
+            device_time_ns: None,
+        };
+        let fit = Letterbox::fit(3, 2, 3, 2);
+        let mut out = vec![-1.0; 3 * 6];
+        letterbox_into(&frame, &fit, (3, 2), &mut out);
+        for p in 0..6 {
+            for c in 0..3 {
+                // The same bits as dividing, pixel by pixel.
+                let want = rgb[3 * p + c] as f32 / 255.0;
+                assert_eq!(out[c * 6 + p].to_bits(), want.to_bits());
+            }
+        }
+    }
 
     #[test]
     fn letterboxing_scales_and_pads_with_grey() {
