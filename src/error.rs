@@ -20,12 +20,19 @@ pub enum Error {
     /// A replay that does not reproduce its recording.
     #[error("replay of {}: {message}", .path.display())]
     Replay { path: PathBuf, message: String },
+    /// A replay whose recomputed models' outputs differ from the recorded
+    /// ones (another processor, engine or thread count), the search's
+    /// decisions compared apart.
+    #[error("replay of {}: {message}", .path.display())]
+    Drift { path: PathBuf, message: String },
     #[error("device: {0}")]
     Device(#[from] DeviceError),
 }
 
 impl Error {
-    /// 2 for bad input (flags, files), 1 for failures of the rig.
+    /// 2 for bad input (flags, files), 1 for failures of the rig and for
+    /// a replay that does not reproduce its recording, 3 for a replay whose
+    /// models drifted (`saccade replay --help` states them).
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Usage(_)
@@ -33,6 +40,7 @@ impl Error {
             | Error::Write { .. }
             | Error::Recording { .. } => 2,
             Error::Device(_) | Error::Replay { .. } => 1,
+            Error::Drift { .. } => 3,
         }
     }
 }

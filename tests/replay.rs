@@ -137,7 +137,16 @@ fn a_perturbed_detection_score_fails_verification_naming_stage_and_field() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let out = saccade(&["replay", bad.to_str().unwrap(), "--verify", "--quiet"]);
+    // --exact: the detections are compared as decisions (without it, a
+    // recomputed detection that differs from the recorded one is drift;
+    // tests/resim.rs).
+    let out = saccade(&[
+        "replay",
+        bad.to_str().unwrap(),
+        "--verify",
+        "--exact",
+        "--quiet",
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(

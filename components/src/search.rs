@@ -323,11 +323,16 @@ pub struct Progress {
     pub invalid_outputs: u64,
 }
 
-/// The newest panorama, and whether Map has used it.
+/// The newest panorama, whether Map has used it, and what the segmenter
+/// made of it.
 #[derive(Resource, Clone, Debug, Default)]
 pub struct Panorama {
     pub frame: Option<Frame>,
     pub fresh: bool,
+    /// The checked segmentation of `frame`, once Map has used it: the
+    /// recorder writes it, so that a replay from recorded detections can
+    /// stand it in for the segmenter.
+    pub segmentation: Option<std::sync::Arc<crate::segment::Segmentation>>,
 }
 
 /// The rig's fixed geometry: the search camera's optics, the wide camera's

@@ -4,7 +4,7 @@
 use crate::error::{Error, Result};
 use crate::recording::load::Recording;
 use crate::recording::records::{Stamped, TargetRecord};
-use crate::run::replay::{ReplayOptions, ReplayReport, replay};
+use crate::run::replay::{ReplayFrom, ReplayOptions, ReplayReport, replay};
 use clap::Args;
 use saccade_components::search::{Particle, Target};
 use std::path::PathBuf;
@@ -14,10 +14,37 @@ use std::sync::Arc;
 pub struct ReplayArgs {
     /// A recording made by `saccade run --record`.
     pub file: PathBuf,
-    /// Compare every decision with the recording, bit for bit; exit 1 at
-    /// the first difference.
+    /// Where the replay computes again: `acquire` runs the detector and the
+    /// segmenter on the recorded frames (re-rendered from the recorded
+    /// scene where the file kept no pixels); `detect` stands the recorded
+    /// detections and segmentations in for them, so everything above them
+    /// (Refine, Reweight, Sample, Steer, the mirror commands) runs again
+    /// with no model, no inference engine and no scene, fast and on any
+    /// machine.
+    #[arg(long, value_enum, default_value_t = ReplayFrom::Acquire)]
+    pub from: ReplayFrom,
+    /// Compare every decision with the recording, bit for bit. Exit codes:
+    /// 0 every stage matches; 1 a search decision differs while what it
+    /// was made from did not (a divergence: the search's code or
+    /// configuration changed), or the replay asked the recording for what
+    /// it does not hold; 2 the file cannot be read or used; 3 the
+    /// recomputed detector or segmenter outputs differ from the recorded
+    /// ones (drift: another processor, engine or thread count), with how
+    /// far they moved and the first search decision that changed because
+    /// of it.
     #[arg(long)]
     pub verify: bool,
+    /// With --verify, treat the models' outputs as decisions: the first
+    /// bit of a detection that differs is a divergence (exit 1), not drift.
+    /// A replay --from detect is always exact.
+    #[arg(long, requires = "verify")]
+    pub exact: bool,
+    /// Begin at this recorded stage: the stages before it are reached from
+    /// the recorded detections and segmentations in milliseconds (no model
+    /// run, no frame rendered), and only the stages from it on are printed
+    /// and replayed as --from says.
+    #[arg(long, value_name = "STAGE")]
+    pub start: Option<u32>,
     /// Stop after this stage.
     #[arg(long, value_name = "STAGE")]
     pub until: Option<u32>,
@@ -54,7 +81,8 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         message,
     };
     let bytes = crate::files::read(&args.file, crate::files::FileKind::Recording).map_err(fail)?;
-    let recording = Arc::new(Recording::read(&bytes).map_err(fail)?);
+    let pixels = args.from != ReplayFrom::Detect;
+    let recording = Arc::new(Recording::read_with(&bytes, pixels).map_err(fail)?);
     drop(bytes);
     if !args.quiet && !recording.complete {
         eprintln!(
@@ -67,7 +95,10 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         );
     }
     let options = ReplayOptions {
+        from: args.from,
         verify: args.verify,
+        start: args.start,
+        exact: args.exact,
         until: args.until,
         without_scene: args.without_scene,
         onnxruntime: args.onnxruntime.clone(),
@@ -102,6 +133,15 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
     if let Some(d) = report.difference {
         return Err(failed(format!("verification failed at {d}")));
     }
+    if let Some(drift) = &report.drift {
+        return Err(Error::Drift {
+            path: args.file.clone(),
+            message: format!(
+                "detector drift: {} (replay --from detect verifies the search on its own)",
+                drift.describe()
+            ),
+        });
+    }
     if let Some(d) = report.diverged {
         return Err(failed(format!("the replay left the recording: {d}")));
     }
@@ -116,13 +156,27 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
 
 fn print_summary(r: &ReplayReport) {
     println!(
-        "method      {} (search seed {}, recorded by saccade {})",
-        r.method, r.seed, r.recorded_version
+        "method      {} (search seed {}, recorded by saccade {}), replayed from {}",
+        r.method,
+        r.seed,
+        r.recorded_version,
+        match r.from {
+            ReplayFrom::Acquire => "the frames (the models run again)",
+            ReplayFrom::Detect => "the recorded detections and segmentations",
+        }
     );
     println!(
         "replayed    {} of {} recorded stages, {} gazes, {} output targets",
         r.stages, r.recorded_stages, r.gazes, r.targets_output
     );
+    if r.start > 0 {
+        println!(
+            "started     at stage {}: stages 0 to {} from the recorded detections and \
+             segmentations",
+            r.start,
+            r.start - 1
+        );
+    }
     if let Some(recall) = r.recall {
         println!("recall      {recall:.3}");
     }
@@ -135,6 +189,14 @@ fn print_summary(r: &ReplayReport) {
             "verified    {} stages match the recording bit for bit",
             r.verified_stages
         );
+    }
+    if r.drift.is_some() && r.difference.is_none() {
+        println!(
+            "search      {} stages of decisions match the recording, given the recorded \
+             models' outputs",
+            r.verified_stages
+        );
+        println!("drift       the models' outputs differ from the recorded ones (below)");
     }
     if let Some(e) = &r.ended {
         println!("stopped     {e}");

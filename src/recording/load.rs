@@ -6,8 +6,8 @@
 //! on the command line.
 
 use super::read::Records;
-use super::records::{FrameRecord, MirrorRecord, Stamped, topic};
-use super::{PROFILE, RUN_METADATA, RigDescription, label_set_named};
+use super::records::{FrameRecord, MirrorRecord, SegmentationRecord, Stamped, topic};
+use super::{MODELS_METADATA, PROFILE, RUN_METADATA, RigDescription, label_set_named};
 use crate::models::vision::palette::LabelSet;
 use foxglove::Decode;
 use foxglove::messages::RawImage;
@@ -28,6 +28,18 @@ pub struct RunMeta {
     pub rig: RigDescription,
     pub labels: LabelSet,
     pub scene_toml: Option<String>,
+}
+
+/// The models built for the run (its `saccade.models` metadata; recordings
+/// made before it was written have none).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelsMeta {
+    /// The detector gives its own σ per box edge.
+    pub learned_sigma: bool,
+    /// The engines that ran the detector and the segmenter (`tract`,
+    /// `ort`), or `none`.
+    pub detector_engine: String,
+    pub segmenter_engine: String,
 }
 
 /// One stage's decision records as the file holds them (raw JSON).
@@ -62,6 +74,10 @@ pub struct Recording {
     pub search_pixels: BTreeMap<u64, Vec<u8>>,
     /// Panoramas by exposure start.
     pub panoramas: BTreeMap<u64, Frame>,
+    /// What the segmenter made of each panorama, by its exposure start.
+    pub segmentations: BTreeMap<u64, SegmentationRecord>,
+    /// The models built for the run, where the file says.
+    pub models: Option<ModelsMeta>,
     /// The file ended properly (summary, footer, closing magic).
     pub complete: bool,
     /// Why the read stopped early, where it did.
@@ -97,6 +113,13 @@ impl Recording {
     /// Reads `buf`; fails if it is not a saccade recording or its
     /// description cannot be used.
     pub fn read(buf: &[u8]) -> Result<Recording, String> {
+        Recording::read_with(buf, true)
+    }
+
+    /// Reads `buf`, keeping the frames' pixels only if `pixels`: a replay
+    /// from recorded detections needs none, and its panoramas are their
+    /// headers.
+    pub fn read_with(buf: &[u8], pixels: bool) -> Result<Recording, String> {
         if !buf.starts_with(mcap::MAGIC) {
             return Err("not an MCAP file: it does not start with the MCAP magic bytes".into());
         }
@@ -109,6 +132,8 @@ impl Recording {
         let mut frame_heads: BTreeMap<u64, FrameRecord> = BTreeMap::new();
         let mut wide_pixels: BTreeMap<u64, Vec<u8>> = BTreeMap::new();
         let mut search_pixels = BTreeMap::new();
+        let mut segmentations = BTreeMap::new();
+        let mut models = None;
         let (mut stopped, mut footer) = (None, false);
         for record in reader {
             let record = match record {
@@ -124,6 +149,9 @@ impl Recording {
                     topics.insert(c.id, c.topic);
                 }
                 Record::Metadata(m) if m.name == RUN_METADATA => meta = Some(m.metadata),
+                Record::Metadata(m) if m.name == MODELS_METADATA => {
+                    models = Some(models_meta(&m.metadata)?)
+                }
                 Record::Footer(_) => footer = true,
                 Record::Message { header, data } => {
                     let Some(t) = topics.get(&header.channel_id) else {
@@ -157,6 +185,11 @@ impl Recording {
                         topic::PANORAMA => {
                             frame_heads.insert(at, parse(&data, t)?);
                         }
+                        topic::SEGMENTATION => {
+                            let s: SegmentationRecord = parse(&data, t)?;
+                            segmentations.insert(s.exposure_start_ns, s);
+                        }
+                        topic::WIDE_IMAGE | topic::SEARCH_IMAGE if !pixels => {}
                         topic::WIDE_IMAGE | topic::SEARCH_IMAGE => {
                             let image = RawImage::decode(data.as_ref())
                                 .map_err(|e| format!("{t} at {at} ns: {e}"))?;
@@ -180,6 +213,10 @@ impl Recording {
         let mut panoramas = BTreeMap::new();
         let wide = (run.rig.wide.width, run.rig.wide.height);
         for (at, head) in frame_heads {
+            if !pixels {
+                panoramas.insert(at, head.with_pixels(Vec::new()));
+                continue;
+            }
             let Some(rgb) = wide_pixels.remove(&at) else {
                 continue;
             };
@@ -211,6 +248,8 @@ impl Recording {
             by_trigger,
             search_pixels,
             panoramas,
+            segmentations,
+            models,
             complete: stopped.is_none() && footer && buf.ends_with(mcap::MAGIC),
             damaged: stopped.as_ref().is_some_and(super::read::Stop::is_damage),
             stopped: stopped.map(|s| s.message().to_owned()),
@@ -253,6 +292,28 @@ pub fn rgb8_len(head: &FrameRecord) -> Option<usize> {
     (w > 0 && h > 0)
         .then(|| w.checked_mul(h)?.checked_mul(3))
         .flatten()
+}
+
+fn models_meta(m: &BTreeMap<String, String>) -> Result<ModelsMeta, String> {
+    let get = |k: &str| {
+        m.get(k)
+            .cloned()
+            .ok_or_else(|| format!("its `{MODELS_METADATA}` metadata has no `{k}`"))
+    };
+    let learned_sigma = match get("learned_sigma")?.as_str() {
+        "true" => true,
+        "false" => false,
+        other => {
+            return Err(format!(
+                "its `{MODELS_METADATA}` metadata has learned_sigma `{other}`; expected true or false"
+            ));
+        }
+    };
+    Ok(ModelsMeta {
+        learned_sigma,
+        detector_engine: get("detector_engine")?,
+        segmenter_engine: get("segmenter_engine")?,
+    })
 }
 
 fn run_meta(m: &BTreeMap<String, String>) -> Result<RunMeta, String> {

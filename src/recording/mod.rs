@@ -1,8 +1,10 @@
 //! Recordings: MCAP files a run writes and `saccade inspect` reads
 //! (DESIGN §8).
 
+pub mod drift;
 pub mod inspect;
 pub mod load;
+pub mod modes;
 pub mod read;
 pub mod records;
 pub mod schemas;
@@ -14,12 +16,14 @@ pub use saccade_components::rig::RigDescription;
 
 pub use inspect::{ChannelCount, Inventory, inspect};
 pub use records::ImageMode;
-pub use write::{Recorder, RunDescription, record_stage};
+pub use write::{ModelsDescription, Recorder, RunDescription, record_stage};
 
 /// The MCAP header profile of saccade recordings.
 pub const PROFILE: &str = "saccade";
 /// The metadata record that describes the run.
 pub const RUN_METADATA: &str = "saccade.run";
+/// The metadata record that describes the models built for it.
+pub const MODELS_METADATA: &str = "saccade.models";
 
 /// The name a label set is recorded under.
 pub fn label_set_name(labels: LabelSet) -> &'static str {

@@ -6,7 +6,8 @@
 
 use bevy_ecs::prelude::*;
 use saccade_components::search::{Detections, Observation, Particle, Target, Visit};
-use saccade_components::{Frame, RigTime};
+use saccade_components::segment::{LabelMap, PanoramaObject, Segmentation};
+use saccade_components::{Frame, Label, RigTime};
 use serde::{Deserialize, Serialize};
 
 /// Which search frames go into the recording.
@@ -29,6 +30,7 @@ pub mod topic {
     pub const TARGETS: &str = "/saccade/targets";
     pub const STAGE: &str = "/saccade/stage";
     pub const PANORAMA: &str = "/saccade/panorama";
+    pub const SEGMENTATION: &str = "/saccade/segmentation";
     pub const PPM: &str = "/saccade/ppm";
     pub const SEARCH_IMAGE: &str = "/search/image";
     pub const SEARCH_ANNOTATIONS: &str = "/search/annotations";
@@ -124,6 +126,92 @@ pub struct DetectionRecord {
     pub score: f64,
     pub sigma: [f64; 4],
     pub class: u32,
+}
+
+/// What the segmenter made of one panorama, as Map used it (checked): its
+/// label map and its panorama objects. A replay from recorded detections
+/// stands it in for the segmenter.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct SegmentationRecord {
+    /// The panorama's frame counter and exposure start (the record's log
+    /// time).
+    pub sequence: u64,
+    pub exposure_start_ns: u64,
+    pub cols: usize,
+    pub rows: usize,
+    /// Wide pixels per cell side.
+    pub cell: usize,
+    /// One label per cell, row by row, as its place in [`Label::ALL`].
+    pub labels: Vec<u8>,
+    pub objects: Vec<ObjectRecord>,
+}
+
+/// A panorama object: its box in wide pixels and the segmenter's
+/// confidence.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+pub struct ObjectRecord {
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    pub confidence: f64,
+}
+
+impl SegmentationRecord {
+    pub fn of(frame: &Frame, s: &Segmentation) -> SegmentationRecord {
+        let place = |l: &Label| Label::ALL.iter().position(|k| k == l).unwrap_or(0) as u8;
+        SegmentationRecord {
+            sequence: frame.sequence,
+            exposure_start_ns: frame.exposure_start.0,
+            cols: s.map.cols,
+            rows: s.map.rows,
+            cell: s.map.cell,
+            labels: s.map.labels.iter().map(place).collect(),
+            objects: s
+                .objects
+                .iter()
+                .map(|o| ObjectRecord {
+                    min: o.min.to_array(),
+                    max: o.max.to_array(),
+                    confidence: o.confidence,
+                })
+                .collect(),
+        }
+    }
+
+    /// The segmentation it records; an error naming what is wrong with a
+    /// label that names no label. (Its size and its objects are checked
+    /// against the panorama as a segmenter's output is, by Map.)
+    pub fn segmentation(&self) -> Result<Segmentation, String> {
+        let labels = self
+            .labels
+            .iter()
+            .map(|&i| {
+                Label::ALL.get(i as usize).copied().ok_or_else(|| {
+                    format!(
+                        "the segmentation of the panorama at {} ns has label {i}; labels are 0 to {}",
+                        self.exposure_start_ns,
+                        Label::ALL.len() - 1
+                    )
+                })
+            })
+            .collect::<Result<Vec<Label>, String>>()?;
+        Ok(Segmentation {
+            map: LabelMap {
+                cols: self.cols,
+                rows: self.rows,
+                cell: self.cell,
+                labels,
+            },
+            objects: self
+                .objects
+                .iter()
+                .map(|o| PanoramaObject {
+                    min: o.min.into(),
+                    max: o.max.into(),
+                    confidence: o.confidence,
+                })
+                .collect(),
+        })
+    }
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]

@@ -11,6 +11,7 @@ pub fn json_schema(name: &str) -> String {
         "saccade.Targets" => TARGET,
         "saccade.Stage" => return stamp(name, STAGE),
         "saccade.Panorama" => return stamp(name, FRAME),
+        "saccade.Segmentation" => return stamp(name, SEGMENTATION),
         _ => panic!("no schema named {name}"),
     };
     stamp(
@@ -85,6 +86,16 @@ const TARGET: &str = concat!(
     r##""from_panorama":{"type":"boolean"}}}"##
 );
 
+const SEGMENTATION: &str = concat!(
+    r##"{"type":"object","required":["sequence","exposure_start_ns","cols","rows","cell","labels","objects"],"properties":{"##,
+    r##""sequence":{"type":"integer","description":"the panorama's frame counter"},"##,
+    r##""exposure_start_ns":{"type":"integer","description":"the panorama's exposure start, rig ns"},"##,
+    r##""cols":{"type":"integer"},"rows":{"type":"integer"},"##,
+    r##""cell":{"type":"integer","description":"wide pixels per cell side"},"##,
+    r##""labels":{"type":"array","items":{"type":"integer","minimum":0,"maximum":10},"description":"one label per cell, row by row: road, sidewalk, parking, grass, tree, building, water, sky, floor, wall, furniture = 0..10"},"##,
+    r##""objects":{"type":"array","items":{"type":"object","required":["min","max","confidence"],"properties":{"min":{"$ref":"#/$defs/pair","description":"box corner, wide pixels"},"max":{"$ref":"#/$defs/pair"},"confidence":{"type":"number"}}}}}}"##
+);
+
 const STAGE: &str = concat!(
     r##"{"type":"object","required":["stage","particles","detections","targets","rig_time_s"],"properties":{"##,
     r##""stage":{"type":"integer"},"particles":{"type":"integer"},"detections":{"type":"integer"},"##,
@@ -106,6 +117,7 @@ mod tests {
             "saccade.Targets",
             "saccade.Stage",
             "saccade.Panorama",
+            "saccade.Segmentation",
         ] {
             let v: serde_json::Value =
                 serde_json::from_str(&json_schema(name)).unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -14,26 +14,40 @@ pub fn compare_stage(
     replayed: &StageRecords,
     row: &saccade_components::search::StageRow,
 ) -> Option<String> {
-    let channels: [(&str, &Option<Vec<u8>>, Value); 5] = [
-        (
-            topic::PARTICLES,
-            &recorded.particles,
-            to_value(&replayed.particles),
-        ),
-        (topic::MIRROR, &recorded.mirror, to_value(&replayed.mirror)),
-        (
-            topic::DETECTIONS,
-            &recorded.detections,
-            to_value(&replayed.detections),
-        ),
-        (
-            topic::TARGETS,
-            &recorded.targets,
-            to_value(&replayed.targets),
-        ),
-        (topic::STAGE, &recorded.stage, to_value(row)),
-    ];
-    for (channel, bytes, mut mine) in channels {
+    compare_channels(stage, recorded, replayed, row, &ALL_CHANNELS)
+}
+
+/// The channels of a stage's records, in the order they are written and
+/// compared.
+pub const ALL_CHANNELS: [&str; 5] = [
+    topic::PARTICLES,
+    topic::MIRROR,
+    topic::DETECTIONS,
+    topic::TARGETS,
+    topic::STAGE,
+];
+
+/// The search's decisions made before Detect in a stage (what it sampled
+/// and where it pointed the mirror), and after (its targets and its row).
+pub const BEFORE_DETECT: [&str; 2] = [topic::PARTICLES, topic::MIRROR];
+pub const AFTER_DETECT: [&str; 2] = [topic::TARGETS, topic::STAGE];
+
+/// The first difference on `only` of a stage's channels.
+pub fn compare_channels(
+    stage: u32,
+    recorded: &RecordedStage,
+    replayed: &StageRecords,
+    row: &saccade_components::search::StageRow,
+    only: &[&str],
+) -> Option<String> {
+    for &channel in only {
+        let (bytes, mut mine) = match channel {
+            topic::PARTICLES => (&recorded.particles, to_value(&replayed.particles)),
+            topic::MIRROR => (&recorded.mirror, to_value(&replayed.mirror)),
+            topic::DETECTIONS => (&recorded.detections, to_value(&replayed.detections)),
+            topic::TARGETS => (&recorded.targets, to_value(&replayed.targets)),
+            _ => (&recorded.stage, to_value(row)),
+        };
         let mut theirs: Value = match serde_json::from_slice(bytes.as_deref().unwrap_or(b"null")) {
             Ok(v) => v,
             Err(e) => {

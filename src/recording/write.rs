@@ -7,8 +7,10 @@
 //! from the host's clock goes in, so the same run gives the same bytes.
 //! The channels and their fields are documented in `docs/recording.md`.
 
-use super::records::{FrameRecord, ImageMode, ParticleRow, stage_particles, stage_records, topic};
-use super::{PROFILE, RUN_METADATA};
+use super::records::{
+    FrameRecord, ImageMode, ParticleRow, SegmentationRecord, stage_particles, stage_records, topic,
+};
+use super::{MODELS_METADATA, PROFILE, RUN_METADATA};
 use crate::timing::HostTimes;
 use bevy_ecs::prelude::*;
 use foxglove::Encode;
@@ -40,6 +42,14 @@ pub struct RunDescription<'a> {
     pub labels: crate::models::vision::palette::LabelSet,
 }
 
+/// The models of a run as the metadata record `saccade.models` describes
+/// them.
+pub struct ModelsDescription<'a> {
+    pub learned_sigma: bool,
+    pub detector_engine: Option<&'a str>,
+    pub segmenter_engine: Option<&'a str>,
+}
+
 struct Channels {
     particles: u16,
     mirror: u16,
@@ -47,6 +57,7 @@ struct Channels {
     targets: u16,
     stage: u16,
     panorama: u16,
+    segmentation: u16,
     ppm: u16,
     search_image: u16,
     search_annotations: u16,
@@ -103,6 +114,31 @@ impl Recorder {
         })
     }
 
+    /// Writes the `saccade.models` metadata: what the models built for the
+    /// run are, which the spec alone does not say (the engines that ran
+    /// them; whether the detector gives its own σ, which a replay from
+    /// recorded detections must know).
+    pub fn describe_models(&self, models: &ModelsDescription) {
+        let mut guard = self.open.lock().expect("recorder lock");
+        let Some(open) = guard.as_mut() else {
+            return;
+        };
+        let mut metadata = BTreeMap::new();
+        metadata.insert("learned_sigma".into(), models.learned_sigma.to_string());
+        for (key, engine) in [
+            ("detector_engine", models.detector_engine),
+            ("segmenter_engine", models.segmenter_engine),
+        ] {
+            metadata.insert(key.into(), engine.unwrap_or("none").into());
+        }
+        let written = open.writer.write_metadata(&mcap::records::Metadata {
+            name: MODELS_METADATA.into(),
+            metadata,
+        });
+        drop(guard);
+        self.fail_on(written.map_err(|e| e.to_string()));
+    }
+
     /// Writes the summary and closes the file; the first error, if any.
     pub fn finish(&self) -> Result<(), String> {
         if let Some(mut open) = self.open.lock().expect("recorder lock").take() {
@@ -146,6 +182,7 @@ fn add_channels(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Chann
     let targets = json(w, "saccade.Targets", topic::TARGETS)?;
     let stage = json(w, "saccade.Stage", topic::STAGE)?;
     let panorama = json(w, "saccade.Panorama", topic::PANORAMA)?;
+    let segmentation = json(w, "saccade.Segmentation", topic::SEGMENTATION)?;
     let proto = |w: &mut mcap::Writer<BufWriter<File>>, schema: foxglove::Schema, topic: &str| {
         let id = w.add_schema(&schema.name, &schema.encoding, &schema.data)?;
         w.add_channel(id, topic, "protobuf", &none)
@@ -159,6 +196,7 @@ fn add_channels(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Chann
         targets,
         stage,
         panorama,
+        segmentation,
         ppm: proto(w, image.clone(), topic::PPM)?,
         search_image: proto(w, image.clone(), topic::SEARCH_IMAGE)?,
         search_annotations: proto(w, notes.clone(), topic::SEARCH_ANNOTATIONS)?,
@@ -273,6 +311,10 @@ fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapR
         let notes = wide_annotations(frame, geom, ps, ts);
         let ch = open.channels.wide_annotations;
         write_proto(open, ch, at, &notes)?;
+        if let Some(seg) = &pano.segmentation {
+            let ch = open.channels.segmentation;
+            write_json(open, ch, at, &SegmentationRecord::of(frame, seg))?;
+        }
     }
     let records = stage_records(stage, ps, ts);
     let c = &open.channels;

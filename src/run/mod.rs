@@ -96,6 +96,7 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
         plugins: setup.plugins,
         recorder: setup.recorder,
         onnxruntime: setup.onnxruntime,
+        models: Models::Named,
     };
     build_with(spec, |app, times| {
         app.add_plugins(SimSourcePlugin {
@@ -120,6 +121,27 @@ pub struct SearchSpec {
     pub recorder: Option<Recorder>,
     /// Where ONNX Runtime is (`--onnxruntime`), for ONNX spec.
     pub onnxruntime: Option<std::path::PathBuf>,
+    /// Where the detector and the segmenter come from.
+    pub models: Models,
+}
+
+/// Where a search's detector and segmenter come from.
+pub enum Models {
+    /// The registry builds the spec's `detector` and `segmenter`.
+    Named,
+    /// These stand in for them (a replay's recorded detections and
+    /// segmentations); the spec's names are then only names.
+    Given(StandIns),
+    /// The registry builds them, and this wraps them (a replay that checks
+    /// their outputs against the recorded ones).
+    Wrapped(Box<dyn FnOnce(StandIns) -> Result<StandIns, String>>),
+}
+
+/// A detector and a segmenter built elsewhere, used instead of looking the
+/// spec's names up.
+pub struct StandIns {
+    pub detector: Box<dyn saccade_components::detect::Detector>,
+    pub segmenter: Box<dyn saccade_components::segment::Segmenter>,
 }
 
 /// Builds the world with `add_source` adding the plugin that feeds Capture
@@ -142,9 +164,21 @@ pub fn build_with(
         labels: spec.labels,
         onnxruntime: spec.onnxruntime.clone(),
     };
-    let registry = app.world().resource::<ModelRegistry>();
-    let detector = registry.detector(&spec.detector, &ctx)?;
-    let segmenter = registry.segmenter(&spec.segmenter, &ctx)?;
+    let named = |app: &App| -> Result<StandIns, String> {
+        let registry = app.world().resource::<ModelRegistry>();
+        Ok(StandIns {
+            detector: registry.detector(&spec.detector, &ctx)?,
+            segmenter: registry.segmenter(&spec.segmenter, &ctx)?,
+        })
+    };
+    let StandIns {
+        detector,
+        segmenter,
+    } = match spec.models {
+        Models::Named => named(&app)?,
+        Models::Given(s) => s,
+        Models::Wrapped(wrap) => wrap(named(&app)?)?,
+    };
     app.insert_resource(LearnedSigma(detector.learned_sigma()));
     app.insert_resource(ActiveDetector(Box::new(TimedDetector {
         inner: detector,
@@ -158,6 +192,12 @@ pub fn build_with(
     add_source(&mut app, &times);
     if let Some(mut recorder) = spec.recorder {
         recorder.times = times.clone();
+        let world = app.world();
+        recorder.describe_models(&crate::recording::ModelsDescription {
+            learned_sigma: world.resource::<LearnedSigma>().0,
+            detector_engine: world.resource::<ActiveDetector>().0.engine(),
+            segmenter_engine: world.resource::<ActiveSegmenter>().0.engine(),
+        });
         app.insert_resource(recorder);
         app.add_systems(StageSchedule, record_stage.in_set(RecordStep::Write));
     }

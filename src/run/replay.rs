@@ -2,16 +2,45 @@
 //! replay source feeding its rig, driven to the end of the recording (or
 //! the first difference), and what it did.
 
+use crate::recording::drift::Drift;
 use crate::recording::load::Recording;
+use crate::run::{Models, StandIns};
+use crate::source::recorded::{
+    Feed, RECORDED, RecordedDetector, RecordedSegmenter, Resim, ResimDetector, ResimSegmenter,
+};
+use crate::source::replay::Compare;
 use crate::source::replay::{ReplayOutcome, ReplaySourcePlugin, ReplayState};
 use saccade_components::search::{Progress, StageLog};
 use serde::Serialize;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+
+/// Where a replay starts computing again (`--from`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReplayFrom {
+    /// From the frames: the detector and the segmenter run again on the
+    /// recorded (or re-rendered) frames.
+    #[default]
+    Acquire,
+    /// From the recorded detections and segmentations, which stand in for
+    /// Detect and Map: no model, no inference engine, no scene.
+    Detect,
+}
 
 /// How to replay.
 #[derive(Clone, Default)]
 pub struct ReplayOptions {
+    pub from: ReplayFrom,
     pub verify: bool,
+    /// Begin at this recorded stage: the stages before it are reached from
+    /// the recorded detections and segmentations (no model run, no frame
+    /// rendered), and only the stages from it on are printed and replayed
+    /// as `from` says.
+    pub start: Option<u32>,
+    /// With `verify`, the models' outputs are decisions like any other: a
+    /// detection that moved in its last bit is a difference, not drift.
+    /// (A replay from recorded detections is always exact.)
+    pub exact: bool,
     pub until: Option<u32>,
     /// Ignore the recorded scene: no scoring, no re-rendering.
     pub without_scene: bool,
@@ -59,6 +88,9 @@ pub fn replayed_model(recorded: &str, named: Option<&str>, flag: &str) -> Result
 /// What a replay did.
 #[derive(Clone, Debug, Serialize)]
 pub struct ReplayReport {
+    pub from: ReplayFrom,
+    /// The stage the replay began at (`--start`).
+    pub start: u32,
     pub method: String,
     pub detector: String,
     pub seed: u64,
@@ -77,6 +109,13 @@ pub struct ReplayReport {
     pub verified: bool,
     pub verified_stages: u32,
     pub difference: Option<String>,
+    /// How the recomputed models' outputs moved from the recorded ones,
+    /// where they did (`--from acquire --verify` without `--exact`).
+    pub drift: Option<Drift>,
+    /// In a replay that gives the search its own models' outputs, the
+    /// first decision that differs from the recording.
+    #[serde(skip)]
+    pub changed: Option<String>,
     pub diverged: Option<String>,
     pub ended: Option<String>,
     /// The file ended properly.
@@ -84,12 +123,19 @@ pub struct ReplayReport {
 }
 
 /// Replays `recording`, calling `on_stage` after each stage.
+///
+/// `--from acquire --verify` (not `--exact`) replays twice when the models
+/// drift. The first replay runs the models on the recorded frames and
+/// measures how far their outputs moved from the recorded ones, and feeds
+/// the search the recorded outputs, so the search itself is verified over
+/// the whole recording; if the outputs moved, a second replay feeds the
+/// search its own outputs and finds the first decision that changed
+/// because of them.
 pub fn replay(
     recording: Arc<Recording>,
     options: &ReplayOptions,
-    mut on_stage: impl FnMut(&saccade_components::search::StageRow),
+    on_stage: impl FnMut(&saccade_components::search::StageRow),
 ) -> Result<(ReplayReport, crate::run::Search), String> {
-    let run = recording.run.clone();
     if recording.complete_stages() == 0 {
         return Err(format!(
             "it holds no complete stage to replay{}",
@@ -101,22 +147,153 @@ pub fn replay(
     } else {
         recording.scene()?.map(Arc::new)
     };
+    let start_stage = options.start.unwrap_or(0);
+    check_start(&recording, options)?;
     let start = std::time::Instant::now();
-    let state = ReplayState::new(recording.clone(), scene);
+    let checks_drift = options.from == ReplayFrom::Acquire && options.verify && !options.exact;
+    let drift = Arc::new(Mutex::new(Drift::default()));
+    let (models, compare) = match options.from {
+        ReplayFrom::Detect => (recorded_models(&recording, options)?, Compare::All),
+        ReplayFrom::Acquire => {
+            let feed = match checks_drift {
+                true => Feed::Checked(drift.clone()),
+                false => Feed::Live,
+            };
+            (resim(&recording, start_stage, feed), Compare::All)
+        }
+    };
+    let mut on_stage = on_stage;
+    let shown = |row: &saccade_components::search::StageRow| {
+        if row.stage >= start_stage {
+            on_stage(row);
+        }
+    };
+    let (mut report, mut search) =
+        replay_pass(&recording, options, &scene, models, compare, shown)?;
+    let drift = drift.lock().expect("drift lock").clone();
+    if drift.any() {
+        // Where the search goes once it is given its own models' outputs.
+        let (again, _) = replay_pass(
+            &recording,
+            options,
+            &scene,
+            resim(&recording, start_stage, Feed::Live),
+            Compare::Decisions,
+            |_| {},
+        )?;
+        report.drift = Some(Drift {
+            first_decision: again.changed,
+            ..drift
+        });
+        report.verified = false;
+    }
+    report.compute_time_s = start.elapsed().as_secs_f64();
+    report.speedup = report.rig_time_s / report.compute_time_s.max(1e-12);
+    report.targets_output = search.targets().len();
+    Ok((report, search))
+}
+
+/// The models built by name, standing in from stage `start` on with `feed`
+/// and the recorded outputs before it.
+fn resim(recording: &Arc<Recording>, start: u32, feed: Feed) -> Models {
+    if start == 0 && matches!(feed, Feed::Live) {
+        return Models::Named;
+    }
+    let recording = recording.clone();
+    let resim = Resim { start, feed };
+    Models::Wrapped(Box::new(move |m: StandIns| {
+        Ok(StandIns {
+            detector: Box::new(ResimDetector::new(
+                m.detector,
+                recording.clone(),
+                resim.clone(),
+            )?),
+            segmenter: Box::new(ResimSegmenter::new(m.segmenter, recording, resim)),
+        })
+    }))
+}
+
+/// Refuses a start the recording cannot give: past its stages, after
+/// `--until`, or one whose earlier stages' model outputs it does not hold.
+fn check_start(recording: &Recording, options: &ReplayOptions) -> Result<(), String> {
+    let Some(start) = options.start else {
+        return Ok(());
+    };
+    let held = recording.complete_stages();
+    if start >= held {
+        return Err(format!(
+            "--start {start}: the recording holds stages 0 to {}",
+            held.saturating_sub(1)
+        ));
+    }
+    if options.until.is_some_and(|u| u < start) {
+        return Err(format!("--until comes before --start {start}"));
+    }
+    if start > 0 && options.from == ReplayFrom::Acquire {
+        // The stages before the start are reached from the recorded outputs.
+        crate::recording::modes::supports_from_detect(recording)
+            .map_err(|e| format!("--start needs what --from detect does: {e}"))?;
+    }
+    Ok(())
+}
+
+/// The recorded detections and segmentations, standing in for the models
+/// (`--from detect`).
+fn recorded_models(recording: &Arc<Recording>, options: &ReplayOptions) -> Result<Models, String> {
+    if options.detector.is_some() || options.segmenter.is_some() {
+        return Err(
+            "--from detect replays the recorded detections and segmentations: it runs \
+             no model, so it takes no --detector or --segmenter (use --from acquire)"
+                .into(),
+        );
+    }
+    crate::recording::modes::supports_from_detect(recording)?;
+    Ok(Models::Given(StandIns {
+        detector: Box::new(RecordedDetector::new(recording)?),
+        segmenter: Box::new(RecordedSegmenter::new(recording.clone())),
+    }))
+}
+
+/// One replay of `recording` with these models, its stages compared as
+/// `compare` says (with --verify).
+fn replay_pass(
+    recording: &Arc<Recording>,
+    options: &ReplayOptions,
+    scene: &Option<Arc<saccade_components::Scene>>,
+    models: Models,
+    compare: Compare,
+    mut on_stage: impl FnMut(&saccade_components::search::StageRow),
+) -> Result<(ReplayReport, crate::run::Search), String> {
+    let run = recording.run.clone();
+    let pixels_from = match options.from {
+        ReplayFrom::Detect => u32::MAX,
+        ReplayFrom::Acquire => options.start.unwrap_or(0),
+    };
+    let state = ReplayState::new(recording.clone(), scene.clone(), pixels_from);
+    let (detector, segmenter) = match models {
+        Models::Given(_) => (RECORDED.to_string(), RECORDED.to_string()),
+        _ => (
+            replayed_model(&run.detector, options.detector.as_deref(), "detector")?,
+            replayed_model(&run.segmenter, options.segmenter.as_deref(), "segmenter")?,
+        ),
+    };
     let spec = crate::run::SearchSpec {
         config: run.config.clone(),
-        detector: replayed_model(&run.detector, options.detector.as_deref(), "detector")?,
-        segmenter: replayed_model(&run.segmenter, options.segmenter.as_deref(), "segmenter")?,
+        detector,
+        segmenter,
         labels: run.labels,
         plugins: options.plugins.clone(),
         recorder: None,
         onnxruntime: options.onnxruntime.clone(),
+        models,
     };
+    let start = std::time::Instant::now();
     let mut search = crate::run::build_with(spec, |app, times| {
         app.add_plugins(ReplaySourcePlugin {
             state,
             times: times.clone(),
             verify: options.verify,
+            compare,
             until: options.until,
         });
     })?;
@@ -131,6 +308,8 @@ pub fn replay(
         .now()
         .as_secs_f64();
     let report = ReplayReport {
+        from: options.from,
+        start: options.start.unwrap_or(0),
         method: run.config.method.name().into(),
         detector: run.detector,
         seed: run.config.seed,
@@ -146,16 +325,11 @@ pub fn replay(
         verified: options.verify && outcome.difference.is_none() && outcome.diverged.is_none(),
         verified_stages: outcome.verified_stages,
         difference: outcome.difference,
+        drift: None,
+        changed: outcome.difference_after_drift,
         diverged: outcome.diverged,
         ended: outcome.ended,
         complete: recording.complete,
     };
-    let targets = search.targets().len();
-    Ok((
-        ReplayReport {
-            targets_output: targets,
-            ..report
-        },
-        search,
-    ))
+    Ok((report, search))
 }

@@ -4,12 +4,14 @@
 //! cameras hand back the recorded frames (re-rendered from the recorded
 //! scene where the file kept no pixels). Everything above Acquire runs
 //! again as it did; with `--verify` the Check step compares every stage
-//! with the recording, bit for bit.
+//! with the recording, bit for bit. A replay from recorded detections
+//! (`--from detect`, [`super::recorded`]) asks the cameras for no pixels.
 
 use super::rig::{RigDevices, RigPlugin};
+use crate::recording::load::RecordedStage;
 use crate::recording::load::{Recording, rgb8_len};
 use crate::recording::records::{ParticleRow, stage_particles, stage_records};
-use crate::recording::verify::compare_stage;
+use crate::recording::verify::{AFTER_DETECT, BEFORE_DETECT, compare_channels, compare_stage};
 use crate::schedule::{RecordStep, StageSchedule};
 use crate::sim::SceneRenderer;
 use crate::timing::HostTimes;
@@ -27,6 +29,12 @@ use std::sync::{Arc, Mutex};
 pub struct ReplayState {
     pub recording: Arc<Recording>,
     pub scene: Option<Arc<saccade_components::Scene>>,
+    /// The first stage whose frames need their pixels (a detector runs on
+    /// them): 0 from the frames, the start of a replay `--start STAGE`, and
+    /// never (`u32::MAX`) from the recorded detections. Before it the
+    /// cameras hand out frames without pixels (their headers are what the
+    /// search reads) and render nothing.
+    pub pixels_from: u32,
     /// Painted from the scene the first time a frame must be rendered.
     renderer: std::sync::OnceLock<SceneRenderer>,
     stop: Mutex<Option<Halt>>,
@@ -47,10 +55,12 @@ impl ReplayState {
     pub fn new(
         recording: Arc<Recording>,
         scene: Option<Arc<saccade_components::Scene>>,
+        pixels_from: u32,
     ) -> Arc<Self> {
         Arc::new(ReplayState {
             recording,
             scene,
+            pixels_from,
             renderer: std::sync::OnceLock::new(),
             stop: Mutex::new(None),
         })
@@ -204,6 +214,9 @@ impl SearchCamera for ReplayCamera {
             });
         };
         self.health.frames += 1;
+        if stage < self.state.pixels_from {
+            return Ok(head.with_pixels(Vec::new()));
+        }
         if (head.width, head.height) != self.size {
             return Err(self.state.halt(Halt::Missing(format!(
                 "stage {stage}, particle {index}: the recorded frame is {}×{}, and the recorded \
@@ -274,6 +287,14 @@ impl WideCamera for ReplayWide {
             && at.0 - start < period
         {
             self.health.frames += 1;
+            let stage = super::recorded::stage_at(&self.state.recording, start);
+            if stage < self.state.pixels_from && !frame.rgb.is_empty() {
+                // Its header is what Map and the search read.
+                return Ok(saccade_components::Frame {
+                    rgb: Vec::new(),
+                    ..*frame
+                });
+            }
             return Ok(frame.clone());
         }
         match self.state.renderer() {
@@ -303,6 +324,8 @@ pub struct ReplaySourcePlugin {
     pub state: Arc<ReplayState>,
     pub times: Arc<HostTimes>,
     pub verify: bool,
+    /// What `verify` compares.
+    pub compare: Compare,
     /// Stop after this stage.
     pub until: Option<u32>,
 }
@@ -319,12 +342,15 @@ pub struct ReplayOutcome {
     pub ended: Option<String>,
     /// Stages checked against the recording.
     pub verified_stages: u32,
+    /// With [`Compare::Decisions`]: the first decision that differs.
+    pub difference_after_drift: Option<String>,
 }
 
 #[derive(Resource)]
 struct Replaying {
     state: Arc<ReplayState>,
     verify: bool,
+    compare: Compare,
     until: Option<u32>,
 }
 
@@ -365,6 +391,7 @@ impl Plugin for ReplaySourcePlugin {
         app.insert_resource(Replaying {
             state: state.clone(),
             verify: self.verify,
+            compare: self.compare,
             until: self.until,
         });
         app.init_resource::<ReplayOutcome>();
@@ -372,16 +399,57 @@ impl Plugin for ReplaySourcePlugin {
     }
 }
 
+/// What a stage's check reads of the world.
+#[derive(bevy_ecs::system::SystemParam)]
+struct StageWorld<'w, 's> {
+    log: Res<'w, StageLog>,
+    particles: Query<'w, 's, ParticleRow<'static>>,
+    targets: Query<'w, 's, &'static Target>,
+}
+
+/// How a replay compares its stages with the recording (with --verify).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Compare {
+    /// Every channel, bit for bit: the search's decisions and the
+    /// detections it was given.
+    All,
+    /// The search's decisions only: a replay that gives the search its own
+    /// models' outputs, which have drifted, to find the first decision
+    /// that changed because of them.
+    Decisions,
+}
+
+/// The first difference of a stage's records from the recorded ones, on
+/// the channels `compare` names.
+fn judge(
+    compare: Compare,
+    stage: u32,
+    recorded: &RecordedStage,
+    world: &StageWorld,
+) -> Option<String> {
+    let row = world.log.rows.last().expect("a stage was logged");
+    let ps = stage_particles(stage, &world.particles);
+    let mut ts: Vec<&Target> = world.targets.iter().collect();
+    ts.sort_by_key(|t| t.id);
+    let records = stage_records(stage, &ps, &ts);
+    match compare {
+        Compare::All => compare_stage(stage, recorded, &records, row),
+        Compare::Decisions => {
+            let decisions = [BEFORE_DETECT, AFTER_DETECT].concat();
+            compare_channels(stage, recorded, &records, row, &decisions)
+        }
+    }
+}
+
 /// Compares the stage with the recording (with --verify) and ends the
 /// replay where the recording, or the replay's agreement with it, ends.
 fn check_stage(
     replay: Res<Replaying>,
-    log: Res<StageLog>,
-    particles: Query<ParticleRow>,
-    targets: Query<&Target>,
+    world: StageWorld,
     mut progress: ResMut<Progress>,
     mut outcome: ResMut<ReplayOutcome>,
 ) {
+    let log = &world.log;
     let Some(row) = log.rows.last() else {
         return;
     };
@@ -404,11 +472,11 @@ fn check_stage(
         return;
     };
     if replay.verify {
-        let ps = stage_particles(stage, &particles);
-        let mut ts: Vec<&Target> = targets.iter().collect();
-        ts.sort_by_key(|t| t.id);
-        if let Some(d) = compare_stage(stage, recorded, &stage_records(stage, &ps, &ts), row) {
-            outcome.difference = Some(d);
+        if let Some(d) = judge(replay.compare, stage, recorded, &world) {
+            match replay.compare {
+                Compare::All => outcome.difference = Some(d),
+                Compare::Decisions => outcome.difference_after_drift = Some(d),
+            }
             progress.done = true;
             return;
         }

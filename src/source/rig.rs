@@ -165,6 +165,7 @@ fn capture_panorama(
         }
         pano.frame = Some(frame);
         pano.fresh = true;
+        pano.segmentation = None;
     }
 }
 

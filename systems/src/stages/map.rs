@@ -90,7 +90,7 @@ pub fn map_panorama(
 /// The segmentation of a panorama Map has not used yet, checked, and the
 /// panorama's time; `None` when there is none (or the segmenter failed,
 /// which ends the run with its reason).
-fn fresh_segmentation(state: &mut MapState) -> Option<(Segmentation, RigTime)> {
+fn fresh_segmentation(state: &mut MapState) -> Option<(std::sync::Arc<Segmentation>, RigTime)> {
     if !state.pano.fresh || state.progress.done {
         return None;
     }
@@ -109,7 +109,10 @@ fn fresh_segmentation(state: &mut MapState) -> Option<(Segmentation, RigTime)> {
     match checked {
         Ok((s, dropped)) => {
             state.progress.invalid_outputs += dropped as u64;
-            Some((s, frame.exposure_start))
+            let at = frame.exposure_start;
+            let s = std::sync::Arc::new(s);
+            state.pano.segmentation = Some(s.clone());
+            Some((s, at))
         }
         Err(e) => {
             state.progress.error = Some(e);
@@ -471,6 +474,7 @@ mod tests {
         world.insert_resource(Panorama {
             frame: Some(crate::testing::frame(160, 120, DVec2::ZERO)),
             fresh: true,
+            segmentation: None,
         });
         world
     }
