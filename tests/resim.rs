@@ -293,16 +293,25 @@ fn start_begins_at_a_recorded_stage_and_verifies_the_rest() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["start"], 4);
     assert_eq!(r["verified"], true);
-    assert_eq!(r["verified_stages"], 7, "the stages before it are checked too");
+    assert_eq!(
+        r["verified_stages"], 7,
+        "the stages before it are checked too"
+    );
     // Only the stages from the start on are shown.
     let progress = String::from_utf8_lossy(&o.stderr);
-    let shown: Vec<&str> = progress.lines().filter(|l| l.starts_with("stage")).collect();
+    let shown: Vec<&str> = progress
+        .lines()
+        .filter(|l| l.starts_with("stage"))
+        .collect();
     assert_eq!(shown.len(), 3, "{progress}");
     assert!(shown[0].starts_with("stage   4:"), "{progress}");
     // A start the file cannot give is refused with one line.
     for (args, says) in [
         (vec!["--start", "7"], "holds stages 0 to 6"),
-        (vec!["--start", "5", "--until", "3"], "--until comes before --start 5"),
+        (
+            vec!["--start", "5", "--until", "3"],
+            "--until comes before --start 5",
+        ),
     ] {
         let mut all = vec!["replay", p];
         all.extend(args);
@@ -310,4 +319,79 @@ fn start_begins_at_a_recorded_stage_and_verifies_the_rest() {
         assert_eq!(o.status.code(), Some(2), "{}", text(&o));
         assert!(text(&o).contains(says), "{}", text(&o));
     }
+}
+
+#[test]
+fn a_what_if_prints_a_stage_by_stage_diff_and_records_itself() {
+    let path = temp("what-if-source.mcap");
+    record(&path, &["--budget", "184", "--record-images", "none"]);
+    let out = temp("what-if.mcap");
+    let o = common::saccade(&[
+        "replay",
+        path.to_str().unwrap(),
+        "--set",
+        "stage_size=30",
+        "--record",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let w: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let stages = w["stages"].as_array().unwrap();
+    // Stage 0 is drawn before the change matters; later stages are 30.
+    assert_eq!(stages[0]["gazes"], serde_json::json!([64, 64]));
+    assert_eq!(stages[0]["same_gazes"], 64);
+    assert_eq!(stages[1]["gazes"], serde_json::json!([40, 30]));
+    // 184 gazes: 64 + 3 × 40 recorded; 64 + 4 × 30 in the what-if.
+    assert_eq!(stages.len(), 5, "{w}");
+    assert!(stages[4]["targets"][0].is_null() && stages[4]["targets"][1].is_u64());
+    assert!(stages[1]["recall"][1].is_f64(), "the scene scores it: {w}");
+    assert!(w["stopped"].is_null() && w["ap"].is_f64());
+    // The table says the same for people.
+    let o = common::saccade(&["replay", path.to_str().unwrap(), "--set", "stage_size=30"]);
+    let table = text(&o);
+    assert!(
+        o.status.success() && table.contains("what-if     stage_size=30"),
+        "{table}"
+    );
+    assert!(table.contains("64 → 64   (  64)"), "{table}");
+    // The what-if is a recording of its own, with its own configuration.
+    let o = common::saccade(&["replay", out.to_str().unwrap(), "--verify", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = common::saccade(&["inspect", out.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let config: serde_json::Value =
+        serde_json::from_str(v["metadata"]["saccade.run"]["config"].as_str().unwrap()).unwrap();
+    assert_eq!(config["stage_size"], 30);
+    // A key the configuration does not have is refused, naming those it has.
+    let o = common::saccade(&["replay", path.to_str().unwrap(), "--set", "stage=3"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o).contains("no `stage`") && text(&o).contains("stage_size"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn a_what_if_without_a_scene_stops_at_the_first_gaze_the_recording_cannot_answer() {
+    let path = temp("what-if-all.mcap");
+    record(&path, &["--budget", "184"]);
+    let o = common::saccade(&[
+        "replay",
+        path.to_str().unwrap(),
+        "--set",
+        "min_score=0.3",
+        "--without-scene",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 1, "one clear message: {err}");
+    assert!(
+        err.contains("the what-if stopped in stage ") && err.contains("the replay commanded"),
+        "{err}"
+    );
+    // How far it got is in the table before it.
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("what-if     min_score=0.3"), "{table}");
 }

@@ -391,7 +391,7 @@ pub struct Vacated(pub BTreeMap<u32, RigTime>);
 pub struct ScanCursor(pub u32);
 
 /// What one stage did, for the summary and the recording.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct StageRow {
     pub stage: u32,
     pub particles: u32,

@@ -67,6 +67,18 @@ pub struct ReplayArgs {
     /// Where ONNX Runtime is, for a run recorded with an ONNX model.
     #[arg(long, value_name = "PATH")]
     pub onnxruntime: Option<PathBuf>,
+    /// A what-if: re-run the search with this search parameter changed
+    /// (a field of the recorded configuration: `stage_size=30`,
+    /// `method=rpm`, `r=40`, `sigma_t=0.05`, `min_score=0.3`,
+    /// `priors.road=0.5`, …; repeat for more) and print, stage by stage, how
+    /// it differs from the recording. Frames the recording lacks are
+    /// rendered from its scene; without one the what-if stops at the first
+    /// and says so.
+    #[arg(long = "set", value_name = "KEY=VALUE", conflicts_with_all = ["verify", "start", "dump"])]
+    pub sets: Vec<String>,
+    /// With --set: write the what-if as a recording of its own.
+    #[arg(long, value_name = "OUT.mcap", requires = "sets")]
+    pub record: Option<PathBuf>,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -106,6 +118,9 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
     };
+    if !args.sets.is_empty() {
+        return what_if_command(&args, recording, &options);
+    }
     let quiet = args.quiet;
     let damage = recording
         .damaged
@@ -152,6 +167,47 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         )));
     }
     Ok(())
+}
+
+/// `--set`: the what-if, its table (or JSON), and where it stopped.
+fn what_if_command(
+    args: &ReplayArgs,
+    recording: Arc<Recording>,
+    options: &ReplayOptions,
+) -> Result<()> {
+    use crate::run::whatif;
+    whatif::check_from(args.from).map_err(Error::Usage)?;
+    let out = args.record.clone().unwrap_or_else(whatif::scratch_path);
+    let result = whatif::what_if(recording, options, &args.sets, &out);
+    if args.record.is_none() {
+        std::fs::remove_file(&out).ok();
+    }
+    let w = result.map_err(|message| Error::Recording {
+        path: args.file.clone(),
+        message,
+    })?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&w).expect("a what-if serialises")
+        );
+    } else {
+        print!("{}", w.report());
+    }
+    match &w.stopped {
+        Some(why) => Err(Error::Replay {
+            path: args.file.clone(),
+            message: format!(
+                "the what-if stopped in stage {}, where the changed search asked for what the \
+                 recording does not hold and no scene can render: {why}",
+                w.stages
+                    .iter()
+                    .rfind(|d| d.targets[1].is_some())
+                    .map_or(0, |d| d.stage)
+            ),
+        }),
+        None => Ok(()),
+    }
 }
 
 fn print_summary(r: &ReplayReport) {

@@ -6,6 +6,7 @@
 
 pub mod replay;
 pub mod report;
+pub mod whatif;
 
 use report::make_report;
 pub use report::{DevicesReport, RunReport};

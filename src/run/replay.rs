@@ -10,6 +10,7 @@ use crate::source::recorded::{
 };
 use crate::source::replay::Compare;
 use crate::source::replay::{ReplayOutcome, ReplaySourcePlugin, ReplayState};
+use saccade_components::search::SearchConfig;
 use saccade_components::search::{Progress, StageLog};
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
@@ -168,8 +169,8 @@ pub fn replay(
             on_stage(row);
         }
     };
-    let (mut report, mut search) =
-        replay_pass(&recording, options, &scene, models, compare, shown)?;
+    let pass = Pass::of(models, compare);
+    let (mut report, mut search) = replay_pass(&recording, options, &scene, pass, shown)?;
     let drift = drift.lock().expect("drift lock").clone();
     if drift.any() {
         // Where the search goes once it is given its own models' outputs.
@@ -177,8 +178,10 @@ pub fn replay(
             &recording,
             options,
             &scene,
-            resim(&recording, start_stage, Feed::Live),
-            Compare::Decisions,
+            Pass::of(
+                resim(&recording, start_stage, Feed::Live),
+                Compare::Decisions,
+            ),
             |_| {},
         )?;
         report.drift = Some(Drift {
@@ -254,16 +257,64 @@ fn recorded_models(recording: &Arc<Recording>, options: &ReplayOptions) -> Resul
     }))
 }
 
-/// One replay of `recording` with these models, its stages compared as
-/// `compare` says (with --verify).
+/// What one replay pass runs with.
+struct Pass {
+    models: Models,
+    /// How its stages are compared with the recording (with --verify).
+    compare: Compare,
+    /// The search's configuration, where it is not the recorded one (a
+    /// what-if).
+    config: Option<SearchConfig>,
+    /// Where the pass is recorded, if it is.
+    recorder: Option<crate::recording::Recorder>,
+}
+
+impl Pass {
+    fn of(models: Models, compare: Compare) -> Pass {
+        Pass {
+            models,
+            compare,
+            config: None,
+            recorder: None,
+        }
+    }
+}
+
+/// A replay of `recording` with its search configured by `config`,
+/// recorded by `recorder`, the models run on the recorded frames: a
+/// what-if without a scene ([`super::whatif`]). It stops where the search
+/// asks for a gaze the recording does not hold.
+pub fn replay_with(
+    recording: Arc<Recording>,
+    options: &ReplayOptions,
+    config: SearchConfig,
+    recorder: crate::recording::Recorder,
+) -> Result<(ReplayReport, crate::run::Search), String> {
+    let pass = Pass {
+        models: Models::Named,
+        compare: Compare::All,
+        config: Some(config),
+        recorder: Some(recorder),
+    };
+    let (report, mut search) = replay_pass(&recording, options, &None, pass, |_| {})?;
+    crate::run::finish_recording(&mut search);
+    Ok((report, search))
+}
+
+/// One replay of `recording` as `pass` says.
 fn replay_pass(
     recording: &Arc<Recording>,
     options: &ReplayOptions,
     scene: &Option<Arc<saccade_components::Scene>>,
-    models: Models,
-    compare: Compare,
+    pass: Pass,
     mut on_stage: impl FnMut(&saccade_components::search::StageRow),
 ) -> Result<(ReplayReport, crate::run::Search), String> {
+    let Pass {
+        models,
+        compare,
+        config,
+        recorder,
+    } = pass;
     let run = recording.run.clone();
     let pixels_from = match options.from {
         ReplayFrom::Detect => u32::MAX,
@@ -278,12 +329,12 @@ fn replay_pass(
         ),
     };
     let spec = crate::run::SearchSpec {
-        config: run.config.clone(),
+        config: config.unwrap_or_else(|| run.config.clone()),
         detector,
         segmenter,
         labels: run.labels,
         plugins: options.plugins.clone(),
-        recorder: None,
+        recorder,
         onnxruntime: options.onnxruntime.clone(),
         models,
     };
