@@ -12,7 +12,7 @@ use crate::devices::{Controller, ControllerConfig, ControllerFaults, LinkPolicy,
 use crate::models::onnx::decode::{Keep, Layout, Letterbox};
 use crate::models::onnx::outputs::{Outputs, Values};
 use crate::recording::load::Recording;
-use crate::run::replay::{ReplayOptions, replay};
+use crate::run::replay::{ReplayFrom, ReplayOptions, replay};
 use crate::sim::{Knobs, Preset, SceneRenderer, generate};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -117,17 +117,22 @@ impl Corpus {
     }
 }
 
-/// A replay as `saccade replay --verify --without-scene` runs it.
+/// A replay as `saccade replay --verify --without-scene` runs it, from the
+/// frames and from the recorded detections.
 fn replay_fully(bytes: &[u8]) {
     let Ok(recording) = Recording::read(bytes) else {
         return;
     };
-    let options = ReplayOptions {
-        verify: true,
-        without_scene: true,
-        ..Default::default()
-    };
-    let _ = replay(std::sync::Arc::new(recording), &options, |_| {});
+    let recording = std::sync::Arc::new(recording);
+    for from in [ReplayFrom::Acquire, ReplayFrom::Detect] {
+        let options = ReplayOptions {
+            from,
+            verify: true,
+            without_scene: true,
+            ..Default::default()
+        };
+        let _ = replay(recording.clone(), &options, |_| {});
+    }
 }
 
 /// A mutated MCAP file (the recording, or raw bytes) through `inspect`

@@ -172,7 +172,12 @@ pub fn replay(
     let pass = Pass::of(models, compare);
     let (mut report, mut search) = replay_pass(&recording, options, &scene, pass, shown)?;
     let drift = drift.lock().expect("drift lock").clone();
-    if drift.any() {
+    if drift.any() && report.difference.is_some() {
+        // The search diverges on the recorded outputs already: that is the
+        // finding; the drift is reported beside it.
+        report.drift = Some(drift);
+        report.verified = false;
+    } else if drift.any() {
         // Where the search goes once it is given its own models' outputs.
         let (again, _) = replay_pass(
             &recording,

@@ -31,8 +31,11 @@ pub struct RecordedDetector {
 
 impl RecordedDetector {
     /// The recorded detections of every stage the file holds complete.
+    /// Whether the recorded detector gave its own σ matters only where
+    /// this one stands in for it (`--from detect`, which checks first that
+    /// the file says); a replay from the frames asks the model itself.
     pub fn new(recording: &Recording) -> Result<RecordedDetector, String> {
-        let learned_sigma = learned_sigma(recording)?;
+        let learned_sigma = learned_sigma(recording).unwrap_or(false);
         // Every frame the detector saw has a list, empty if it found nothing.
         let mut by_particle: BTreeMap<(u32, u32), u64> = BTreeMap::new();
         let mut by_exposure: BTreeMap<u64, Vec<Detection>> = BTreeMap::new();
