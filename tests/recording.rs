@@ -143,8 +143,10 @@ fn an_interrupted_run_finishes_its_recording() {
 fn a_run_killed_at_any_moment_keeps_every_finished_stage() {
     // SIGKILL while the first, a middle and a late stage are written: the
     // file is cut, not damaged, `inspect` says so with exit 0, and a
-    // replay verifies every stage that was finished.
-    for (k, bytes) in [2_000_000u64, 9_000_000, 20_000_000]
+    // replay verifies every stage that was finished. (A stage's images
+    // come before its decisions; the first stage, 64 frames and a
+    // panorama, is about 12 MB.)
+    for (k, bytes) in [2_000_000u64, 15_000_000, 30_000_000]
         .into_iter()
         .enumerate()
     {
@@ -197,4 +199,62 @@ fn a_run_killed_at_any_moment_keeps_every_finished_stage() {
         let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(r["verified_stages"], stages, "{r}");
     }
+}
+
+#[test]
+fn a_replay_from_detections_reads_the_decisions_and_leaves_the_image_chunks_out() {
+    use saccade::recording::load::Recording;
+    use saccade::recording::read::without_chunks_of;
+    use saccade::recording::records::topic;
+    let path = temp("lean.mcap");
+    record(&path, &[]);
+    let bytes = std::fs::read(&path).unwrap();
+    // Images and decisions are in chunks of their own: the images' go.
+    let lean = without_chunks_of(&bytes, &topic::IMAGES).expect("image chunks to leave out");
+    assert!(
+        lean.len() * 4 < bytes.len(),
+        "{} of {} bytes",
+        lean.len(),
+        bytes.len()
+    );
+    let inv = inspect(&lean).unwrap();
+    // The statistics record still counts the messages left out.
+    assert!(
+        inv.stopped
+            .as_deref()
+            .is_some_and(|s| s.contains("statistics")),
+        "{:?}",
+        inv.stopped
+    );
+    for t in topic::IMAGES {
+        assert_eq!(count(&inv, t), 0, "{t}");
+    }
+    assert_eq!(
+        count(&inv, topic::DETECTIONS),
+        count(&inspect(&bytes).unwrap(), topic::DETECTIONS)
+    );
+    // The decisions read from it are those of the whole file, byte for byte.
+    let (whole, part) = (
+        Recording::read(&bytes).unwrap(),
+        Recording::read_with(&bytes, false).unwrap(),
+    );
+    assert_eq!(whole.complete_stages(), part.complete_stages());
+    for (s, stage) in &whole.stages {
+        let other = &part.stages[s];
+        assert_eq!(stage.particles, other.particles);
+        assert_eq!(stage.detections, other.detections);
+        assert_eq!(stage.targets, other.targets);
+    }
+    assert_eq!(whole.segmentations, part.segmentations);
+    assert!(part.search_pixels.is_empty());
+    // A cut file has no summary to say what is where: nothing is left out.
+    assert!(without_chunks_of(&bytes[..bytes.len() - 100], &topic::IMAGES).is_none());
+    // A summary that points outside the file is not followed.
+    let mut lying = bytes.clone();
+    let footer = lying.len() - 8 - 20;
+    lying[footer..footer + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+    assert!(without_chunks_of(&lying, &topic::IMAGES).is_none());
+    // A cut file still reads without its pixels, as far as it goes.
+    let cut = Recording::read_with(&bytes[..bytes.len() * 2 / 3], false).unwrap();
+    assert!(!cut.complete && cut.complete_stages() <= whole.complete_stages());
 }

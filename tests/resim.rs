@@ -280,6 +280,13 @@ fn an_older_recording_replays_from_the_frames_and_says_why_not_from_detect() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["replay"]["from_acquire"]["supported"], true, "{v}");
     assert_eq!(v["replay"]["from_detect"]["supported"], false, "{v}");
+    assert_eq!(v["replay"]["start"]["supported"], false, "{v}");
+    let o = common::saccade(&["inspect", path.to_str().unwrap()]);
+    assert!(
+        text(&o).contains("--start         yes (at any of stages 0 to 2"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]

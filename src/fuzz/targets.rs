@@ -136,11 +136,15 @@ fn replay_fully(bytes: &[u8]) {
 }
 
 /// A mutated MCAP file (the recording, or raw bytes) through `inspect`
-/// and the replay loader; one in five that still loads is replayed.
+/// and the replay loader, with and without its images; one in five that
+/// still loads is replayed.
 pub fn mcap_file(rng: &mut ChaCha8Rng, c: &Corpus, input: &mut Vec<u8>) {
     *input = c.recording.clone();
     mutate::mcap(rng, input);
     let _ = crate::recording::inspect(input);
+    // As a replay from recorded detections reads it: image chunks left out
+    // by the summary's word.
+    let _ = Recording::read_with(input, false);
     if Recording::read(input).is_ok() && rng.random_bool(0.2) {
         replay_fully(input);
     }

@@ -120,6 +120,10 @@ impl Recording {
     /// from recorded detections needs none, and its panoramas are their
     /// headers.
     pub fn read_with(buf: &[u8], pixels: bool) -> Result<Recording, String> {
+        let lean = (!pixels)
+            .then(|| super::read::without_chunks_of(buf, &topic::IMAGES))
+            .flatten();
+        let buf = lean.as_deref().unwrap_or(buf);
         if !buf.starts_with(mcap::MAGIC) {
             return Err("not an MCAP file: it does not start with the MCAP magic bytes".into());
         }

@@ -1,8 +1,9 @@
 //! Which replays a recording supports (`saccade inspect`): from the frames
 //! (`--from acquire`, which needs each search frame's pixels or a scene to
-//! render them from) and from the recorded detections (`--from detect`,
-//! which needs the segmentations of the panoramas and to know whether the
-//! detector gave its own σ).
+//! render them from), from the recorded detections (`--from detect`, which
+//! needs the segmentations of the panoramas and to know whether the
+//! detector gave its own σ), and begun at a later stage (`--start`, which
+//! needs what `--from detect` does).
 
 use super::load::Recording;
 use serde::Serialize;
@@ -61,6 +62,11 @@ pub struct ReplayModes {
     pub scene: bool,
     pub from_acquire: Mode,
     pub from_detect: Mode,
+    /// `--start STAGE` past stage 0: the stages before it are reached from
+    /// the recorded outputs, so it needs what `--from detect` needs (no
+    /// keyframe is stored: what the world holds at a stage boundary is
+    /// what the search computes from them).
+    pub start: Mode,
 }
 
 /// The modes `recording` supports; `frames_kept` is the count of search
@@ -107,14 +113,32 @@ pub fn replay_modes(recording: &Recording, frames_kept: usize) -> ReplayModes {
             why,
         },
     };
+    let stages = recording.complete_stages();
+    let start = match from_detect.supported {
+        true => Mode {
+            supported: true,
+            why: format!(
+                "at any of stages 0 to {}, the stages before it reached from the recorded \
+                 detections",
+                stages.saturating_sub(1)
+            ),
+        },
+        false => Mode {
+            supported: false,
+            why: "only at stage 0: the stages before a start are reached from what --from \
+                  detect needs"
+                .into(),
+        },
+    };
     ReplayModes {
-        stages: recording.complete_stages(),
+        stages,
         frames,
         frames_kept,
         segmentations: recording.segmentations.len(),
         scene,
         from_acquire,
         from_detect,
+        start,
     }
 }
 
@@ -123,7 +147,8 @@ impl ReplayModes {
     pub fn report(&self) -> String {
         let line = |m: &Mode| format!("{} ({})", if m.supported { "yes" } else { "no" }, m.why);
         format!(
-            "replay      {} complete stages; scene {}\n  --from acquire  {}\n  --from detect   {}\n",
+            "replay      {} complete stages; scene {}\n  --from acquire  {}\n  --from detect   {}\n  \
+             --start         {}\n",
             self.stages,
             if self.scene {
                 "in the file"
@@ -131,7 +156,8 @@ impl ReplayModes {
                 "not in the file"
             },
             line(&self.from_acquire),
-            line(&self.from_detect)
+            line(&self.from_detect),
+            line(&self.start)
         )
     }
 }

@@ -36,6 +36,15 @@ pub mod topic {
     pub const SEARCH_ANNOTATIONS: &str = "/search/annotations";
     pub const WIDE_IMAGE: &str = "/wide/image";
     pub const WIDE_ANNOTATIONS: &str = "/wide/annotations";
+    /// The image channels: what a replay from recorded detections does not
+    /// read.
+    pub const IMAGES: [&str; 5] = [
+        PPM,
+        SEARCH_IMAGE,
+        SEARCH_ANNOTATIONS,
+        WIDE_IMAGE,
+        WIDE_ANNOTATIONS,
+    ];
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]

@@ -41,13 +41,19 @@ pub fn compare_channels(
     only: &[&str],
 ) -> Option<String> {
     for &channel in only {
-        let (bytes, mut mine) = match channel {
-            topic::PARTICLES => (&recorded.particles, to_value(&replayed.particles)),
-            topic::MIRROR => (&recorded.mirror, to_value(&replayed.mirror)),
-            topic::DETECTIONS => (&recorded.detections, to_value(&replayed.detections)),
-            topic::TARGETS => (&recorded.targets, to_value(&replayed.targets)),
-            _ => (&recorded.stage, to_value(row)),
+        let (bytes, mine) = match channel {
+            topic::PARTICLES => (&recorded.particles, to_json(&replayed.particles)),
+            topic::MIRROR => (&recorded.mirror, to_json(&replayed.mirror)),
+            topic::DETECTIONS => (&recorded.detections, to_json(&replayed.detections)),
+            topic::TARGETS => (&recorded.targets, to_json(&replayed.targets)),
+            _ => (&recorded.stage, to_json(row)),
         };
+        // The writer wrote these very bytes if nothing differs: the field
+        // by field walk below is for finding what does.
+        if bytes.as_deref() == Some(mine.as_slice()) {
+            continue;
+        }
+        let mut mine: Value = serde_json::from_slice(&mine).expect("records read back");
         let mut theirs: Value = match serde_json::from_slice(bytes.as_deref().unwrap_or(b"null")) {
             Ok(v) => v,
             Err(e) => {
@@ -74,8 +80,9 @@ pub fn compare_channels(
     None
 }
 
-fn to_value(v: &impl Serialize) -> Value {
-    serde_json::to_value(v).expect("records serialise")
+/// A record as the writer writes it.
+fn to_json(v: &impl Serialize) -> Vec<u8> {
+    serde_json::to_vec(v).expect("records serialise")
 }
 
 /// Names the item a path points into: the particle, command, detection or

@@ -296,39 +296,33 @@ pub fn record_stage(recorder: Res<Recorder>, world: StageWorld) {
     }
 }
 
+/// Writes a stage as two chunks: its images (a new panorama, the PPM
+/// posterior, the kept search frames, with their overlays), then its
+/// decisions (the new panorama's header and segmentation, particles,
+/// mirror commands, detections, targets, the stage row). A replay from
+/// recorded detections skips the first kind unread
+/// ([`super::read::without_chunks_of`]); a cut file keeps every stage
+/// whose decisions it holds with its images, which come first.
 fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapResult<()> {
     let (now, row, pano, geom, grid, ps, ts) = (v.now, v.row, v.pano, v.geom, v.grid, v.ps, v.ts);
     let stage = row.stage;
-    if let Some(frame) = &pano.frame
-        && open.last_panorama != Some(frame.sequence)
-    {
-        open.last_panorama = Some(frame.sequence);
+    let new_panorama = pano
+        .frame
+        .as_ref()
+        .filter(|f| open.last_panorama != Some(f.sequence));
+    if let Some(frame) = new_panorama {
         let at = frame.exposure_start;
-        let ch = open.channels.panorama;
-        write_json(open, ch, at, &FrameRecord::of(frame))?;
         let ch = open.channels.wide_image;
         write_proto(open, ch, at, &raw_image(frame, "wide"))?;
         let notes = wide_annotations(frame, geom, ps, ts);
         let ch = open.channels.wide_annotations;
         write_proto(open, ch, at, &notes)?;
-        if let Some(seg) = &pano.segmentation {
-            let ch = open.channels.segmentation;
-            write_json(open, ch, at, &SegmentationRecord::of(frame, seg))?;
-        }
     }
-    let records = stage_records(stage, ps, ts);
-    let c = &open.channels;
-    let (cp, cm, cd, ct, cs) = (c.particles, c.mirror, c.detections, c.targets, c.stage);
-    write_json(open, cp, now, &records.particles)?;
-    write_json(open, cm, now, &records.mirror)?;
-    write_json(open, cd, now, &records.detections)?;
-    write_json(open, ct, now, &records.targets)?;
-    write_json(open, cs, now, row)?;
     if let Some(image) = posterior_image(grid, now) {
         let ch = open.channels.ppm;
         write_proto(open, ch, now, &image)?;
     }
-    // Search frames after the stage's records, in visit order.
+    // Search frames in visit order.
     let mut visits: Vec<_> = ps
         .iter()
         .filter_map(|(p, v, o, d)| Some(((*v)?.order, p, (*o)?.frame.as_ref()?, *d)))
@@ -359,7 +353,26 @@ fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapR
             &search_annotations(frame, hits),
         )?;
     }
-    // One chunk per stage: a cut file keeps every finished stage.
+    open.writer.flush()?;
+    if let Some(frame) = new_panorama {
+        open.last_panorama = Some(frame.sequence);
+        let at = frame.exposure_start;
+        let ch = open.channels.panorama;
+        write_json(open, ch, at, &FrameRecord::of(frame))?;
+        if let Some(seg) = &pano.segmentation {
+            let ch = open.channels.segmentation;
+            write_json(open, ch, at, &SegmentationRecord::of(frame, seg))?;
+        }
+    }
+    let records = stage_records(stage, ps, ts);
+    let c = &open.channels;
+    let (cp, cm, cd, ct, cs) = (c.particles, c.mirror, c.detections, c.targets, c.stage);
+    write_json(open, cp, now, &records.particles)?;
+    write_json(open, cm, now, &records.mirror)?;
+    write_json(open, cd, now, &records.detections)?;
+    write_json(open, ct, now, &records.targets)?;
+    write_json(open, cs, now, row)?;
+    // A cut file keeps every finished stage.
     open.writer.flush()
 }
 
