@@ -1,6 +1,14 @@
 //! Running a replay: the search built as the recorded run was, with the
 //! replay source feeding its rig, driven to the end of the recording (or
 //! the first difference), and what it did.
+//!
+//! A replay differs from the run it replays only in who produces two
+//! tasks' outputs (copper-rs's resim): from the frames (`--from acquire`)
+//! the models run again on the recorded frames; from the detections
+//! (`--from detect`) the recording's detections and segmentations stand in
+//! for them; before a `--start` stage they stand in as well; and to
+//! measure drift the models run and are compared while the recorded
+//! outputs go on ([`crate::source::recorded`]).
 
 use crate::recording::drift::Drift;
 use crate::recording::load::Recording;
