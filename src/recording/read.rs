@@ -211,7 +211,8 @@ pub fn without_chunks_of(buf: &[u8], topics: &[&str]) -> Option<Vec<u8>> {
         return None;
     }
     ranges.sort_unstable();
-    let mut out = Vec::with_capacity(len);
+    let left_out: usize = ranges.iter().map(|(a, b)| b - a).sum();
+    let mut out = Vec::with_capacity(len.saturating_sub(left_out));
     let mut from = 0;
     for (start, stop) in ranges {
         if start < from {

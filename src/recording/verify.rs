@@ -27,10 +27,15 @@ pub const ALL_CHANNELS: [&str; 5] = [
     topic::STAGE,
 ];
 
-/// The search's decisions made before Detect in a stage (what it sampled
-/// and where it pointed the mirror), and after (its targets and its row).
-pub const BEFORE_DETECT: [&str; 2] = [topic::PARTICLES, topic::MIRROR];
-pub const AFTER_DETECT: [&str; 2] = [topic::TARGETS, topic::STAGE];
+/// The search's decisions, in the order they are compared: made before
+/// Detect (what it sampled, where it pointed the mirror) and after (its
+/// targets and its row).
+pub const DECISIONS: [&str; 4] = [
+    topic::PARTICLES,
+    topic::MIRROR,
+    topic::TARGETS,
+    topic::STAGE,
+];
 
 /// The first difference on `only` of a stage's channels.
 pub fn compare_channels(

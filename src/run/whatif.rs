@@ -144,7 +144,7 @@ pub fn what_if(
                 ..options.clone()
             };
             let (r, _) = super::replay::replay_with(recording.clone(), &options, config, recorder)?;
-            (r.diverged.or(r.ended.filter(|_| false)), None)
+            (r.diverged, None)
         }
     };
     let bytes = crate::files::read(out, crate::files::FileKind::Recording)?;
@@ -205,7 +205,7 @@ fn compare(theirs: &Recording, mine: &Recording) -> Result<Vec<StageDiff>, Strin
 impl WhatIf {
     /// The table `saccade replay --set` prints.
     pub fn report(&self) -> String {
-        let recall = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{v:.3}"));
+        let decimal = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{v:.3}"));
         let count = |n: Option<u32>| n.map_or("—".to_string(), |v| v.to_string());
         let mut out = format!(
             "what-if     {} against the recording\nstage  gazes (same as recorded)  targets      recall           rig time, s\n",
@@ -220,10 +220,10 @@ impl WhatIf {
                 d.same_gazes,
                 count(d.targets[0]),
                 count(d.targets[1]),
-                recall(d.recall[0]),
-                recall(d.recall[1]),
-                recall(d.rig_time_s[0]),
-                recall(d.rig_time_s[1])
+                decimal(d.recall[0]),
+                decimal(d.recall[1]),
+                decimal(d.rig_time_s[0]),
+                decimal(d.rig_time_s[1])
             );
         }
         if let Some(ap) = self.ap {

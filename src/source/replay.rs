@@ -11,7 +11,7 @@ use super::rig::{RigDevices, RigPlugin};
 use crate::recording::load::RecordedStage;
 use crate::recording::load::{Recording, rgb8_len};
 use crate::recording::records::{ParticleRow, stage_particles, stage_records};
-use crate::recording::verify::{AFTER_DETECT, BEFORE_DETECT, compare_channels, compare_stage};
+use crate::recording::verify::{DECISIONS, compare_channels, compare_stage};
 use crate::schedule::{RecordStep, StageSchedule};
 use crate::sim::SceneRenderer;
 use crate::timing::HostTimes;
@@ -434,10 +434,7 @@ fn judge(
     let records = stage_records(stage, &ps, &ts);
     match compare {
         Compare::All => compare_stage(stage, recorded, &records, row),
-        Compare::Decisions => {
-            let decisions = [BEFORE_DETECT, AFTER_DETECT].concat();
-            compare_channels(stage, recorded, &records, row, &decisions)
-        }
+        Compare::Decisions => compare_channels(stage, recorded, &records, row, &DECISIONS),
     }
 }
 
