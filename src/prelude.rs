@@ -20,8 +20,10 @@ pub use saccade_components::search::{
 pub use saccade_components::segment::{
     LabelMap, PanoramaObject, SegmentError, Segmentation, Segmenter,
 };
-pub use saccade_components::{FieldOfRegard, Frame, Gaze, GazeBox, RigClock, RigTime};
+pub use saccade_components::{
+    FieldOfRegard, Frame, Gaze, GazeBox, HostCosts, HostTime, HostTimeMode, RigClock, RigTime,
+};
 pub use saccade_systems::stages::{
-    StageSet, detect_stage, forget_targets, map_panorama, refine_stage, reweight_stage,
-    sample_stage, steer_stage,
+    StageSet, charge_detection, charge_planning, detect_stage, forget_targets, map_panorama,
+    refine_stage, reweight_stage, sample_stage, segment_panorama, steer_stage,
 };

@@ -10,11 +10,11 @@ use crate::timing::{SetClock, open_set_clock, stamp_set};
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings, ScheduleLabel, SingleThreadedExecutor};
-use saccade_components::RigClock;
 use saccade_components::search::*;
+use saccade_components::{HostCharge, HostCost, RigClock};
 use saccade_systems::stages::{
-    StageSet, detect_stage, forget_targets, map_panorama, refine_stage, reweight_stage,
-    sample_stage, steer_stage,
+    StageSet, charge_detection, charge_planning, detect_stage, forget_targets, log_charge,
+    map_panorama, refine_stage, reweight_stage, sample_stage, segment_panorama, steer_stage,
 };
 use std::sync::Arc;
 
@@ -54,16 +54,29 @@ impl Plugin for SearchCorePlugin {
             .init_resource::<Vacated>()
             .init_resource::<LearnedSigma>()
             .init_resource::<RigClock>()
+            .init_resource::<HostCharge>()
+            .init_resource::<HostCost>()
             .init_resource::<SetClock>();
         add_set_clock(app);
         app.add_systems(StageSchedule, sample_stage.in_set(StageSet::Sample))
-            .add_systems(StageSchedule, steer_stage.in_set(StageSet::Steer))
-            .add_systems(StageSchedule, detect_stage.in_set(StageSet::Detect))
+            .add_systems(
+                StageSchedule,
+                (charge_planning, steer_stage)
+                    .chain()
+                    .in_set(StageSet::Steer),
+            )
+            .add_systems(
+                StageSchedule,
+                (detect_stage, charge_detection)
+                    .chain()
+                    .in_set(StageSet::Detect),
+            )
             .add_systems(StageSchedule, refine_stage.in_set(StageSet::Refine))
             .add_systems(StageSchedule, reweight_stage.in_set(StageSet::Reweight))
             .add_systems(
                 StageSchedule,
-                forget_targets
+                (forget_targets, log_charge)
+                    .chain()
                     .in_set(StageSet::Reweight)
                     .after(reweight_stage),
             );
@@ -100,7 +113,12 @@ impl Plugin for MethodPlugin {
         let (sampler, refine) = self.0.policies(exploration);
         app.insert_resource(sampler).insert_resource(refine);
         if self.0.uses_map() {
-            app.add_systems(StageSchedule, map_panorama.in_set(StageSet::Map));
+            app.add_systems(
+                StageSchedule,
+                (segment_panorama, map_panorama)
+                    .chain()
+                    .in_set(StageSet::Map),
+            );
         }
     }
 }

@@ -1,14 +1,17 @@
 //! Host compute time of the models and the renderer, measured around them
 //! (never inside the stage systems, which only see rig time). These figures
-//! are reported, never used to decide anything.
+//! are reported, and decide nothing, except in `--host-time measured`,
+//! where [`MeasuredMeter`] charges them on the rig clock (DESIGN §2) and
+//! the run is not deterministic.
 
 use saccade_components::detect::{DetectError, Detection, Detector};
 use saccade_components::segment::{SegmentError, Segmentation, Segmenter};
 use saccade_components::{
-    CameraTiming, DeviceError, DeviceHealth, Frame, MirrorMove, RigTime, SearchCamera, WideCamera,
+    CameraTiming, DeviceError, DeviceHealth, Frame, HostMeter, HostTimeMode, MirrorMove,
+    RigDuration, RigTime, SearchCamera, WideCamera,
 };
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Accumulated wall-clock nanoseconds per component.
@@ -23,6 +26,12 @@ pub struct HostTimes {
     /// Encoding and writing the recording.
     pub recording_ns: AtomicU64,
     pub detector_frames: AtomicU64,
+    /// The latest detector call: its nanoseconds and frames.
+    pub last_detect_ns: AtomicU64,
+    pub last_detect_frames: AtomicU64,
+    /// The latest segmenter call's nanoseconds, and the calls so far.
+    pub last_segment_ns: AtomicU64,
+    pub segmenter_calls: AtomicU64,
 }
 
 impl HostTimes {
@@ -65,7 +74,12 @@ impl Detector for TimedDetector {
     fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
         let t = Instant::now();
         let out = self.inner.detect(frames);
-        HostTimes::add(&self.times.detector_ns, t);
+        let spent = t.elapsed().as_nanos() as u64;
+        self.times.detector_ns.fetch_add(spent, Ordering::Relaxed);
+        self.times.last_detect_ns.store(spent, Ordering::Relaxed);
+        self.times
+            .last_detect_frames
+            .store(frames.len() as u64, Ordering::Relaxed);
         self.times
             .detector_frames
             .fetch_add(frames.len() as u64, Ordering::Relaxed);
@@ -91,8 +105,74 @@ impl Segmenter for TimedSegmenter {
     fn segment(&mut self, panorama: &Frame) -> Result<Segmentation, SegmentError> {
         let t = Instant::now();
         let out = self.inner.segment(panorama);
-        HostTimes::add(&self.times.segmenter_ns, t);
+        let spent = t.elapsed().as_nanos() as u64;
+        self.times.segmenter_ns.fetch_add(spent, Ordering::Relaxed);
+        self.times.last_segment_ns.store(spent, Ordering::Relaxed);
+        self.times.segmenter_calls.fetch_add(1, Ordering::Relaxed);
         out
+    }
+}
+
+/// `--host-time measured`: charges the wall time the host just took. The
+/// planning between two stages is the wall time from the previous stage's
+/// detections (or from the build, for the first) to the stage's first
+/// move, less what a real rig does not do on the search's path: the
+/// simulator's rendering and scoring, the recorder, and the segmenter
+/// (which works in the background).
+pub struct MeasuredMeter {
+    times: Arc<HostTimes>,
+    /// When planning began, and the time not charged to it until then.
+    mark: Mutex<(Instant, u64)>,
+}
+
+impl MeasuredMeter {
+    pub fn new(times: Arc<HostTimes>) -> MeasuredMeter {
+        let aside = Self::aside(&times);
+        MeasuredMeter {
+            times,
+            mark: Mutex::new((Instant::now(), aside)),
+        }
+    }
+
+    /// Nanoseconds booked so far to work that is not planning.
+    fn aside(t: &HostTimes) -> u64 {
+        [
+            &t.segmenter_ns,
+            &t.render_ns,
+            &t.scoring_ns,
+            &t.recording_ns,
+        ]
+        .iter()
+        .map(|a| a.load(Ordering::Relaxed))
+        .sum()
+    }
+}
+
+impl HostMeter for MeasuredMeter {
+    fn mode(&self) -> HostTimeMode {
+        HostTimeMode::Measured
+    }
+
+    fn detector_per_frame(&self, _stage: u32) -> RigDuration {
+        let ns = self.times.last_detect_ns.load(Ordering::Relaxed);
+        let n = self.times.last_detect_frames.load(Ordering::Relaxed).max(1);
+        RigDuration(ns / n)
+    }
+
+    fn segmenter(&self, _stage: u32) -> Option<RigDuration> {
+        Some(RigDuration(
+            self.times.last_segment_ns.load(Ordering::Relaxed),
+        ))
+    }
+
+    fn planning(&self, _stage: u32) -> RigDuration {
+        let (since, aside) = *self.mark.lock().expect("meter lock");
+        let spent = since.elapsed().as_nanos() as u64;
+        RigDuration(spent.saturating_sub(Self::aside(&self.times) - aside))
+    }
+
+    fn detected(&self) {
+        *self.mark.lock().expect("meter lock") = (Instant::now(), Self::aside(&self.times));
     }
 }
 

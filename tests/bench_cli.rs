@@ -24,6 +24,7 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
         "recall_vs_rig_time.csv",
         "recall_vs_high_prob.csv",
         "detectors.csv",
+        "host_time.csv",
         "deviation.csv",
         "recall_vs_gazes.png",
         "recall_vs_rig_time.png",
@@ -47,6 +48,7 @@ fn the_quick_paper_suite_writes_every_table_and_file() {
         "## Recall against rig time",
         "(Table I)",
         "(Table II)",
+        "## The host's work in rig time",
         "## Deviation",
     ] {
         assert!(md.contains(section), "report.md lacks {section}");
@@ -155,6 +157,17 @@ fn the_quick_speed_suite_writes_its_tables_and_plot() {
             "the rig cannot outrun its camera: {rig}"
         );
     }
+    // The host's work: charged, the rig is slower than a free host's, and
+    // the cost model as measured is a rig file's table.
+    let h = &v["host"][0];
+    let (charged, free) = (
+        h["rig_gazes_per_s"][0].as_f64().unwrap(),
+        h["rig_gazes_per_s"][1].as_f64().unwrap(),
+    );
+    assert!(charged < free, "{charged} against a free host's {free}");
+    assert!(h["host_charged_s"].as_f64().unwrap() > 0.0);
+    assert!(md.contains("[host_time]\ndetector_ms_per_frame = "), "{md}");
+    assert!(out.join("host_time.csv").is_file());
 }
 
 #[test]

@@ -13,6 +13,7 @@ pub mod detect;
 pub mod devices;
 pub mod frame;
 pub mod geometry;
+pub mod host;
 pub mod limits;
 pub mod method;
 pub mod rig;
@@ -28,6 +29,7 @@ pub use devices::{
 };
 pub use frame::Frame;
 pub use geometry::{FieldOfRegard, Gaze, GazeBox, chebyshev};
+pub use host::{HostCharge, HostCost, HostCosts, HostMeter, HostTime, HostTimeMode};
 pub use scene::{
     Distractor, DistractorKind, Label, Motion, Occluder, OccluderKind, Pose, Region, Rgb, Scene,
     Shape, SizeClass, Target, TargetClass,

@@ -91,6 +91,10 @@ pub struct SearchConfig {
     /// How often the wide camera's panorama is re-mapped, rig seconds.
     pub panorama_period_s: f64,
     pub priors: Priors,
+    /// How the rig clock charges the host's work (DESIGN §2). A recorded
+    /// config without it was made before the host was charged.
+    #[serde(default = "crate::host::HostTime::uncharged")]
+    pub host_time: crate::host::HostTime,
 }
 
 impl Default for SearchConfig {
@@ -107,6 +111,7 @@ impl Default for SearchConfig {
             min_score: 0.2,
             panorama_period_s: 1.0,
             priors: Priors::default(),
+            host_time: crate::host::HostTime::default(),
         }
     }
 }
@@ -147,6 +152,7 @@ impl SearchConfig {
                 self.panorama_period_s
             ));
         }
+        self.host_time.validate()?;
         self.priors.validate()
     }
 }
@@ -333,6 +339,10 @@ pub struct Panorama {
     /// recorder writes it, so that a replay from recorded detections can
     /// stand it in for the segmenter.
     pub segmentation: Option<std::sync::Arc<crate::segment::Segmentation>>,
+    /// When `segmentation` takes effect: the rig time its computation ends
+    /// (DESIGN §2); none once Map has applied it. The search goes on with
+    /// the map it has meanwhile, and no panorama is taken while one waits.
+    pub pending: Option<RigTime>,
 }
 
 /// The rig's fixed geometry: the search camera's optics, the wide camera's
@@ -403,6 +413,9 @@ pub struct StageRow {
     pub scheduled_s: f64,
     /// Recall after the stage, where ground truth is known.
     pub recall: Option<f64>,
+    /// Rig time the host's work added to the stage.
+    #[serde(default, skip_serializing_if = "crate::host::HostCharge::is_zero")]
+    pub host: crate::host::HostCharge,
 }
 
 /// The run's log of stages.

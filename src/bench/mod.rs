@@ -11,6 +11,7 @@
 //! fits within the budget (runs of one method differ only in where they
 //! stop, so one run of the largest budget gives every smaller one).
 
+pub mod host;
 pub mod plot;
 pub mod report;
 pub mod run;
@@ -75,6 +76,16 @@ pub struct BenchArgs {
     /// holds a 150 KB frame until the next stage).
     #[arg(long, default_value_t = 100_000, value_name = "N")]
     pub max_particles: u32,
+    /// How the runs' rig clocks charge the host's work: model (default),
+    /// measured or none (docs/timing.md). Each detector is also run on a
+    /// free host (none) for the comparison of the two.
+    #[arg(long, default_value = "model", value_parser = parse_host_time, value_name = "MODE")]
+    pub host_time: saccade_components::HostTimeMode,
+}
+
+fn parse_host_time(s: &str) -> std::result::Result<saccade_components::HostTimeMode, String> {
+    saccade_components::HostTimeMode::from_name(s)
+        .ok_or_else(|| format!("unknown host-time mode `{s}`; choose model, measured or none"))
 }
 
 /// The paper's Table I shares of high-probability regions.
@@ -89,6 +100,7 @@ pub struct Job {
     pub scene_seed: u64,
     pub budget: u32,
     pub high_prob: Option<f64>,
+    pub host_time: saccade_components::HostTimeMode,
 }
 
 /// A finished run.
@@ -109,7 +121,12 @@ pub struct Results {
 }
 
 /// The experiments' jobs.
-pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32>) {
+pub fn plan(
+    seeds: u64,
+    quick: bool,
+    detectors: &[String],
+    host_time: saccade_components::HostTimeMode,
+) -> (Vec<Job>, Vec<u32>) {
     let budgets: Vec<u32> = if quick {
         vec![100, 200, 300, 400]
     } else {
@@ -124,6 +141,7 @@ pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32
         scene_seed: seed,
         budget,
         high_prob,
+        host_time,
     };
     for method in Method::ALL {
         for seed in 0..seeds {
@@ -152,6 +170,18 @@ pub fn plan(seeds: u64, quick: bool, detectors: &[String]) -> (Vec<Job>, Vec<u32
             }
         }
     }
+    // The detectors' ppm-ps runs again on a free host, beside them.
+    let free = saccade_components::HostTimeMode::None;
+    if host_time != free {
+        for d in detectors {
+            for seed in 0..seeds {
+                jobs.push(Job {
+                    host_time: free,
+                    ..job("host-time", Method::PpmPs, d, seed, 400, None)
+                });
+            }
+        }
+    }
     (jobs, budgets)
 }
 
@@ -161,13 +191,17 @@ fn run_job(job: &Job, ctx: &BenchContext) -> Outcome {
         ..Default::default()
     };
     let method = Method::from_name(&job.method).expect("a planned method");
+    let ctx = BenchContext {
+        host_time: job.host_time,
+        ..ctx.clone()
+    };
     let result = run_outdoor(
         method,
         &job.detector,
         job.scene_seed,
         job.budget,
         &knobs,
-        ctx,
+        &ctx,
     );
     match result {
         Ok(report) => Outcome {
@@ -227,6 +261,7 @@ pub fn bench_command(args: BenchArgs, plugins: crate::schedule::SearchPlugins) -
     let ctx = BenchContext {
         onnxruntime: args.onnxruntime.clone(),
         plugins,
+        host_time: args.host_time,
     };
     if args.seeds == 0 {
         return Err(Error::Usage("--seeds must be at least 1".into()));
@@ -251,7 +286,7 @@ pub fn bench_command(args: BenchArgs, plugins: crate::schedule::SearchPlugins) -
     } else {
         args.seeds
     };
-    let (jobs, budgets) = plan(seeds, args.quick, &args.detectors);
+    let (jobs, budgets) = plan(seeds, args.quick, &args.detectors, args.host_time);
     let threads = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));

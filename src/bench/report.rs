@@ -272,6 +272,29 @@ pub fn write_outputs(results: &Results, dir: &std::path::Path) -> std::io::Resul
         }
     }
     std::fs::write(dir.join("detectors.csv"), csv)?;
+    // 3b. The host's work: the detectors' ppm-ps runs beside a free host's.
+    let mut names: Vec<&str> = Vec::new();
+    for o in runs.iter().filter(|o| o.job.experiment == "host-time") {
+        if !names.contains(&o.job.detector.as_str()) {
+            names.push(&o.job.detector);
+        }
+    }
+    let rows: Vec<crate::bench::host::HostRow> = names
+        .iter()
+        .map(|&d| {
+            let of = |experiment: &'static str| {
+                reports(runs, move |j: &Job| {
+                    j.experiment == experiment && j.detector == d && j.method == "ppm-ps"
+                })
+                .collect::<Vec<_>>()
+            };
+            crate::bench::host::HostRow::of(d, &of("detectors"), &of("host-time"))
+        })
+        .collect();
+    if !rows.is_empty() {
+        let csv = crate::bench::host::write_rows(&rows, &mut md);
+        std::fs::write(dir.join("host_time.csv"), csv)?;
+    }
     // 4. Deviation.
     let mut csv = String::from(
         "method,scene_seed,target,moving,dx_px,dy_px,sigma_before_x_px,sigma_before_y_px,sigma_after_x_px,sigma_after_y_px\n",

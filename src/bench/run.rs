@@ -13,6 +13,8 @@ use std::path::PathBuf;
 pub struct BenchContext {
     pub onnxruntime: Option<PathBuf>,
     pub plugins: SearchPlugins,
+    /// How the runs' rig clocks charge the host (`--host-time`).
+    pub host_time: saccade_components::HostTimeMode,
 }
 
 /// One `paper-outdoor` run of `method` with `detector` (`DETECTOR[+SEGMENTER]`)
@@ -26,11 +28,12 @@ pub fn run_outdoor(
     ctx: &BenchContext,
 ) -> std::result::Result<RunReport, String> {
     let scene = generate(Preset::PaperOutdoor, scene_seed, knobs)?;
-    let config = SearchConfig {
+    let mut config = SearchConfig {
         method,
         budget,
         ..Default::default()
     };
+    config.host_time.mode = ctx.host_time;
     let (detector, segmenter) = detector
         .split_once('+')
         .unwrap_or((detector, crate::models::DEFAULT_SEGMENTER));

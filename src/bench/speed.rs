@@ -74,6 +74,10 @@ pub struct SpeedResults {
     /// Least-squares slope of log(cost) against log(particles).
     pub scaling_exponent_total: f64,
     pub scaling_exponent_framework: f64,
+    /// Per detector: rig gazes/s and time to recall, host charged and free.
+    pub host: Vec<super::host::HostRow>,
+    /// Per detector: the cost model's figures as these runs measured them.
+    pub measured_costs: Vec<(String, super::host::MeasuredCosts)>,
 }
 
 /// Particle counts from 10² up to `max`, half a decade apart.
@@ -241,7 +245,7 @@ pub fn run_speed(
     max_particles: u32,
 ) -> std::result::Result<SpeedResults, String> {
     let seeds = if quick { 1 } else { seeds.min(5) };
-    let total_steps = Method::ALL.len() as u64 * seeds + detectors.len() as u64 * seeds;
+    let total_steps = Method::ALL.len() as u64 * seeds + 2 * detectors.len() as u64 * seeds;
     let grid = particle_grid(if quick {
         max_particles.min(1000)
     } else {
@@ -262,18 +266,36 @@ pub fn run_speed(
         stage_costs.push(stage_cost(m, &reports));
     }
     let mut through = Vec::new();
+    let (mut host, mut measured_costs) = (Vec::new(), Vec::new());
+    let free_ctx = super::run::BenchContext {
+        host_time: saccade_components::HostTimeMode::None,
+        ..ctx.clone()
+    };
     for d in detectors {
-        let mut reports = Vec::new();
+        let (mut reports, mut free) = (Vec::new(), Vec::new());
         let mut error = None;
         for seed in 0..seeds {
             tick(&format!("{d} seed {seed}"));
-            match run(Method::PpmPs, seed, d, ctx) {
-                Ok(r) => reports.push(r),
+            let pair = run(Method::PpmPs, seed, d, ctx).and_then(|r| {
+                tick(&format!("{d} seed {seed}, free host"));
+                Ok((r, run(Method::PpmPs, seed, d, &free_ctx)?))
+            });
+            match pair {
+                Ok((r, f)) => {
+                    reports.push(r);
+                    free.push(f);
+                }
                 Err(e) => {
                     error = Some(e);
                     break;
                 }
             }
+        }
+        let (charged, free): (Vec<&RunReport>, Vec<&RunReport>) =
+            (reports.iter().collect(), free.iter().collect());
+        if !charged.is_empty() {
+            host.push(super::host::HostRow::of(d, &charged, &free));
+            measured_costs.push((d.clone(), super::host::MeasuredCosts::of(&charged)));
         }
         through.push(throughput(d, &reports, error));
     }
@@ -299,6 +321,8 @@ pub fn run_speed(
         stage_costs,
         throughput: through,
         scaling,
+        host,
+        measured_costs,
     })
 }
 
@@ -404,8 +428,12 @@ pub fn write_speed(results: &SpeedResults, dir: &Path) -> std::io::Result<()> {
     let _ = writeln!(
         md,
         "\nHost gazes/s leave out rendering and scoring (a rig's cameras deliver the frames); \
-         rig gazes/s count mirror moves, settling and exposures."
+         rig gazes/s count mirror moves, settling and exposures, and the host's work as the \
+         runs' `--host-time` charged it."
     );
+    let csv = super::host::write_rows(&results.host, &mut md);
+    std::fs::write(dir.join("host_time.csv"), csv)?;
+    super::host::write_costs(&results.measured_costs, &mut md);
     // Scaling.
     let _ = writeln!(
         md,

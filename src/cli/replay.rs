@@ -236,6 +236,11 @@ fn print_summary(r: &ReplayReport) {
     if let Some(recall) = r.recall {
         println!("recall      {recall:.3}");
     }
+    if r.host_time == saccade_components::HostTimeMode::Measured {
+        println!(
+            "host time   measured on the recording host (not deterministic): charged as recorded"
+        );
+    }
     println!(
         "speed       {:.3} s of rig time in {:.3} s (×{:.1})",
         r.rig_time_s, r.compute_time_s, r.speedup

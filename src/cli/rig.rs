@@ -25,6 +25,20 @@ pub fn rig_command(cmd: RigCommand) -> Result<()> {
                 "{}",
                 toml::to_string(&RigFile::default()).expect("the default rig serialises")
             );
+            let c = crate::models::costs::host_costs(
+                crate::models::DEFAULT_DETECTOR,
+                crate::models::DEFAULT_SEGMENTER,
+            );
+            println!(
+                "\n# This rig's host, for --host-time model: each figure in place of the built-in\n\
+                 # one for the run's models (these are the default pair's). `saccade bench\n\
+                 # --suite speed` measures them on this host.\n\
+                 # [host_time]\n\
+                 # detector_ms_per_frame = {}\n\
+                 # segmenter_ms_per_panorama = {}\n\
+                 # stage_ms = {}",
+                c.detector_ms_per_frame, c.segmenter_ms_per_panorama, c.stage_ms
+            );
             Ok(())
         }
         RigCommand::Check { file } => {

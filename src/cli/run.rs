@@ -11,7 +11,7 @@ use crate::run::{RunReport, RunSetup, run_search};
 use crate::source::rig::History;
 use clap::Args;
 use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig};
-use saccade_components::{CameraTiming, RigTime};
+use saccade_components::{CameraTiming, HostTime, HostTimeMode, RigTime};
 use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
@@ -85,6 +85,18 @@ pub struct RunArgs {
     /// coming back to the targets it found.
     #[arg(long, conflicts_with = "budget")]
     pub continuous: bool,
+    /// How the rig clock charges the host's own work: model (the cost
+    /// model's figures for these models, or the rig file's [host_time];
+    /// the same decisions on any host), measured (the wall time this host
+    /// takes; not deterministic, and the recording says so) or none (a
+    /// free host: only the mirror and the cameras take time).
+    #[arg(long, default_value = "model", value_parser = parse_host_time, value_name = "MODE")]
+    pub host_time: HostTimeMode,
+}
+
+fn parse_host_time(s: &str) -> std::result::Result<HostTimeMode, String> {
+    HostTimeMode::from_name(s)
+        .ok_or_else(|| format!("unknown host-time mode `{s}`; choose model, measured or none"))
 }
 
 fn load_priors(path: &Path) -> Result<Priors> {
@@ -132,6 +144,11 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
             ..Default::default()
         };
     }
+    let costs = crate::models::costs::host_costs(&args.detector, &args.segmenter);
+    config.host_time = HostTime {
+        mode: args.host_time,
+        costs: Some(rig.host_time.over(costs)),
+    };
     // Checked with the flags applied: `--mirror` may give a line-triggered
     // camera the controller it needs.
     let problems = rig.problems();

@@ -7,6 +7,7 @@
 //! simulated devices (a real mirror in front of simulated cameras, say).
 
 use super::camera::{CameraSettings, Trigger, parse_trigger};
+use crate::models::costs::HostCostFigures;
 use saccade_components::calibration::MirrorDac;
 use saccade_components::{FieldOfRegard, SearchOptics, WideCalibration};
 use serde::{Deserialize, Serialize};
@@ -79,6 +80,14 @@ pub struct RigFile {
     pub mirror: MirrorEntry,
     pub wide_calibration: WideCalibration,
     pub search_optics: SearchOptics,
+    /// This rig's host: the cost model's figures (`--host-time model`),
+    /// each in place of the built-in one for the run's models.
+    #[serde(skip_serializing_if = "is_default")]
+    pub host_time: HostCostFigures,
+}
+
+fn is_default(f: &HostCostFigures) -> bool {
+    *f == HostCostFigures::default()
 }
 
 impl Default for RigFile {
@@ -93,6 +102,7 @@ impl Default for RigFile {
             mirror: MirrorEntry::default(),
             wide_calibration: WideCalibration::default(),
             search_optics: SearchOptics::default(),
+            host_time: HostCostFigures::default(),
         }
     }
 }
@@ -135,6 +145,11 @@ impl RigFile {
         check(optics);
         check(limits);
         check(self.mirror.dac.validate());
+        check(
+            self.host_time
+                .over(crate::models::costs::host_costs("", ""))
+                .validate(),
+        );
         let lim = self.mirror.limits;
         for (h, v) in [(lim.h[0], lim.v[0]), (lim.h[1], lim.v[1])] {
             if self.mirror.dac.codes(glam::DVec2::new(h, v)).is_none() {

@@ -12,6 +12,7 @@
 //! ([`crate::schedule::SearchPlugins`]). `plugins/example-detector` is a
 //! complete one.
 
+pub mod costs;
 pub mod engine;
 pub mod onnx;
 pub mod vision;

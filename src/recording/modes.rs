@@ -67,6 +67,30 @@ pub struct ReplayModes {
     /// keyframe is stored: what the world holds at a stage boundary is
     /// what the search computes from them).
     pub start: Mode,
+    /// How the recorded run's rig clock charged its host, in words.
+    pub host_time: String,
+}
+
+/// How a recorded run's rig clock charged its host (`--host-time`), in
+/// words.
+pub fn describe_host_time(host: &saccade_components::HostTime) -> String {
+    use saccade_components::HostTimeMode;
+    match (host.mode, host.costs) {
+        (HostTimeMode::Model, Some(c)) => format!(
+            "model (detector {} ms a frame, segmenter {} ms a panorama, {} ms a stage): the same \
+             on any host",
+            c.detector_ms_per_frame, c.segmenter_ms_per_panorama, c.stage_ms
+        ),
+        (HostTimeMode::Model, None) => "model".into(),
+        (HostTimeMode::Measured, _) => {
+            "measured (the recording host's wall time: not deterministic; a replay charges the \
+             recorded times)"
+                .into()
+        }
+        (HostTimeMode::None, _) => {
+            "none (a free host: only the mirror and cameras took time)".into()
+        }
+    }
 }
 
 /// The modes `recording` supports; `frames_kept` is the count of search
@@ -139,6 +163,7 @@ pub fn replay_modes(recording: &Recording, frames_kept: usize) -> ReplayModes {
         from_acquire,
         from_detect,
         start,
+        host_time: describe_host_time(&recording.run.config.host_time),
     }
 }
 
@@ -147,8 +172,9 @@ impl ReplayModes {
     pub fn report(&self) -> String {
         let line = |m: &Mode| format!("{} ({})", if m.supported { "yes" } else { "no" }, m.why);
         format!(
-            "replay      {} complete stages; scene {}\n  --from acquire  {}\n  --from detect   {}\n  \
-             --start         {}\n",
+            "host time   {}\nreplay      {} complete stages; scene {}\n  --from acquire  {}\n  \
+             --from detect   {}\n  --start         {}\n",
+            self.host_time,
             self.stages,
             if self.scene {
                 "in the file"

@@ -101,7 +101,11 @@ const STAGE: &str = concat!(
     r##""stage":{"type":"integer"},"particles":{"type":"integer"},"detections":{"type":"integer"},"##,
     r##""targets":{"type":"integer"},"rig_time_s":{"type":"number","description":"rig clock at the end of the stage"},"##,
     r##""sampled_order_s":{"type":"number"},"scheduled_s":{"type":"number"},"##,
-    r##""recall":{"type":["number","null"]}}}"##
+    r##""recall":{"type":["number","null"]},"##,
+    r##""host":{"type":"object","description":"rig ns the host's work added to the stage (absent on a free host; docs/timing.md)","properties":{"##,
+    r##""planning_ns":{"type":"integer"},"detection_ns":{"type":"integer"},"map_wait_ns":{"type":"integer"},"##,
+    r##""detector_ns_per_frame":{"type":"integer","description":"measured, with --host-time measured"},"##,
+    r##""segmenter_ns":{"type":"integer","description":"measured, with --host-time measured"}}}}}"##
 );
 
 #[cfg(test)]

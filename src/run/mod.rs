@@ -17,10 +17,12 @@ use crate::recording::{ImageMode, Recorder, RunDescription, record_stage};
 use crate::schedule::{MethodPlugin, RecordStep, SearchCorePlugin, SearchPlugins, StageSchedule};
 use crate::sim::{SceneRenderer, SimFaults};
 use crate::source::sim::SimSourcePlugin;
-use crate::timing::{HostTimes, TimedDetector, TimedSegmenter};
+use crate::timing::{HostTimes, MeasuredMeter, TimedDetector, TimedSegmenter};
 use bevy_app::App;
 use bevy_ecs::prelude::*;
+use saccade_components::host::ModelMeter;
 use saccade_components::search::*;
+use saccade_components::{HostCost, HostTimeMode};
 use saccade_components::{Mirror, Scene, SearchCamera, SearchOptics, WideCalibration, WideCamera};
 use std::path::Path;
 use std::sync::Arc;
@@ -154,10 +156,12 @@ pub fn build_with(
     spec: SearchSpec,
     add_source: impl FnOnce(&mut App, &Arc<HostTimes>),
 ) -> Result<Search, String> {
-    spec.config.validate()?;
+    let mut config = spec.config.clone();
+    crate::models::costs::resolve(&mut config, &spec.detector, &spec.segmenter);
+    config.validate()?;
     let times = Arc::new(HostTimes::default());
     let mut app = App::empty();
-    app.insert_resource(spec.config.clone());
+    app.insert_resource(config.clone());
     app.insert_resource(ModelRegistry::default());
     app.add_plugins(SearchCorePlugin);
     spec.plugins.add_to(&mut app);
@@ -189,7 +193,7 @@ pub fn build_with(
         inner: segmenter,
         times: times.clone(),
     })));
-    app.add_plugins(MethodPlugin(spec.config.method));
+    app.add_plugins(MethodPlugin(config.method));
     add_source(&mut app, &times);
     if let Some(mut recorder) = spec.recorder {
         recorder.times = times.clone();
@@ -207,7 +211,19 @@ pub fn build_with(
             schedule.initialize(world).map(|_| ())
         })
         .map_err(|e| format!("the stage schedule does not build: {e:?}"))?;
+    app.insert_resource(host_meter(&config, &times));
     Ok(Search { app, times })
+}
+
+/// The run's meter of the host's work (DESIGN §2): the cost model's
+/// figures, or the wall time measured.
+fn host_meter(config: &SearchConfig, times: &Arc<HostTimes>) -> HostCost {
+    let host = config.host_time;
+    match (host.mode, host.costs) {
+        (HostTimeMode::Measured, _) => HostCost(Box::new(MeasuredMeter::new(times.clone()))),
+        (mode, Some(costs)) => HostCost(Box::new(ModelMeter { mode, costs })),
+        (_, None) => HostCost::free(),
+    }
 }
 
 impl Search {
@@ -346,8 +362,10 @@ pub fn recorder_for(path: &Path, setup: &RunSetup, images: ImageMode) -> Result<
         setup.search_camera.as_deref(),
         setup.wide_camera.as_deref(),
     );
+    let mut config = setup.config.clone();
+    crate::models::costs::resolve(&mut config, &setup.detector, &setup.segmenter);
     let run = RunDescription {
-        config: &setup.config,
+        config: &config,
         detector: &setup.detector,
         segmenter: &setup.segmenter,
         scene_toml: Some(crate::sim::scene_file::scene_to_toml(&setup.renderer.scene)),

@@ -14,7 +14,8 @@ use crate::recording::drift::Drift;
 use crate::recording::load::Recording;
 use crate::run::{Models, StandIns};
 use crate::source::recorded::{
-    Feed, RECORDED, RecordedDetector, RecordedSegmenter, Resim, ResimDetector, ResimSegmenter,
+    Feed, RECORDED, RecordedDetector, RecordedMeter, RecordedSegmenter, Resim, ResimDetector,
+    ResimSegmenter,
 };
 use crate::source::replay::Compare;
 use crate::source::replay::{ReplayOutcome, ReplaySourcePlugin, ReplayState};
@@ -104,6 +105,9 @@ pub struct ReplayReport {
     pub detector: String,
     pub seed: u64,
     pub recorded_version: String,
+    /// How the recorded run charged its host; a measured run's times are
+    /// charged again as recorded.
+    pub host_time: saccade_components::HostTimeMode,
     /// Stages the recording holds complete, and stages replayed.
     pub recorded_stages: u32,
     pub stages: u32,
@@ -341,8 +345,14 @@ fn replay_pass(
             replayed_model(&run.segmenter, options.segmenter.as_deref(), "segmenter")?,
         ),
     };
+    let config = config.unwrap_or_else(|| run.config.clone());
+    // A measured run's host times are charged again as recorded.
+    let measured = saccade_components::HostTimeMode::Measured;
+    let recorded_host = (run.config.host_time.mode == measured
+        && config.host_time.mode == measured)
+        .then(|| saccade_components::HostCost(Box::new(RecordedMeter::new(recording))));
     let spec = crate::run::SearchSpec {
-        config: config.unwrap_or_else(|| run.config.clone()),
+        config,
         detector,
         segmenter,
         labels: run.labels,
@@ -361,6 +371,9 @@ fn replay_pass(
             until: options.until,
         });
     })?;
+    if let Some(host) = recorded_host {
+        search.app.insert_resource(host);
+    }
     crate::run::drive(&mut search, None, &mut on_stage);
     let compute = start.elapsed().as_secs_f64();
     let world = search.app.world();
@@ -378,6 +391,7 @@ fn replay_pass(
         detector: run.detector,
         seed: run.config.seed,
         recorded_version: run.version,
+        host_time: run.config.host_time.mode,
         recorded_stages: recording.complete_stages(),
         stages: log.rows.len() as u32,
         gazes: progress.gazes_used,

@@ -35,9 +35,18 @@ pub struct RunReport {
     pub ap: f64,
     pub panorama_recall: f64,
     pub rig_time_s: f64,
+    /// How the rig clock charged the host's work, with the cost model's
+    /// figures (DESIGN §2).
+    pub host_time: saccade_components::HostTime,
+    /// Rig seconds the host's work added, over the run: planning between
+    /// stages, detection after a stage's last exposure, waiting for the
+    /// first map.
+    pub host_charged: HostChargedReport,
     pub compute_time_s: f64,
     pub detector_time_s: f64,
     pub segmenter_time_s: f64,
+    /// Panoramas the segmenter was given.
+    pub panoramas: u64,
     pub render_time_s: f64,
     /// Per-stage recall against the simulator's ground truth.
     pub scoring_time_s: f64,
@@ -66,6 +75,31 @@ pub struct RunReport {
     pub invalid_outputs: u64,
     pub error: Option<String>,
     pub per_stage: Vec<StageRow>,
+}
+
+/// Rig seconds the host's work added to a run, by kind.
+#[derive(serde::Serialize, Clone, Copy, Debug, Default, PartialEq)]
+pub struct HostChargedReport {
+    pub planning_s: f64,
+    pub detection_s: f64,
+    pub map_wait_s: f64,
+    pub total_s: f64,
+}
+
+impl HostChargedReport {
+    fn of(rows: &[StageRow]) -> HostChargedReport {
+        let mut sum = saccade_components::HostCharge::default();
+        for r in rows {
+            sum.add(&r.host);
+        }
+        let s = |ns: u64| ns as f64 * 1e-9;
+        HostChargedReport {
+            planning_s: s(sum.planning_ns),
+            detection_s: s(sum.detection_ns),
+            map_wait_s: s(sum.map_wait_ns),
+            total_s: s(sum.total_ns()),
+        }
+    }
 }
 
 /// The rig's health at the end of a run: commands and trigger pulses
@@ -190,9 +224,14 @@ pub(super) fn make_report(
             .resource::<RigClock>()
             .now()
             .as_secs_f64(),
+        host_time: world.resource::<SearchConfig>().host_time,
+        host_charged: HostChargedReport::of(&log.rows),
         compute_time_s: compute,
         detector_time_s: detector_s,
         segmenter_time_s: segmenter_s,
+        panoramas: times
+            .segmenter_calls
+            .load(std::sync::atomic::Ordering::Relaxed),
         render_time_s: render_s,
         scoring_time_s: scoring_s,
         setup_time_s: setup,

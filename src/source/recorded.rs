@@ -316,3 +316,49 @@ impl Segmenter for ResimSegmenter {
         self.recorded.segment(panorama)
     }
 }
+
+/// The host as recorded: a run made with `--host-time measured` charged
+/// the wall time its host took, which no replay can take again; its stage
+/// rows hold what was charged, and this meter charges it again, so that a
+/// measured run replays as it ran (the same decisions, on any machine).
+pub struct RecordedMeter {
+    by_stage: BTreeMap<u32, saccade_components::HostCharge>,
+}
+
+impl RecordedMeter {
+    /// The charges of every stage the recording holds a row for.
+    pub fn new(recording: &Recording) -> RecordedMeter {
+        let by_stage = recording
+            .stages
+            .iter()
+            .filter_map(|(&k, s)| {
+                let row: saccade_components::search::StageRow =
+                    serde_json::from_slice(s.stage.as_deref()?).ok()?;
+                Some((k, row.host))
+            })
+            .collect();
+        RecordedMeter { by_stage }
+    }
+
+    fn of(&self, stage: u32) -> saccade_components::HostCharge {
+        self.by_stage.get(&stage).copied().unwrap_or_default()
+    }
+}
+
+impl saccade_components::HostMeter for RecordedMeter {
+    fn mode(&self) -> saccade_components::HostTimeMode {
+        saccade_components::HostTimeMode::Measured
+    }
+
+    fn detector_per_frame(&self, stage: u32) -> saccade_components::RigDuration {
+        saccade_components::RigDuration(self.of(stage).detector_ns_per_frame)
+    }
+
+    fn segmenter(&self, stage: u32) -> Option<saccade_components::RigDuration> {
+        Some(saccade_components::RigDuration(self.of(stage).segmenter_ns))
+    }
+
+    fn planning(&self, stage: u32) -> saccade_components::RigDuration {
+        saccade_components::RigDuration(self.of(stage).planning_ns)
+    }
+}

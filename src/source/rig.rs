@@ -146,7 +146,8 @@ fn capture_panorama(
     mut pano: ResMut<Panorama>,
     mut devices: Query<(&Device, &mut DeviceState)>,
 ) {
-    if progress.done || !cfg.method.uses_map() {
+    // No new panorama while the last one's map is being made.
+    if progress.done || !cfg.method.uses_map() || pano.pending.is_some() {
         return;
     }
     let due = pano

@@ -65,6 +65,8 @@ pub fn world(config: SearchConfig) -> World {
     world.init_resource::<Associations>();
     world.init_resource::<Vacated>();
     world.init_resource::<LearnedSigma>();
+    world.init_resource::<saccade_components::HostCost>();
+    world.init_resource::<saccade_components::HostCharge>();
     world
 }
 

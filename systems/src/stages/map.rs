@@ -4,6 +4,11 @@
 //! its panorama objects' sub-regions `S_ro` (`x_ro`) and the rest (`x_rm`);
 //! the sampling grid and the coverage posterior are filled from them.
 //! Panorama objects become targets, found before any gaze.
+//!
+//! The segmenter runs in the background of the search (DESIGN §2): a
+//! panorama is segmented when it is taken, and its map takes effect at the
+//! rig time the host would have finished it ([`super::segment`]);
+//! meanwhile the search goes on with the map it has.
 
 use crate::labelling::{UNREACHABLE, connected_regions};
 use crate::posterior::COVERAGE_CELL_DEG;
@@ -18,7 +23,7 @@ use glam::DVec2;
 use saccade_components::coverage::CoverageMap;
 use saccade_components::search::*;
 use saccade_components::segment::{LabelMap, Segmentation};
-use saccade_components::{Gaze, GazeBox, RigClock, RigTime};
+use saccade_components::{Gaze, GazeBox, HostCharge, RigClock, RigTime};
 
 /// What Map reads of the run.
 #[derive(SystemParam)]
@@ -26,28 +31,30 @@ pub struct MapRun<'w> {
     cfg: Res<'w, SearchConfig>,
     geom: Res<'w, RigGeometry>,
     learned_sigma: Res<'w, LearnedSigma>,
-    clock: Res<'w, RigClock>,
 }
 
-/// What Map changes: the panorama it used, the map, the log.
+/// What Map changes: the panorama it used, the map, the log, and the
+/// clock when the search waits for its first map.
 #[derive(SystemParam)]
 pub struct MapState<'w> {
     pano: ResMut<'w, Panorama>,
-    segmenter: ResMut<'w, ActiveSegmenter>,
     grid: ResMut<'w, PpmGrid>,
     log: ResMut<'w, StageLog>,
     progress: ResMut<'w, Progress>,
     vacated: ResMut<'w, Vacated>,
+    clock: ResMut<'w, RigClock>,
+    charge: ResMut<'w, HostCharge>,
 }
 
 /// Regions and object sub-regions: what a new map replaces.
 type MapEntities = Or<(With<Region>, With<ObjectRegion>)>;
 
-/// Segments a fresh panorama into regions, computes `F(S_r, T)`, the
-/// object sub-regions `S_ro` and the stage-0 allocation, and fills the
-/// sampling grid. Panorama objects become targets; targets none of them
-/// holds are noted as having left their place (`Vacated`), so that a later
-/// track of the same car can absorb them.
+/// Turns a segmented panorama whose time has come into the PPM: its label
+/// map into regions, `F(S_r, T)`, the object sub-regions `S_ro` and the
+/// stage-0 allocation, and the sampling grid. Panorama objects become
+/// targets; targets none of them holds are noted as having left their
+/// place (`Vacated`), so that a later track of the same car can absorb
+/// them.
 pub fn map_panorama(
     run: MapRun,
     mut state: MapState,
@@ -56,7 +63,7 @@ pub fn map_panorama(
     mut cache: Local<Option<MapCells>>,
     mut commands: Commands,
 ) {
-    let Some((seg, now)) = fresh_segmentation(&mut state) else {
+    let Some((seg, now)) = due_segmentation(&mut state) else {
         return;
     };
     for e in &old {
@@ -83,43 +90,33 @@ pub fn map_panorama(
         es.sort_by_key(|(_, t)| t.id);
         panorama_targets(&run, &mut state, &seg, now, &mut es, &mut commands);
     }
+    let clock_now = state.clock.now();
     let posterior = &mut state.grid.posterior;
-    posterior.updated = posterior.updated.max(run.clock.now().min(now));
+    posterior.updated = posterior.updated.max(clock_now.min(now));
 }
 
-/// The segmentation of a panorama Map has not used yet, checked, and the
-/// panorama's time; `None` when there is none (or the segmenter failed,
-/// which ends the run with its reason).
-fn fresh_segmentation(state: &mut MapState) -> Option<(std::sync::Arc<Segmentation>, RigTime)> {
-    if !state.pano.fresh || state.progress.done {
+/// The segmentation whose time has come, and its panorama's time. The
+/// search waits for its first map (it has nothing to search with before;
+/// `docs/timing.md` says why it does not start without one); later maps
+/// wait for the search's clock.
+fn due_segmentation(state: &mut MapState) -> Option<(std::sync::Arc<Segmentation>, RigTime)> {
+    let ready = state.pano.pending?;
+    if state.progress.done {
         return None;
     }
-    state.pano.fresh = false;
-    let frame = state.pano.frame.as_ref()?;
-    let segmenter = &mut state.segmenter.0;
-    let checked = segmenter
-        .segment(frame)
-        .map_err(|e| e.to_string())
-        .and_then(|mut s| {
-            let dropped = s
-                .check(frame.width, frame.height)
-                .map_err(|e| format!("segmenter {}: {e}", segmenter.name()))?;
-            Ok((s, dropped))
-        });
-    match checked {
-        Ok((s, dropped)) => {
-            state.progress.invalid_outputs += dropped as u64;
-            let at = frame.exposure_start;
-            let s = std::sync::Arc::new(s);
-            state.pano.segmentation = Some(s.clone());
-            Some((s, at))
+    let first = state.grid.gaze.is_empty();
+    let now = state.clock.now();
+    if ready > now {
+        if !first {
+            return None;
         }
-        Err(e) => {
-            state.progress.error = Some(e);
-            state.progress.done = true;
-            None
-        }
+        state.charge.map_wait_ns += ready.since(now).0;
+        state.clock.advance_to(ready);
     }
+    state.pano.pending = None;
+    let seg = state.pano.segmentation.clone()?;
+    let at = state.pano.frame.as_ref()?.exposure_start;
+    Some((seg, at))
 }
 
 /// What a label map's geometry fixes for the whole run (the calibration
@@ -415,8 +412,9 @@ fn panorama_targets(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+    use crate::stages::segment::segment_panorama;
     use bevy_ecs::system::RunSystemOnce;
     use saccade_components::segment::{PanoramaObject, SegmentError, Segmenter};
     use saccade_components::{Label, WideCalibration};
@@ -459,7 +457,7 @@ mod tests {
 
     /// A world on a 160×120 wide camera at 4 px a degree (no distortion)
     /// whose panorama is fresh.
-    fn world() -> World {
+    pub(crate) fn world() -> World {
         let mut world = crate::testing::world(SearchConfig::default());
         world.resource_mut::<RigGeometry>().wide = WideCalibration {
             width: 160,
@@ -475,6 +473,7 @@ mod tests {
             frame: Some(crate::testing::frame(160, 120, DVec2::ZERO)),
             fresh: true,
             segmentation: None,
+            pending: None,
         });
         world
     }
@@ -482,6 +481,7 @@ mod tests {
     #[test]
     fn a_panorama_becomes_regions_an_object_and_the_stage_0_allocation() {
         let mut world = world();
+        world.run_system_once(segment_panorama).unwrap();
         world.run_system_once(map_panorama).unwrap();
         let mut regions: Vec<Region> = world.query::<&Region>().iter(&world).cloned().collect();
         regions.sort_by_key(|r| r.index);
@@ -512,6 +512,7 @@ mod tests {
     fn a_used_panorama_is_not_mapped_again() {
         let mut world = world();
         world.resource_mut::<Panorama>().fresh = false;
+        world.run_system_once(segment_panorama).unwrap();
         world.run_system_once(map_panorama).unwrap();
         assert_eq!(world.query::<&Region>().iter(&world).count(), 0);
     }

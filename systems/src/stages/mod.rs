@@ -1,6 +1,7 @@
 //! The stage systems: Map, Sample, Steer, Detect, Refine and Reweight
-//! (DESIGN §5), one file per set. Capture, Acquire and Record belong to the
-//! source and recording plugins, which do I/O.
+//! (DESIGN §5), one file per set, and the host's work on the rig clock
+//! (`host`). Capture, Acquire and Record belong to the source and
+//! recording plugins, which do I/O.
 //!
 //! Every random draw comes from a generator seeded by the run seed, the
 //! stage and the purpose ([`stage_rng`]); entities are always visited in a
@@ -8,17 +9,21 @@
 //! order.
 
 pub mod detect;
+pub mod host;
 pub mod map;
 pub mod refine;
 pub mod reweight;
 pub mod sample;
+pub mod segment;
 pub mod steer;
 
 pub use detect::detect_stage;
+pub use host::{charge_detection, charge_planning, log_charge};
 pub use map::map_panorama;
 pub use refine::refine_stage;
 pub use reweight::{forget_targets, reweight_stage};
 pub use sample::sample_stage;
+pub use segment::segment_panorama;
 pub use steer::steer_stage;
 
 use bevy_ecs::prelude::*;

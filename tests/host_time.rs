@@ -1,0 +1,178 @@
+//! The host's work on the rig clock (DESIGN §2): in `--host-time model`
+//! the decisions do not depend on how fast the host is; a pipelined
+//! detector costs the larger of its time and the camera's a gaze, not
+//! their sum; `--host-time measured` recordings say so and replay as they
+//! ran; `none` is the clock of a free host.
+
+mod common;
+
+use saccade::prelude::*;
+use saccade::run::{RunReport, RunSetup, recorder_for, run_search};
+use saccade::sim::{Knobs, Preset, generate};
+use std::path::Path;
+use std::time::Duration;
+
+/// The pixel-rule detector, taking `sleep` more of the host's time a frame.
+struct Sleepy {
+    inner: Box<dyn Detector>,
+    sleep: Duration,
+}
+
+impl Detector for Sleepy {
+    fn name(&self) -> &str {
+        "sleepy"
+    }
+
+    fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
+        std::thread::sleep(self.sleep * frames.len() as u32);
+        self.inner.detect(frames)
+    }
+}
+
+/// Registers `sleepy`, which sleeps `ms` a frame.
+struct SleepyPlugin {
+    ms: u64,
+}
+
+impl Plugin for SleepyPlugin {
+    fn build(&self, app: &mut App) {
+        let sleep = Duration::from_millis(self.ms);
+        app.register_detector("sleepy", move |_, ctx| {
+            let registry = saccade::models::ModelRegistry::default();
+            let inner = registry.detector("builtin", ctx)?;
+            Ok(Box::new(Sleepy { inner, sleep }))
+        });
+    }
+}
+
+/// A run of `sleepy` (sleeping `ms` a frame) with `host`, recorded to
+/// `record` if given.
+fn run(ms: u64, host: HostTime, budget: u32, record: Option<&Path>) -> RunReport {
+    let scene = generate(Preset::PaperOutdoor, 2, &Knobs::default()).unwrap();
+    let config = SearchConfig {
+        budget,
+        seed: 5,
+        host_time: host,
+        ..Default::default()
+    };
+    let mut setup = RunSetup {
+        detector: "sleepy".into(),
+        segmenter: "builtin".into(),
+        plugins: SearchPlugins::new().with(SleepyPlugin { ms }),
+        ..RunSetup::simulated(scene, config)
+    };
+    if let Some(path) = record {
+        setup.recorder =
+            Some(recorder_for(path, &setup, saccade::recording::ImageMode::All).unwrap());
+    }
+    let (report, _) = run_search(setup, |_| {}).unwrap();
+    assert!(report.error.is_none(), "{:?}", report.error);
+    report
+}
+
+fn model(detector_ms: f64) -> HostTime {
+    HostTime {
+        mode: HostTimeMode::Model,
+        costs: Some(HostCosts {
+            detector_ms_per_frame: detector_ms,
+            segmenter_ms_per_panorama: 80.0,
+            stage_ms: 0.9,
+        }),
+    }
+}
+
+#[test]
+fn in_model_mode_a_slow_host_makes_the_same_recording() {
+    let (fast, slow) = (
+        common::scratch("host", "fast.mcap"),
+        common::scratch("host", "slow.mcap"),
+    );
+    let a = run(0, model(1.0), 120, Some(&fast));
+    let b = run(3, model(1.0), 120, Some(&slow));
+    assert!(
+        b.detector_time_s > a.detector_time_s + 0.3,
+        "the sleep was real"
+    );
+    assert_eq!(a.per_stage, b.per_stage);
+    assert_eq!(a.rig_time_s, b.rig_time_s);
+    let (fa, fb) = (std::fs::read(&fast).unwrap(), std::fs::read(&slow).unwrap());
+    assert!(fa == fb, "the two recordings differ");
+    // What was charged is in the report: a detector that keeps up adds
+    // only its last frame a stage, 1 ms.
+    let stages = a.per_stage.len() as f64;
+    assert!((a.host_charged.detection_s - stages * 1e-3).abs() < 1e-9);
+    assert!((a.host_charged.planning_s - stages * 0.9e-3).abs() < 1e-9);
+    assert!(
+        a.host_charged.map_wait_s > 0.08,
+        "the first map is waited for"
+    );
+}
+
+/// Rig time from the first gaze to the end of the last stage, per gaze.
+fn per_gaze_s(r: &RunReport) -> f64 {
+    let first = &r.per_stage[0];
+    let start = first.host.map_wait_ns as f64 * 1e-9;
+    (r.rig_time_s - start) / r.particles_used as f64
+}
+
+#[test]
+fn a_slow_detector_sets_the_pace_instead_of_adding_to_the_camera() {
+    let camera = 1.0 / 437.0;
+    // 5 ms a frame: a gaze costs about 5 ms (the detector), far from the
+    // 5 + 2.29 ms of detecting after acquiring.
+    let slow = run(0, model(5.0), 200, None);
+    let g = per_gaze_s(&slow);
+    assert!(g > 0.0049 && g < 0.0053, "{g}");
+    assert!(g < 0.005 + camera - 0.001);
+    // Measured: the detector really sleeps 5 ms a frame, and a gaze costs
+    // what it took a frame (with the planning between stages), not that
+    // and a camera period.
+    let measured = HostTime {
+        mode: HostTimeMode::Measured,
+        costs: None,
+    };
+    let m = run(5, measured, 200, None);
+    let (g, d) = (per_gaze_s(&m), m.detector_per_frame_time_s);
+    assert!(
+        d > 0.005 && g > d && g < d + 0.0005,
+        "{g} a gaze, {d} a frame"
+    );
+    // A detector that keeps up costs nothing but its last frame a stage:
+    // the gaze rate is the free host's, less planning and one frame per stage.
+    let free = run(0, HostTime::uncharged(), 200, None);
+    let quick = run(0, model(1.0), 200, None);
+    let extra = (quick.rig_time_s - free.rig_time_s - quick.host_charged.map_wait_s)
+        / quick.per_stage.len() as f64;
+    assert!(
+        free.host_charged.total_s == 0.0 && extra < 0.0025,
+        "{extra} s a stage more than a free host"
+    );
+}
+
+#[test]
+fn a_measured_run_is_marked_and_replays_as_it_ran() {
+    let path = common::scratch("host", "measured.mcap");
+    let p = path.to_str().unwrap();
+    let o = common::saccade(&[
+        "run",
+        "--quiet",
+        "--budget",
+        "120",
+        "--detector",
+        "builtin",
+        "--segmenter",
+        "builtin",
+        "--host-time",
+        "measured",
+        "--record",
+        p,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = common::saccade(&["inspect", p]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("host time   measured"), "{text}");
+    let o = common::saccade(&["replay", "--verify", "--quiet", p]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("charged as recorded"), "{text}");
+}
