@@ -6,7 +6,7 @@
 //! method shares; [`MethodPlugin`] what tells one from another, as data
 //! ([`Method::policies`]).
 
-use crate::timing::{SetClock, open_set_clock, stamp_set};
+use crate::timing::{GazeTime, SetClock, account_gazes, open_set_clock, stamp_set};
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings, ScheduleLabel, SingleThreadedExecutor};
@@ -56,8 +56,10 @@ impl Plugin for SearchCorePlugin {
             .init_resource::<RigClock>()
             .init_resource::<HostCharge>()
             .init_resource::<HostCost>()
-            .init_resource::<SetClock>();
+            .init_resource::<SetClock>()
+            .init_resource::<GazeTime>();
         add_set_clock(app);
+        app.add_systems(StageSchedule, account_gazes.in_set(RecordStep::Score));
         app.add_systems(StageSchedule, sample_stage.in_set(StageSet::Sample))
             .add_systems(
                 StageSchedule,

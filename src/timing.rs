@@ -230,6 +230,32 @@ impl<C: WideCamera> WideCamera for TimedWide<C> {
     }
 }
 
+/// Where a run's rig time went, over its gazes (nanoseconds): the mirror
+/// moving, the camera waited for (its next frame period, or a frame later
+/// than its trigger), the exposures. The host's share is in the stage rows
+/// (`StageRow::host`).
+#[derive(bevy_ecs::prelude::Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GazeTime {
+    pub mirror_ns: u64,
+    pub camera_wait_ns: u64,
+    pub exposure_ns: u64,
+}
+
+/// Adds the stage's gazes to [`GazeTime`].
+pub fn account_gazes(
+    mut spent: bevy_ecs::prelude::ResMut<GazeTime>,
+    gazes: bevy_ecs::prelude::Query<&saccade_components::search::Observation>,
+) {
+    for o in &gazes {
+        let (Some(mv), Some(f)) = (o.pointing.as_ref(), o.frame.as_ref()) else {
+            continue;
+        };
+        spent.mirror_ns += mv.settled.since(mv.start).0;
+        spent.camera_wait_ns += f.exposure_start.max(o.trigger).since(mv.settled).0;
+        spent.exposure_ns += f.exposure.0;
+    }
+}
+
 /// Host time of each system set, per schedule update: a stamp system runs
 /// before Capture and after each set, and books the time since the last
 /// stamp to the set that just ran (deferred commands applied at the sync

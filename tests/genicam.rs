@@ -212,6 +212,36 @@ fn a_whole_search_runs_on_fake_gige_cameras_and_the_emulated_mirror_and_replays(
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["particles_used"], 104);
     assert_eq!(r["stages"], 2);
+    // Its gazes per rig second, and where the rig time went: the parts add
+    // up to the clock (the host's as the cost model charged it).
+    let rig = r["rig_time_s"].as_f64().unwrap();
+    let t = &r["time_spent"];
+    let part = |k: &str| t[k].as_f64().unwrap();
+    eprintln!(
+        "fake cameras: {:.0} gazes a rig second; mirror {:.3} s, camera wait {:.3} s, exposure \
+         {:.3} s, host {:.3} s, other {:.3} s of {rig:.3} s",
+        104.0 / rig,
+        part("mirror_s"),
+        part("camera_wait_s"),
+        part("exposure_s"),
+        part("host_s"),
+        part("other_s")
+    );
+    for k in ["mirror_s", "camera_wait_s", "exposure_s", "host_s"] {
+        assert!(part(k) >= 0.0, "{t}");
+    }
+    assert!(part("mirror_s") > 0.0 && part("host_s") > 0.0, "{t}");
+    let sum: f64 = [
+        "mirror_s",
+        "camera_wait_s",
+        "exposure_s",
+        "host_s",
+        "other_s",
+    ]
+    .iter()
+    .map(|k| part(k))
+    .sum();
+    assert!((sum - rig).abs() < 1e-6, "{t} against {rig}");
     // Every mirror command acknowledged with a move; frames from both
     // cameras, with the cameras' own timestamps.
     let d = &r["devices"];

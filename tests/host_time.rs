@@ -48,13 +48,17 @@ impl Plugin for SleepyPlugin {
 /// A run of `sleepy` (sleeping `ms` a frame) with `host`, recorded to
 /// `record` if given.
 fn run(ms: u64, host: HostTime, budget: u32, record: Option<&Path>) -> RunReport {
-    let scene = generate(Preset::PaperOutdoor, 2, &Knobs::default()).unwrap();
     let config = SearchConfig {
         budget,
         seed: 5,
         host_time: host,
         ..Default::default()
     };
+    run_with(ms, config, record)
+}
+
+fn run_with(ms: u64, config: SearchConfig, record: Option<&Path>) -> RunReport {
+    let scene = generate(Preset::PaperOutdoor, 2, &Knobs::default()).unwrap();
     let mut setup = RunSetup {
         detector: "sleepy".into(),
         segmenter: "builtin".into(),
@@ -175,4 +179,36 @@ fn a_measured_run_is_marked_and_replays_as_it_ran() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{text}");
     assert!(text.contains("charged as recorded"), "{text}");
+}
+
+#[test]
+fn travel_aware_search_exposes_rather_than_slews() {
+    let config = |travel_aware| SearchConfig {
+        budget: 400,
+        seed: 5,
+        host_time: model(1.0),
+        travel_aware,
+        ..Default::default()
+    };
+    let (plain, travel) = (
+        run_with(0, config(false), None),
+        run_with(0, config(true), None),
+    );
+    let rate = |r: &RunReport| 1.0 / per_gaze_s(r);
+    assert!(
+        rate(&travel) > 1.25 * rate(&plain) && rate(&travel) > 380.0,
+        "{} gazes a rig second against {}",
+        rate(&travel),
+        rate(&plain)
+    );
+    // The same gazes' worth of mirror time is spent on fewer hops' slewing.
+    let mirror_share = |r: &RunReport| r.time_spent.mirror_s / r.rig_time_s;
+    assert!(mirror_share(&travel) < mirror_share(&plain));
+    assert_eq!(travel.particles_used, 400);
+    // Where the time went adds up to the rig clock.
+    for r in [&plain, &travel] {
+        let t = &r.time_spent;
+        assert!(t.other_s.abs() < 1e-6, "{t:?}");
+        assert!(t.mirror_s > 0.0 && t.camera_wait_s >= 0.0 && t.exposure_s > 0.0);
+    }
 }

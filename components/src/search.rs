@@ -95,6 +95,13 @@ pub struct SearchConfig {
     /// config without it was made before the host was charged.
     #[serde(default = "crate::host::HostTime::uncharged")]
     pub host_time: crate::host::HostTime,
+    /// Travel-aware search (`--travel-aware`): a stage's long mirror hops
+    /// carry gazes of their own, placed on the way where the posterior's
+    /// unseen mass is (probability searching only;
+    /// `saccade_systems::travel`). Off by default: it gains rig time, not
+    /// recall at a budget of gazes (`docs/timing.md`).
+    #[serde(default)]
+    pub travel_aware: bool,
 }
 
 impl Default for SearchConfig {
@@ -112,6 +119,7 @@ impl Default for SearchConfig {
             panorama_period_s: 1.0,
             priors: Priors::default(),
             host_time: crate::host::HostTime::default(),
+            travel_aware: false,
         }
     }
 }
@@ -169,6 +177,8 @@ pub enum Origin {
     Proposal,
     /// The exploration share (map or uniform).
     Explore,
+    /// A gaze on a long hop of the tour (travel-aware search).
+    Route,
     /// A systematic scan position.
     Scan,
 }

@@ -92,6 +92,11 @@ pub struct RunArgs {
     /// free host: only the mirror and the cameras take time).
     #[arg(long, default_value = "model", value_parser = parse_host_time, value_name = "MODE")]
     pub host_time: HostTimeMode,
+    /// Travel-aware search (ppm-ps): put gazes on a stage's long mirror
+    /// hops, where the posterior's unseen mass is on the way, so the rig
+    /// spends its time exposing rather than slewing (docs/timing.md).
+    #[arg(long)]
+    pub travel_aware: bool,
 }
 
 fn parse_host_time(s: &str) -> std::result::Result<HostTimeMode, String> {
@@ -119,6 +124,7 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
             args.budget
         },
         seed: args.seed,
+        travel_aware: args.travel_aware,
         ..Default::default()
     };
     if let Some(p) = &args.priors {
@@ -257,10 +263,17 @@ fn print_summary(r: &RunReport) {
         "panorama    recall {:.3} before any gaze",
         r.panorama_recall
     );
+    let t = &r.time_spent;
     println!(
-        "rig time    {:.3} s ({:.0} gazes per rig second)",
+        "rig time    {:.3} s ({:.0} gazes per rig second): mirror {:.3} s, camera wait {:.3} s, \
+         exposures {:.3} s, host {:.3} s (host time {})",
         r.rig_time_s,
-        r.particles_used as f64 / r.rig_time_s.max(1e-9)
+        r.particles_used as f64 / r.rig_time_s.max(1e-9),
+        t.mirror_s,
+        t.camera_wait_s,
+        t.exposure_s,
+        t.host_s,
+        r.host_time.mode.name()
     );
     println!(
         "compute     {:.3} s: setup {:.3} s, recording {:.3} s, detector {:.3} s, segmenter {:.3} s, render {:.3} s, scoring {:.3} s, framework {:.1} µs per gaze",

@@ -48,7 +48,7 @@ const PARTICLE: &str = concat!(
     r##""gaze":{"$ref":"#/$defs/pair","description":"gaze, degrees (horizontal, vertical)"},"##,
     r##""weight":{"type":"number","description":"particle weight w_k"},"##,
     r##""sigma":{"$ref":"#/$defs/pair","description":"spread of its children, degrees per axis"},"##,
-    r##""origin":{"description":"what drew it: \"Proposal\", \"Explore\", \"Scan\", {\"Region\": r} or {\"Object\": o}"}}}"##
+    r##""origin":{"description":"what drew it: \"Proposal\", \"Explore\", \"Route\", \"Scan\", {\"Region\": r} or {\"Object\": o}"}}}"##
 );
 
 const MIRROR: &str = concat!(

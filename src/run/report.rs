@@ -42,6 +42,8 @@ pub struct RunReport {
     /// stages, detection after a stage's last exposure, waiting for the
     /// first map.
     pub host_charged: HostChargedReport,
+    /// Where the rig time went.
+    pub time_spent: TimeSpentReport,
     pub compute_time_s: f64,
     pub detector_time_s: f64,
     pub segmenter_time_s: f64,
@@ -98,6 +100,34 @@ impl HostChargedReport {
             detection_s: s(sum.detection_ns),
             map_wait_s: s(sum.map_wait_ns),
             total_s: s(sum.total_ns()),
+        }
+    }
+}
+
+/// Where a run's rig time went, rig seconds: the mirror moving, the
+/// camera waited for (its next frame period, or a late frame), the
+/// exposures, the host's work, and the rest (a refused move's step, the
+/// gap a device left).
+#[derive(serde::Serialize, Clone, Copy, Debug, Default, PartialEq)]
+pub struct TimeSpentReport {
+    pub mirror_s: f64,
+    pub camera_wait_s: f64,
+    pub exposure_s: f64,
+    pub host_s: f64,
+    pub other_s: f64,
+}
+
+impl TimeSpentReport {
+    fn of(g: &crate::timing::GazeTime, host_s: f64, rig_s: f64) -> TimeSpentReport {
+        let s = |ns: u64| ns as f64 * 1e-9;
+        let (mirror_s, camera_wait_s, exposure_s) =
+            (s(g.mirror_ns), s(g.camera_wait_ns), s(g.exposure_ns));
+        TimeSpentReport {
+            mirror_s,
+            camera_wait_s,
+            exposure_s,
+            host_s,
+            other_s: rig_s - mirror_s - camera_wait_s - exposure_s - host_s,
         }
     }
 }
@@ -176,6 +206,13 @@ pub(super) fn make_report(
     let (set_time_s, per_stage_set_time_s) = set_times(search, log.rows.len());
     let devices = devices_report(search);
     let world = search.app.world();
+    let rig_s = world.resource::<RigClock>().now().as_secs_f64();
+    let host_charged = HostChargedReport::of(&log.rows);
+    let time_spent = TimeSpentReport::of(
+        world.resource::<crate::timing::GazeTime>(),
+        host_charged.total_s,
+        rig_s,
+    );
     let detector_engine = world
         .resource::<ActiveDetector>()
         .0
@@ -218,14 +255,10 @@ pub(super) fn make_report(
         recall_full,
         ap,
         panorama_recall,
-        rig_time_s: search
-            .app
-            .world()
-            .resource::<RigClock>()
-            .now()
-            .as_secs_f64(),
+        rig_time_s: rig_s,
         host_time: world.resource::<SearchConfig>().host_time,
-        host_charged: HostChargedReport::of(&log.rows),
+        host_charged,
+        time_spent,
         compute_time_s: compute,
         detector_time_s: detector_s,
         segmenter_time_s: segmenter_s,

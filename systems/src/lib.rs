@@ -22,3 +22,4 @@ pub mod steer;
 #[cfg(test)]
 mod testing;
 pub mod track;
+pub mod travel;

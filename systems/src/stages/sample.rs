@@ -8,6 +8,7 @@ use crate::coverage::plan_coverage;
 use crate::posterior::{COVERAGE_CANDIDATES, DETECTION_PROBABILITY, EDGE_DEG, planning_map};
 use crate::ppm::round_allocations;
 use crate::sampling::{CdfTable, best_candidate, place_children};
+use crate::travel::{free_reach, slack_box, waypoints};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::SystemParam;
 use glam::DVec2;
@@ -19,6 +20,9 @@ use saccade_components::{Gaze, GazeBox};
 
 const PURPOSE_SAMPLE: u64 = 1;
 
+/// Places tried for each gaze on the way (the waypoint itself first).
+const ROUTE_CANDIDATES: usize = 8;
+
 /// What Sample draws from.
 #[derive(SystemParam)]
 pub struct SampleFrom<'w, 's> {
@@ -27,6 +31,8 @@ pub struct SampleFrom<'w, 's> {
     geom: Res<'w, RigGeometry>,
     grid: Res<'w, PpmGrid>,
     proposal: Res<'w, Proposal>,
+    timing: Option<Res<'w, MirrorTiming>>,
+    devices: Query<'w, 's, (&'static Device, &'static DeviceState)>,
     regions: Query<'w, 's, &'static Region>,
     objects: Query<'w, 's, &'static ObjectRegion>,
 }
@@ -70,12 +76,23 @@ pub fn sample_stage(
         policy.explore
     };
     let rest = n - drawn.len();
-    let fresh = {
-        let mut d = Drawing::new(&from, &drawn, &mut scan, &mut rng);
-        d.draw(source, rest)
-    };
+    let mut d = Drawing::new(&from, &drawn, &mut scan, &mut rng);
+    let fresh = d.draw(source, rest);
     let sigma = DVec2::splat(policy.fixed_sigma.unwrap_or(0.1));
     drawn.extend(fresh.into_iter().map(|(g, origin)| (g, 1.0, sigma, origin)));
+    if let Some(timing) = from.timing.as_deref()
+        && progress.stage > 0
+        && policy.coverage
+        && cfg.travel_aware
+    {
+        let left = cfg.budget.saturating_sub(progress.gazes_used) as usize;
+        let cap = saccade_components::limits::STAGE_PARTICLES_MAX as usize;
+        let room = left.min(cap).saturating_sub(drawn.len());
+        let gazes: Vec<Gaze> = drawn.iter().map(|x| x.0).collect();
+        let start = mirror_position(&from.devices);
+        let route = d.route(start, &gazes, timing, room);
+        drawn.extend(route.into_iter().map(|g| (g, 1.0, sigma, Origin::Route)));
+    }
     for (index, (gaze, weight, sigma, origin)) in drawn.into_iter().enumerate() {
         commands.spawn(Particle {
             gaze: from.geom.field.clamp(gaze),
@@ -86,6 +103,15 @@ pub fn sample_stage(
             index: index as u32,
         });
     }
+}
+
+/// Where the mirror is (the tour's start).
+fn mirror_position(devices: &Query<(&Device, &DeviceState)>) -> Gaze {
+    devices
+        .iter()
+        .find(|(d, _)| **d == Device::Mirror)
+        .and_then(|(_, s)| s.position)
+        .unwrap_or(DVec2::ZERO)
 }
 
 /// This stage's particle count: the stage's size within what is left of
@@ -154,6 +180,52 @@ impl<'a> Drawing<'a> {
             planner,
             rng,
         }
+    }
+
+    /// Gazes on the long hops of the tour of `gazes` from `start`, at most
+    /// `room`: each the best of [`ROUTE_CANDIDATES`] places near its
+    /// waypoint by the unseen mass its frame holds, counted as seen.
+    fn route(
+        &mut self,
+        start: Gaze,
+        gazes: &[Gaze],
+        timing: &MirrorTiming,
+        room: usize,
+    ) -> Vec<Gaze> {
+        let cam = saccade_components::CameraTiming {
+            fps: 1e9 / timing.frame_period_ns as f64,
+            exposure_ms: timing.exposure_ns as f64 * 1e-6,
+        };
+        let reach = free_reach(&timing.model, &cam);
+        let order = crate::steer::schedule(&timing.model, &cam, start, gazes);
+        let tour: Vec<Gaze> = order.iter().map(|&i| gazes[i]).collect();
+        let points = waypoints(start, &tour, reach, room);
+        let mut map = match self.planner.take() {
+            Some(map) => map,
+            None => planning_map(&self.grid.posterior),
+        };
+        let size = self.frame_size();
+        let field = self.geom.field;
+        let mut out = Vec::new();
+        for p in points {
+            let (lo, hi) = slack_box(p, reach);
+            let mut best = field.clamp(p);
+            let mut most = map.mass_in(GazeBox::from_centre_size(best, size));
+            for _ in 1..ROUTE_CANDIDATES {
+                let c = field.clamp(DVec2::new(
+                    self.rng.random_range(lo.x..=hi.x),
+                    self.rng.random_range(lo.y..=hi.y),
+                ));
+                let m = map.mass_in(GazeBox::from_centre_size(c, size));
+                if m > most {
+                    (best, most) = (c, m);
+                }
+            }
+            count_seen(&mut map, best, size);
+            out.push(best);
+        }
+        self.planner = Some(map);
+        out
     }
 
     /// The search frame's footprint, degrees.

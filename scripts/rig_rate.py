@@ -1,0 +1,31 @@
+"""Recall at 200 and 400 gazes, AP, and rig gazes per second (over the
+whole run, and from the first gaze on, after the wait for the first map)
+of `saccade run --budget 400` on paper-outdoor scene seeds FIRST..FIRST+N-1,
+two runs at a time: the figures of docs/timing.md.
+
+Usage: python3 scripts/rig_rate.py BIN FIRST N [RUN FLAGS...]
+e.g.   python3 scripts/rig_rate.py target/release/saccade 0 11 --travel-aware
+"""
+import json, subprocess, sys, concurrent.futures as cf
+bin_, first, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+extra = sys.argv[4:]
+def one(seed):
+    out = subprocess.run([bin_, 'run', '--quiet', '--json', '--scene-seed', str(seed), '--budget', '400'] + extra,
+                         capture_output=True, text=True)
+    r = json.loads(out.stdout)
+    def at(b):
+        used, rec = 0, r['panorama_recall']
+        for row in r['per_stage']:
+            used += row['particles']
+            if used > b: break
+            rec = row['recall'] if row['recall'] is not None else rec
+        return rec
+    wait = r['host_charged']['map_wait_s']
+    return dict(seed=seed, r200=at(200), r400=at(400), gps=r['particles_used']/r['rig_time_s'],
+                gps_search=r['particles_used']/(r['rig_time_s']-wait), rig=r['rig_time_s'], ap=r['ap'],
+                found=r['targets_found'], total=r['targets_total'])
+with cf.ThreadPoolExecutor(2) as ex:
+    rows = list(ex.map(one, range(first, first+n)))
+m = lambda k: sum(r[k] for r in rows)/len(rows)
+print('seeds %d..%d: recall@200 %.3f  recall@400 %.3f (%d/%d)  AP %.3f  rig gazes/s %.0f  after first map %.0f  rig %.3f s' % (
+    first, first+n-1, m('r200'), m('r400'), sum(r['found'] for r in rows), sum(r['total'] for r in rows), m('ap'), m('gps'), m('gps_search'), m('rig')))
