@@ -13,10 +13,11 @@ use std::fmt::Write as _;
 pub const RECALLS: [f64; 3] = [0.90, 0.95, 0.99];
 
 /// Rig seconds at the end of the first stage whose recall reached `x`;
-/// zero when the panorama alone did, none when the run never did.
+/// when the panorama alone did, when its map took effect; none when the
+/// run never did.
 pub fn time_to_recall(r: &RunReport, x: f64) -> Option<f64> {
     if r.panorama_recall >= x {
-        return Some(0.0);
+        return Some(super::run::first_map_s(r));
     }
     r.per_stage
         .iter()
@@ -230,5 +231,10 @@ mod tests {
         assert_eq!(time_to_recall(&r, 1.0), None);
         r.panorama_recall = 0.95;
         assert_eq!(time_to_recall(&r, 0.9), Some(0.0));
+        // The panorama's targets count once its map took effect.
+        r.per_stage[0].host.map_wait_ns = 125_000_000;
+        assert_eq!(time_to_recall(&r, 0.9), Some(0.125));
+        assert_eq!(super::super::run::recall_at_rig_time(&r, 0.1), 0.0);
+        assert_eq!(super::super::run::recall_at_rig_time(&r, 0.16), 0.95);
     }
 }

@@ -62,13 +62,27 @@ pub fn recall_at_budget(r: &RunReport, budget: u32) -> f64 {
     recall
 }
 
-/// Recall after the last stage that ended by rig time `t` seconds (the
-/// panorama's before the first).
+/// Recall after the last stage that ended by rig time `t` seconds; before
+/// the first, the panorama's once its map took effect (the first stage
+/// waits for it, `StageRow::host`), and nothing before that.
 pub fn recall_at_rig_time(r: &RunReport, t: f64) -> f64 {
+    let before = if t >= first_map_s(r) {
+        r.panorama_recall
+    } else {
+        0.0
+    };
     r.per_stage
         .iter()
         .take_while(|row| row.rig_time_s <= t)
         .filter_map(|row| row.recall)
         .last()
-        .unwrap_or(r.panorama_recall)
+        .unwrap_or(before)
+}
+
+/// Rig seconds until the first map took effect: what the first stage
+/// waited for it.
+pub fn first_map_s(r: &RunReport) -> f64 {
+    r.per_stage
+        .first()
+        .map_or(0.0, |row| row.host.map_wait_ns as f64 * 1e-9)
 }
