@@ -340,8 +340,21 @@ impl RecordedMeter {
         RecordedMeter { by_stage }
     }
 
+    /// The stage's charges, each figure capped at what a cost model may say
+    /// ([`HOST_COST_MS_MAX`](saccade_components::host::HOST_COST_MS_MAX)):
+    /// a recording is input, and a tampered one must not run the clock
+    /// past its range.
     fn of(&self, stage: u32) -> saccade_components::HostCharge {
-        self.by_stage.get(&stage).copied().unwrap_or_default()
+        let cap = (saccade_components::host::HOST_COST_MS_MAX * 1e6) as u64;
+        let mut c = self.by_stage.get(&stage).copied().unwrap_or_default();
+        for v in [
+            &mut c.planning_ns,
+            &mut c.detector_ns_per_frame,
+            &mut c.segmenter_ns,
+        ] {
+            *v = (*v).min(cap);
+        }
+        c
     }
 }
 
@@ -360,5 +373,43 @@ impl saccade_components::HostMeter for RecordedMeter {
 
     fn planning(&self, stage: u32) -> saccade_components::RigDuration {
         saccade_components::RigDuration(self.of(stage).planning_ns)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use saccade_components::{HostCharge, HostMeter, RigDuration};
+
+    #[test]
+    fn recorded_host_times_are_charged_again_and_capped() {
+        let mut by_stage = BTreeMap::new();
+        let honest = HostCharge {
+            planning_ns: 700_000,
+            detector_ns_per_frame: 1_600_000,
+            segmenter_ns: 210_000_000,
+            ..Default::default()
+        };
+        by_stage.insert(0, honest);
+        by_stage.insert(
+            1,
+            HostCharge {
+                planning_ns: u64::MAX,
+                detector_ns_per_frame: u64::MAX,
+                segmenter_ns: u64::MAX,
+                ..Default::default()
+            },
+        );
+        let meter = RecordedMeter { by_stage };
+        assert_eq!(meter.planning(0), RigDuration(700_000));
+        assert_eq!(meter.detector_per_frame(0), RigDuration(1_600_000));
+        assert_eq!(meter.segmenter(0), Some(RigDuration(210_000_000)));
+        // A tampered row: a minute at most, not the clock's whole range.
+        let minute = RigDuration(60_000_000_000);
+        assert_eq!(meter.planning(1), minute);
+        assert_eq!(meter.detector_per_frame(1), minute);
+        assert_eq!(meter.segmenter(1), Some(minute));
+        // A stage the recording has no row for charges nothing.
+        assert_eq!(meter.planning(7), RigDuration::ZERO);
     }
 }
