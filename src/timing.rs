@@ -26,9 +26,6 @@ pub struct HostTimes {
     /// Encoding and writing the recording.
     pub recording_ns: AtomicU64,
     pub detector_frames: AtomicU64,
-    /// The latest detector call: its nanoseconds and frames.
-    pub last_detect_ns: AtomicU64,
-    pub last_detect_frames: AtomicU64,
     /// The latest segmenter call's nanoseconds, and the calls so far.
     pub last_segment_ns: AtomicU64,
     pub segmenter_calls: AtomicU64,
@@ -76,10 +73,6 @@ impl Detector for TimedDetector {
         let out = self.inner.detect(frames);
         let spent = t.elapsed().as_nanos() as u64;
         self.times.detector_ns.fetch_add(spent, Ordering::Relaxed);
-        self.times.last_detect_ns.store(spent, Ordering::Relaxed);
-        self.times
-            .last_detect_frames
-            .store(frames.len() as u64, Ordering::Relaxed);
         self.times
             .detector_frames
             .fetch_add(frames.len() as u64, Ordering::Relaxed);
@@ -121,16 +114,37 @@ impl Segmenter for TimedSegmenter {
 /// (which works in the background).
 pub struct MeasuredMeter {
     times: Arc<HostTimes>,
-    /// When planning began, and the time not charged to it until then.
-    mark: Mutex<(Instant, u64)>,
+    /// Where the figures stood when the last stage's detections were in.
+    mark: Mutex<Mark>,
+}
+
+/// [`MeasuredMeter`]'s figures at the end of a stage's detection.
+#[derive(Clone, Copy)]
+struct Mark {
+    /// When planning began.
+    at: Instant,
+    /// The time not charged to planning until then.
+    aside_ns: u64,
+    /// The detector's nanoseconds and frames until then.
+    detector_ns: u64,
+    detector_frames: u64,
 }
 
 impl MeasuredMeter {
     pub fn new(times: Arc<HostTimes>) -> MeasuredMeter {
-        let aside = Self::aside(&times);
+        let mark = Self::mark(&times);
         MeasuredMeter {
             times,
-            mark: Mutex::new((Instant::now(), aside)),
+            mark: Mutex::new(mark),
+        }
+    }
+
+    fn mark(t: &HostTimes) -> Mark {
+        Mark {
+            at: Instant::now(),
+            aside_ns: Self::aside(t),
+            detector_ns: t.detector_ns.load(Ordering::Relaxed),
+            detector_frames: t.detector_frames.load(Ordering::Relaxed),
         }
     }
 
@@ -153,10 +167,13 @@ impl HostMeter for MeasuredMeter {
         HostTimeMode::Measured
     }
 
+    /// The mean of the stage's calls (one a frame, on the detector's
+    /// thread).
     fn detector_per_frame(&self, _stage: u32) -> RigDuration {
-        let ns = self.times.last_detect_ns.load(Ordering::Relaxed);
-        let n = self.times.last_detect_frames.load(Ordering::Relaxed).max(1);
-        RigDuration(ns / n)
+        let m = *self.mark.lock().expect("meter lock");
+        let ns = self.times.detector_ns.load(Ordering::Relaxed) - m.detector_ns;
+        let n = self.times.detector_frames.load(Ordering::Relaxed) - m.detector_frames;
+        RigDuration(ns / n.max(1))
     }
 
     fn segmenter(&self, _stage: u32) -> Option<RigDuration> {
@@ -166,13 +183,13 @@ impl HostMeter for MeasuredMeter {
     }
 
     fn planning(&self, _stage: u32) -> RigDuration {
-        let (since, aside) = *self.mark.lock().expect("meter lock");
-        let spent = since.elapsed().as_nanos() as u64;
-        RigDuration(spent.saturating_sub(Self::aside(&self.times) - aside))
+        let m = *self.mark.lock().expect("meter lock");
+        let spent = m.at.elapsed().as_nanos() as u64;
+        RigDuration(spent.saturating_sub(Self::aside(&self.times) - m.aside_ns))
     }
 
     fn detected(&self) {
-        *self.mark.lock().expect("meter lock") = (Instant::now(), Self::aside(&self.times));
+        *self.mark.lock().expect("meter lock") = Self::mark(&self.times);
     }
 }
 

@@ -201,3 +201,44 @@ fn the_default_run_needs_no_onnx_runtime() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains(missing) && e.contains("pip install"), "{e}");
 }
+
+#[test]
+fn frames_detected_one_at_a_time_give_the_batchs_detections_bit_for_bit() {
+    // Detect hands the detector's worker one frame at a time as Acquire
+    // takes them (DESIGN §5); recordings made when a stage was one batch
+    // must still verify, so each frame's detections cannot depend on the
+    // batch it came in.
+    let frames = search_frames(5);
+    let refs: Vec<&Frame> = frames.iter().collect();
+    for backend in ["tract", "ort"] {
+        let spec = OnnxSpec::learned(&format!("backend={backend}")).unwrap();
+        let mut d = OnnxDetector::load(&spec, None).unwrap_or_else(|e| panic!("{e}"));
+        let batch = d.detect(&refs).unwrap();
+        let single: Vec<_> = refs
+            .iter()
+            .map(|f| d.detect(&[*f]).unwrap().remove(0))
+            .collect();
+        assert_eq!(batch.len(), single.len());
+        let mut count = 0;
+        for (b, s) in batch.iter().zip(&single) {
+            assert_eq!(b.len(), s.len(), "{backend}: {b:?} against {s:?}");
+            for (x, y) in b.iter().zip(s) {
+                count += 1;
+                assert_eq!(
+                    x.score.to_bits(),
+                    y.score.to_bits(),
+                    "{backend}: {x:?} {y:?}"
+                );
+                assert_eq!(x.min, y.min, "{backend}");
+                assert_eq!(x.max, y.max, "{backend}");
+                for k in 0..4 {
+                    assert_eq!(x.sigma[k].to_bits(), y.sigma[k].to_bits(), "{backend}");
+                }
+            }
+        }
+        assert!(
+            count > 0,
+            "{backend}: the frames on targets give detections"
+        );
+    }
+}

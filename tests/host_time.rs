@@ -10,6 +10,8 @@ use saccade::prelude::*;
 use saccade::run::{RunReport, RunSetup, recorder_for, run_search};
 use saccade::sim::{Knobs, Preset, generate};
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// The pixel-rule detector, taking `sleep` more of the host's time a frame.
@@ -211,4 +213,113 @@ fn travel_aware_search_exposes_rather_than_slews() {
         assert!(t.other_s.abs() < 1e-6, "{t:?}");
         assert!(t.mirror_s > 0.0 && t.camera_wait_s >= 0.0 && t.exposure_s > 0.0);
     }
+}
+
+/// The pixel-rule detector, counting its calls as they begin and taking
+/// 1 ms more a call.
+struct Counted {
+    inner: Box<dyn Detector>,
+    calls: Arc<AtomicUsize>,
+}
+
+impl Detector for Counted {
+    fn name(&self) -> &str {
+        "counted"
+    }
+
+    fn detect(&mut self, frames: &[&Frame]) -> Result<Vec<Vec<Detection>>, DetectError> {
+        self.calls.fetch_add(1, Ordering::SeqCst);
+        std::thread::sleep(Duration::from_millis(1));
+        self.inner.detect(frames)
+    }
+}
+
+/// Registers `counted` and notes, each stage, how many of its calls had
+/// begun when Acquire was done and when Detect was.
+struct WatchPlugin {
+    calls: Arc<AtomicUsize>,
+    /// `(begun when acquired, begun when detected)` per stage.
+    marks: Arc<Mutex<Vec<(usize, usize)>>>,
+}
+
+impl Plugin for WatchPlugin {
+    fn build(&self, app: &mut App) {
+        let calls = self.calls.clone();
+        app.register_detector("counted", move |_, ctx| {
+            let registry = saccade::models::ModelRegistry::default();
+            let inner = registry.detector("builtin", ctx)?;
+            Ok(Box::new(Counted {
+                inner,
+                calls: calls.clone(),
+            }))
+        });
+        let (calls, marks) = (self.calls.clone(), self.marks.clone());
+        let acquired = move || {
+            let n = calls.load(Ordering::SeqCst);
+            marks.lock().unwrap().push((n, 0));
+        };
+        let (calls, marks) = (self.calls.clone(), self.marks.clone());
+        let detected = move || {
+            let n = calls.load(Ordering::SeqCst);
+            if let Some(m) = marks.lock().unwrap().last_mut() {
+                m.1 = n;
+            }
+        };
+        app.add_systems(
+            StageSchedule,
+            (
+                acquired.in_set(StageSet::Detect).before(detect_stage),
+                detected.in_set(StageSet::Detect).after(detect_stage),
+            ),
+        );
+    }
+}
+
+#[test]
+fn the_detector_works_on_its_own_thread_beside_the_acquisition() {
+    // The same pipeline as on a real rig: each frame goes to the
+    // detector's thread as Acquire takes it, so by the time a stage's
+    // last frame is in, the detector has begun on the stage's first ones
+    // (detecting the stage as one batch afterwards would begin none).
+    let calls = Arc::new(AtomicUsize::new(0));
+    let marks = Arc::new(Mutex::new(Vec::new()));
+    let scene = generate(Preset::PaperOutdoor, 2, &Knobs::default()).unwrap();
+    let config = SearchConfig {
+        budget: 200,
+        seed: 5,
+        host_time: model(1.0),
+        ..Default::default()
+    };
+    let setup = RunSetup {
+        detector: "counted".into(),
+        segmenter: "builtin".into(),
+        plugins: SearchPlugins::new().with(WatchPlugin {
+            calls: calls.clone(),
+            marks: marks.clone(),
+        }),
+        ..RunSetup::simulated(scene, config)
+    };
+    let (report, _) = run_search(setup, |_| {}).unwrap();
+    assert!(report.error.is_none(), "{:?}", report.error);
+    let marks = marks.lock().unwrap().clone();
+    assert_eq!(marks.len(), report.per_stage.len());
+    // One call a frame, at most one frame a gaze.
+    let n = calls.load(Ordering::SeqCst);
+    assert!(n <= report.particles_used as usize && n > 0, "{n} calls");
+    let mut before = 0;
+    let mut overlapped = 0;
+    for &(acquired, detected) in &marks {
+        if acquired > before {
+            overlapped += 1;
+        }
+        assert!(detected >= acquired);
+        before = detected;
+    }
+    // Each stage on its own is up to the threads' scheduling; over the
+    // run, the overlap is the rule.
+    assert!(
+        2 * overlapped > marks.len(),
+        "the detector began during acquisition in {overlapped} of {} stages",
+        marks.len()
+    );
 }

@@ -278,13 +278,28 @@ fn the_shipped_replays_verify() {
         let file = root.join(name);
         let size = std::fs::metadata(&file).unwrap().len();
         assert!(size <= 5 << 20, "{name} is {size} bytes");
-        let out = saccade(&["replay", file.to_str().unwrap(), "--verify", "--quiet"]);
+        // From the frames (the models run again) and from the recorded
+        // detections and segmentations (the search alone).
+        for from in ["acquire", "detect"] {
+            let out = saccade(&[
+                "replay",
+                file.to_str().unwrap(),
+                "--verify",
+                "--quiet",
+                "--from",
+                from,
+            ]);
+            let text = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                out.status.success() && text.contains("match the recording bit for bit"),
+                "{name} from {from}: {}{text}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        // Made with the host's work on the rig clock.
+        let out = saccade(&["inspect", file.to_str().unwrap()]);
         let text = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success() && text.contains("match the recording bit for bit"),
-            "{name}: {}{text}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert!(text.contains("host time   model"), "{name}: {text}");
     }
 }
 

@@ -4,7 +4,9 @@
 //! This crate holds no behaviour beyond small pure functions of its own data
 //! (geometry, unit conversions, the mirror's timing model), so the systems,
 //! the simulator and the real drivers all agree on one definition of each
-//! quantity. Units follow DESIGN §1: gaze in degrees of mirror angle, wide
+//! quantity. One exception: the active detector's worker thread
+//! ([`worker`]), which both the sources (which hand it frames) and Detect
+//! (which collects its answers) reach through the one resource. Units follow DESIGN §1: gaze in degrees of mirror angle, wide
 //! pixels in the panorama, search pixels in one search frame.
 
 pub mod calibration;
@@ -21,6 +23,7 @@ pub mod scene;
 pub mod search;
 pub mod segment;
 pub mod time;
+pub mod worker;
 
 pub use calibration::{SearchOptics, WideCalibration};
 pub use devices::{

@@ -454,9 +454,16 @@ impl StageLog {
     }
 }
 
-/// The active detector.
+/// The active detector, on its worker thread ([`crate::worker`]): Acquire
+/// hands it each frame as it is exposed, Detect collects the answers.
 #[derive(Resource)]
-pub struct ActiveDetector(pub Box<dyn crate::detect::Detector>);
+pub struct ActiveDetector(pub crate::worker::DetectorWorker);
+
+impl ActiveDetector {
+    pub fn new(detector: Box<dyn crate::detect::Detector>) -> ActiveDetector {
+        ActiveDetector(crate::worker::DetectorWorker::new(detector))
+    }
+}
 
 /// Whether the active detector's σ is its own estimate (a variance head
 /// trained with its boxes, `Detector::learned_sigma`). Only such a σ says

@@ -185,7 +185,7 @@ pub fn build_with(
         Models::Wrapped(wrap) => wrap(named(&app)?)?,
     };
     app.insert_resource(LearnedSigma(detector.learned_sigma()));
-    app.insert_resource(ActiveDetector(Box::new(TimedDetector {
+    app.insert_resource(ActiveDetector::new(Box::new(TimedDetector {
         inner: detector,
         times: times.clone(),
     })));
@@ -198,9 +198,10 @@ pub fn build_with(
     if let Some(mut recorder) = spec.recorder {
         recorder.times = times.clone();
         let world = app.world();
+        let detector_engine = world.resource::<ActiveDetector>().0.engine();
         recorder.describe_models(&crate::recording::ModelsDescription {
             learned_sigma: world.resource::<LearnedSigma>().0,
-            detector_engine: world.resource::<ActiveDetector>().0.engine(),
+            detector_engine: detector_engine.as_deref(),
             segmenter_engine: world.resource::<ActiveSegmenter>().0.engine(),
         });
         app.insert_resource(recorder);

@@ -213,11 +213,7 @@ pub(super) fn make_report(
         host_charged.total_s,
         rig_s,
     );
-    let detector_engine = world
-        .resource::<ActiveDetector>()
-        .0
-        .engine()
-        .map(String::from);
+    let detector_engine = world.resource::<ActiveDetector>().0.engine();
     let segmenter_engine = world
         .resource::<ActiveSegmenter>()
         .0

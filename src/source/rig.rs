@@ -171,11 +171,14 @@ fn capture_panorama(
 }
 
 /// Moves the mirror and triggers the camera for each particle in visit
-/// order; every attempt spends one gaze of the budget.
+/// order; every attempt spends one gaze of the budget. Each frame goes to
+/// the detector's thread as soon as it is taken, so it is detected while
+/// the mirror moves on (Detect collects the answers).
 fn acquire_stage(
     mut rig: ResMut<Rig>,
     mut clock: ResMut<RigClock>,
     mut progress: ResMut<Progress>,
+    mut detector: Option<ResMut<ActiveDetector>>,
     particles: Query<(Entity, &Particle, &Visit)>,
     mut devices: Query<(&Device, &mut DeviceState)>,
     mut commands: Commands,
@@ -185,7 +188,7 @@ fn acquire_stage(
     let mut now = clock.now();
     let rig = &mut *rig;
     let mut stopped = false;
-    for (e, p, _) in ps {
+    for (e, p, visit) in ps {
         if stopped {
             // A device went down earlier in the stage: nothing was gazed at.
             commands.entity(e).insert(Observation {
@@ -209,6 +212,9 @@ fn acquire_stage(
             ));
             progress.done = true;
             stopped = true;
+        }
+        if let (Some(detector), Ok(GazeOutcome { frame: Ok(f), .. })) = (&mut detector, &outcome) {
+            detector.0.hand(visit.order, f);
         }
         let observation = match outcome {
             Ok(o) => Observation {
