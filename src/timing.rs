@@ -280,8 +280,11 @@ pub fn account_gazes(
 #[derive(bevy_ecs::prelude::Resource, Debug, Default)]
 pub struct SetClock {
     last: Option<Instant>,
-    /// Nanoseconds per set in `StageSet::ORDER`, one row per update.
+    /// Nanoseconds per set in `StageSet::ORDER`, one row per update (a
+    /// continuous run keeps the latest).
     pub updates: Vec<[u64; 9]>,
+    /// Nanoseconds per set over the whole run.
+    pub totals: [u64; 9],
 }
 
 /// The stamp before Capture: opens an update's row.
@@ -297,6 +300,7 @@ pub fn stamp_set<const K: usize>(mut clock: bevy_ecs::prelude::ResMut<SetClock>)
     if let Some(row) = clock.updates.last_mut() {
         row[K] += spent;
     }
+    clock.totals[K] += spent;
     clock.last = Some(now);
 }
 

@@ -48,6 +48,13 @@ fn the_same_run_records_the_same_bytes_and_inspect_counts_them() {
     assert_eq!(count(&inv, "/search/annotations"), 60);
     assert!(count(&inv, "/wide/image") >= 1);
     assert_eq!(inv.stated_messages, Some(inv.messages));
+    // Every chunk holds messages: the schemas and channels come with the
+    // first messages of their kind, not in a chunk of their own.
+    let (empty, chunks) = common::chunks_without_messages(&bytes);
+    assert!(
+        empty == 0 && chunks >= 2,
+        "{empty} of {chunks} chunks hold no message"
+    );
     let run = &inv.metadata["saccade.run"];
     assert_eq!(run["method"], "ppm-ps");
     assert_eq!(run["budget"], "60");

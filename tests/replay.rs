@@ -278,6 +278,11 @@ fn the_shipped_replays_verify() {
         let file = root.join(name);
         let size = std::fs::metadata(&file).unwrap().len();
         assert!(size <= 5 << 20, "{name} is {size} bytes");
+        let (empty, chunks) = common::chunks_without_messages(&std::fs::read(&file).unwrap());
+        assert_eq!(
+            empty, 0,
+            "{name}: {empty} of {chunks} chunks hold no message"
+        );
         // From the frames (the models run again) and from the recorded
         // detections and segmentations (the search alone).
         for from in ["acquire", "detect"] {
@@ -301,6 +306,29 @@ fn the_shipped_replays_verify() {
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(text.contains("host time   model"), "{name}: {text}");
     }
+}
+
+#[test]
+fn a_recording_of_an_earlier_version_still_verifies() {
+    // Made on 2026-12-17 by the version before the host's work was on the
+    // rig clock: no host time in its config (it replays as a free host), no
+    // segmentations, a first chunk of schemas and channels alone.
+    let file =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replays/earlier/paper-outdoor-builtin.mcap");
+    let f = file.to_str().unwrap();
+    let out = saccade(&["replay", f, "--verify", "--quiet"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && text.contains("match the recording bit for bit"),
+        "{}{text}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = saccade(&["inspect", f]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("host time   none"), "{text}");
+    // It holds no recorded segmentations: only the frames can replay it.
+    let out = saccade(&["replay", f, "--verify", "--quiet", "--from", "detect"]);
+    assert_eq!(out.status.code(), Some(2));
 }
 
 #[test]

@@ -10,6 +10,10 @@
 //! detector sees the frames one at a time in the order they were handed
 //! over, whatever the timing, and Detect waits for every answer before any
 //! system reads one. Only the wall time changes.
+//!
+//! The frame itself goes to the thread and comes back with its answer, so
+//! its pixels are never copied; while the thread has it, the particle's
+//! observation holds none, and Detect puts it back.
 
 use crate::Frame;
 use crate::detect::{DetectError, Detection, Detector};
@@ -23,6 +27,18 @@ use std::thread::JoinHandle;
 /// from a detector that keeps its contract) or why not.
 pub type Answer = Result<Vec<Vec<Detection>>, DetectError>;
 
+/// A frame handed over, as [`DetectorWorker::collect`] gives it back: its
+/// tag, the frame (none only if the thread was lost with it) and the
+/// answer.
+pub type Detected = (u32, Option<Frame>, Answer);
+
+/// A frame handed over: with the thread, or detected in place (when no
+/// thread could be started).
+enum Handed {
+    Sent(u32),
+    Done(Detected),
+}
+
 /// A detector and the thread that runs it, fed one frame at a time.
 ///
 /// The thread starts with the first frame handed over and ends when the
@@ -33,11 +49,13 @@ pub struct DetectorWorker {
     name: String,
     /// Frames to the thread, each with its tag (the particle's visit order).
     jobs: Option<Sender<(u32, Frame)>>,
-    answers: Mutex<Option<Receiver<(u32, Answer)>>>,
+    answers: Mutex<Option<Receiver<Detected>>>,
     thread: Option<JoinHandle<()>>,
+    /// Whether the thread was asked for (it starts once, if it can).
+    started: bool,
     stop: Arc<AtomicBool>,
-    /// Tags handed over and not yet collected, in the order handed.
-    pending: Vec<u32>,
+    /// Frames handed over and not yet collected, in the order handed.
+    pending: Vec<Handed>,
 }
 
 impl DetectorWorker {
@@ -48,6 +66,7 @@ impl DetectorWorker {
             jobs: None,
             answers: Mutex::new(None),
             thread: None,
+            started: false,
             stop: Arc::new(AtomicBool::new(false)),
             pending: Vec::new(),
         }
@@ -75,46 +94,69 @@ impl DetectorWorker {
     }
 
     /// Hands `frame` to the thread under `tag`; the thread detects it
-    /// while the caller goes on.
-    pub fn hand(&mut self, tag: u32, frame: &Frame) {
-        if self.jobs.is_none() {
+    /// while the caller goes on. Without a thread (none could be started,
+    /// or it is gone) the frame is detected here and now.
+    pub fn hand(&mut self, tag: u32, frame: Frame) {
+        if !self.started {
             self.start();
         }
-        if let Some(jobs) = &self.jobs {
-            // A thread that is gone is reported by `collect`.
-            let _ = jobs.send((tag, frame.clone()));
-        }
-        self.pending.push(tag);
+        let frame = match &self.jobs {
+            Some(jobs) => match jobs.send((tag, frame)) {
+                Ok(()) => {
+                    self.pending.push(Handed::Sent(tag));
+                    return;
+                }
+                Err(back) => back.0.1,
+            },
+            None => frame,
+        };
+        let mut d = self.detector.lock().unwrap_or_else(PoisonError::into_inner);
+        let answer = detect_one(d.as_mut(), &self.name, &frame);
+        drop(d);
+        self.pending.push(Handed::Done((tag, Some(frame), answer)));
     }
 
     /// Whether a frame under `tag` waits to be collected.
     pub fn is_pending(&self, tag: u32) -> bool {
-        self.pending.contains(&tag)
+        self.pending.iter().any(|h| match h {
+            Handed::Sent(t) | Handed::Done((t, ..)) => *t == tag,
+        })
     }
 
     /// Waits for the answer to every frame handed over since the last call
-    /// and returns them in the order the frames were handed.
-    pub fn collect(&mut self) -> Vec<(u32, Answer)> {
+    /// and returns them, with their frames, in the order handed.
+    pub fn collect(&mut self) -> Vec<Detected> {
         let pending = std::mem::take(&mut self.pending);
         let answers = self
             .answers
             .get_mut()
             .unwrap_or_else(PoisonError::into_inner);
         let mut out = Vec::with_capacity(pending.len());
-        for tag in pending {
-            let answer = match answers.as_ref().map(|a| a.recv()) {
-                Some(Ok((t, answer))) if t == tag => answer,
-                _ => Err(DetectError {
-                    detector: self.name.clone(),
-                    message: "its thread stopped without answering".into(),
-                }),
+        for handed in pending {
+            let tag = match handed {
+                Handed::Done(done) => {
+                    out.push(done);
+                    continue;
+                }
+                Handed::Sent(tag) => tag,
             };
-            out.push((tag, answer));
+            match answers.as_ref().map(|a| a.recv()) {
+                Some(Ok(done)) if done.0 == tag => out.push(done),
+                _ => out.push((
+                    tag,
+                    None,
+                    Err(DetectError {
+                        detector: self.name.clone(),
+                        message: "its thread stopped without answering".into(),
+                    }),
+                )),
+            }
         }
         out
     }
 
     fn start(&mut self) {
+        self.started = true;
         let (jobs, inbox) = channel::<(u32, Frame)>();
         let (outbox, answers) = channel();
         let detector = self.detector.clone();
@@ -123,7 +165,7 @@ impl DetectorWorker {
         let spawned = std::thread::Builder::new()
             .name("detector".into())
             .spawn(move || work(&detector, &name, &stop, inbox, outbox));
-        // A thread that cannot start leaves every answer an error.
+        // A thread that cannot start leaves the detection to `hand`.
         if let Ok(thread) = spawned {
             self.jobs = Some(jobs);
             *self
@@ -135,37 +177,41 @@ impl DetectorWorker {
     }
 }
 
-/// The thread: each frame in turn, one detector call a frame. A detector
-/// that panics answers with the panic's message instead of taking the
-/// process down.
+/// The thread: each frame in turn, sent back with its answer.
 fn work(
     detector: &Mutex<Box<dyn Detector>>,
     name: &str,
     stop: &AtomicBool,
     inbox: Receiver<(u32, Frame)>,
-    outbox: Sender<(u32, Answer)>,
+    outbox: Sender<Detected>,
 ) {
     for (tag, frame) in inbox {
         if stop.load(Ordering::Relaxed) {
             return;
         }
         let mut d = detector.lock().unwrap_or_else(PoisonError::into_inner);
-        let answer = catch_unwind(AssertUnwindSafe(|| d.detect(&[&frame]))).unwrap_or_else(|p| {
-            let why = p
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| p.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "no message".into());
-            Err(DetectError {
-                detector: name.to_string(),
-                message: format!("it panicked: {why}"),
-            })
-        });
+        let answer = detect_one(d.as_mut(), name, &frame);
         drop(d);
-        if outbox.send((tag, answer)).is_err() {
+        if outbox.send((tag, Some(frame), answer)).is_err() {
             return;
         }
     }
+}
+
+/// One detector call on one frame. A detector that panics answers with the
+/// panic's message instead of taking the process down.
+fn detect_one(d: &mut dyn Detector, name: &str, frame: &Frame) -> Answer {
+    catch_unwind(AssertUnwindSafe(|| d.detect(&[frame]))).unwrap_or_else(|p| {
+        let why = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        Err(DetectError {
+            detector: name.to_string(),
+            message: format!("it panicked: {why}"),
+        })
+    })
 }
 
 impl Drop for DetectorWorker {
@@ -243,15 +289,16 @@ mod tests {
     fn answers_come_back_in_the_order_handed_one_call_a_frame() {
         let (mut w, calls) = worker(2);
         for (tag, seq) in [(4, 1), (0, 2), (9, 3)] {
-            w.hand(tag, &frame(seq));
+            w.hand(tag, frame(seq));
         }
         assert!(w.is_pending(0) && !w.is_pending(1));
-        let got: Vec<(u32, f64)> = w
+        let got: Vec<(u32, u64, f64)> = w
             .collect()
             .into_iter()
-            .map(|(t, a)| (t, a.unwrap()[0][0].score))
+            .map(|(t, f, a)| (t, f.unwrap().sequence, a.unwrap()[0][0].score))
             .collect();
-        assert_eq!(got, [(4, 0.01), (0, 0.02), (9, 0.03)]);
+        // Each frame comes back with its own answer.
+        assert_eq!(got, [(4, 1, 0.01), (0, 2, 0.02), (9, 3, 0.03)]);
         assert_eq!(*calls.lock().unwrap(), [1, 1, 1]);
         assert!(!w.is_pending(4), "collected");
         assert!(w.collect().is_empty(), "nothing handed since");
@@ -261,12 +308,14 @@ mod tests {
     #[test]
     fn a_panicking_detector_answers_with_the_reason_and_goes_on() {
         let (mut w, _) = worker(0);
-        w.hand(0, &frame(13));
-        w.hand(1, &frame(14));
+        w.hand(0, frame(13));
+        w.hand(1, frame(14));
         let got = w.collect();
-        let e = got[0].1.as_ref().unwrap_err().to_string();
+        let e = got[0].2.as_ref().unwrap_err().to_string();
         assert!(e.contains("panicked: unlucky frame"), "{e}");
-        assert_eq!(got[1].1.as_ref().unwrap()[0][0].score, 0.14);
+        let kept = got[0].1.as_ref().map(|f| f.sequence);
+        assert_eq!(kept, Some(13), "the frame is not lost with it");
+        assert_eq!(got[1].2.as_ref().unwrap()[0][0].score, 0.14);
         // The detector is still there to be asked about.
         assert_eq!(w.engine(), None);
     }
@@ -275,7 +324,7 @@ mod tests {
     fn dropping_the_worker_does_not_wait_for_frames_not_begun() {
         let (mut w, calls) = worker(50);
         for seq in 0..20 {
-            w.hand(seq as u32, &frame(seq));
+            w.hand(seq as u32, frame(seq));
         }
         drop(w);
         // The frame in progress is finished; the rest are let go.

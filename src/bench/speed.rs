@@ -152,9 +152,12 @@ fn throughput(detector: &str, reports: &[RunReport], error: Option<String>) -> T
         detector: detector.into(),
         runs: reports.len(),
         detector_ms_per_frame: mean(&|r| r.detector_per_frame_time_s * 1e3),
+        // Detect's wait replaced by the detector's whole time: a real rig
+        // has no rendering for detection to hide behind.
         host_gazes_per_s: mean(&|r| {
-            r.particles_used as f64
-                / (r.compute_time_s - simulator_s(r) - r.recording_time_s).max(1e-9)
+            let host = r.compute_time_s - simulator_s(r) - r.recording_time_s + r.detector_time_s
+                - r.set_time_s.detect;
+            r.particles_used as f64 / host.max(1e-9)
         }),
         rig_gazes_per_s: mean(&|r| r.particles_used as f64 / r.rig_time_s.max(1e-9)),
         error,
@@ -230,7 +233,8 @@ pub fn scale_point(n: u32) -> std::result::Result<ScalePoint, String> {
         sets_s,
         render_s,
         detector_s,
-        framework_s: (total_s - render_s - detector_s).max(0.0),
+        // The stage waited for the detector's thread in Detect.
+        framework_s: (total_s - render_s - sets_s.detect).max(0.0),
         total_s,
         skipped: None,
     })

@@ -50,7 +50,9 @@ pub struct ModelsDescription<'a> {
     pub segmenter_engine: Option<&'a str>,
 }
 
-struct Channels {
+/// The decisions' channels (JSON).
+#[derive(Clone, Copy)]
+struct Decisions {
     particles: u16,
     mirror: u16,
     detections: u16,
@@ -58,6 +60,11 @@ struct Channels {
     stage: u16,
     panorama: u16,
     segmentation: u16,
+}
+
+/// The images' channels (protobuf).
+#[derive(Clone, Copy)]
+struct Images {
     ppm: u16,
     search_image: u16,
     search_annotations: u16,
@@ -65,9 +72,17 @@ struct Channels {
     wide_annotations: u16,
 }
 
+/// An open recording. Each kind's schemas and channels are written just
+/// before its first message, into the chunk that holds it: a chunk of
+/// schemas and channels alone has no message index, and some readers
+/// (Foxglove Studio's, among them) refuse such a file. So the image
+/// channels live in the first image chunk and the decision channels in the
+/// first decision chunk, and a lean copy without the image chunks still
+/// defines every channel it has messages of.
 struct Open {
     writer: mcap::Writer<BufWriter<File>>,
-    channels: Channels,
+    decisions: Option<Decisions>,
+    images: Option<Images>,
     sequence: u32,
     last_panorama: Option<u64>,
 }
@@ -84,8 +99,8 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path` and writes the header, schemas, channels and the run's
-    /// metadata.
+    /// Creates `path` and writes the header and the run's metadata (the
+    /// schemas and channels come with the first messages; [`Open`]).
     pub fn create(path: &Path, run: &RunDescription) -> Result<Recorder, String> {
         let file = File::create(path).map_err(|e| format!("cannot create it: {e}"))?;
         let mut writer = mcap::WriteOptions::new()
@@ -94,7 +109,6 @@ impl Recorder {
             .library(concat!("saccade ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(|e| e.to_string())?;
-        let channels = add_channels(&mut writer).map_err(|e| e.to_string())?;
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: RUN_METADATA.into(),
@@ -104,7 +118,8 @@ impl Recorder {
         Ok(Recorder {
             open: Mutex::new(Some(Open {
                 writer,
-                channels,
+                decisions: None,
+                images: None,
                 sequence: 0,
                 last_panorama: None,
             })),
@@ -166,9 +181,9 @@ impl Recorder {
     }
 }
 
-fn add_channels(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Channels> {
+fn add_decisions(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Decisions> {
     let none = BTreeMap::new();
-    let json = |w: &mut mcap::Writer<BufWriter<File>>, name: &str, topic: &str| {
+    let mut json = |name: &str, topic: &str| {
         let schema = w.add_schema(
             name,
             "jsonschema",
@@ -176,32 +191,31 @@ fn add_channels(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Chann
         )?;
         w.add_channel(schema, topic, "json", &none)
     };
-    let particles = json(w, "saccade.Particles", topic::PARTICLES)?;
-    let mirror = json(w, "saccade.MirrorCommands", topic::MIRROR)?;
-    let detections = json(w, "saccade.Detections", topic::DETECTIONS)?;
-    let targets = json(w, "saccade.Targets", topic::TARGETS)?;
-    let stage = json(w, "saccade.Stage", topic::STAGE)?;
-    let panorama = json(w, "saccade.Panorama", topic::PANORAMA)?;
-    let segmentation = json(w, "saccade.Segmentation", topic::SEGMENTATION)?;
-    let proto = |w: &mut mcap::Writer<BufWriter<File>>, schema: foxglove::Schema, topic: &str| {
+    Ok(Decisions {
+        particles: json("saccade.Particles", topic::PARTICLES)?,
+        mirror: json("saccade.MirrorCommands", topic::MIRROR)?,
+        detections: json("saccade.Detections", topic::DETECTIONS)?,
+        targets: json("saccade.Targets", topic::TARGETS)?,
+        stage: json("saccade.Stage", topic::STAGE)?,
+        panorama: json("saccade.Panorama", topic::PANORAMA)?,
+        segmentation: json("saccade.Segmentation", topic::SEGMENTATION)?,
+    })
+}
+
+fn add_images(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Images> {
+    let none = BTreeMap::new();
+    let mut proto = |schema: &foxglove::Schema, topic: &str| {
         let id = w.add_schema(&schema.name, &schema.encoding, &schema.data)?;
         w.add_channel(id, topic, "protobuf", &none)
     };
     let image = RawImage::get_schema().expect("RawImage has a schema");
     let notes = ImageAnnotations::get_schema().expect("ImageAnnotations has a schema");
-    Ok(Channels {
-        particles,
-        mirror,
-        detections,
-        targets,
-        stage,
-        panorama,
-        segmentation,
-        ppm: proto(w, image.clone(), topic::PPM)?,
-        search_image: proto(w, image.clone(), topic::SEARCH_IMAGE)?,
-        search_annotations: proto(w, notes.clone(), topic::SEARCH_ANNOTATIONS)?,
-        wide_image: proto(w, image, topic::WIDE_IMAGE)?,
-        wide_annotations: proto(w, notes, topic::WIDE_ANNOTATIONS)?,
+    Ok(Images {
+        ppm: proto(&image, topic::PPM)?,
+        search_image: proto(&image, topic::SEARCH_IMAGE)?,
+        search_annotations: proto(&notes, topic::SEARCH_ANNOTATIONS)?,
+        wide_image: proto(&image, topic::WIDE_IMAGE)?,
+        wide_annotations: proto(&notes, topic::WIDE_ANNOTATIONS)?,
     })
 }
 
@@ -312,15 +326,12 @@ fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapR
         .filter(|f| open.last_panorama != Some(f.sequence));
     if let Some(frame) = new_panorama {
         let at = frame.exposure_start;
-        let ch = open.channels.wide_image;
-        write_proto(open, ch, at, &raw_image(frame, "wide"))?;
+        write_proto(open, |c| c.wide_image, at, &raw_image(frame, "wide"))?;
         let notes = wide_annotations(frame, geom, ps, ts);
-        let ch = open.channels.wide_annotations;
-        write_proto(open, ch, at, &notes)?;
+        write_proto(open, |c| c.wide_annotations, at, &notes)?;
     }
     if let Some(image) = posterior_image(grid, now) {
-        let ch = open.channels.ppm;
-        write_proto(open, ch, now, &image)?;
+        write_proto(open, |c| c.ppm, now, &image)?;
     }
     // Search frames in visit order.
     let mut visits: Vec<_> = ps
@@ -338,17 +349,15 @@ fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapR
         if !keep {
             continue;
         }
-        let ch = open.channels.search_image;
         write_proto(
             open,
-            ch,
+            |c| c.search_image,
             frame.exposure_start,
             &raw_image(frame, &format!("search/{}", p.index)),
         )?;
-        let ch = open.channels.search_annotations;
         write_proto(
             open,
-            ch,
+            |c| c.search_annotations,
             frame.exposure_start,
             &search_annotations(frame, hits),
         )?;
@@ -357,21 +366,18 @@ fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapR
     if let Some(frame) = new_panorama {
         open.last_panorama = Some(frame.sequence);
         let at = frame.exposure_start;
-        let ch = open.channels.panorama;
-        write_json(open, ch, at, &FrameRecord::of(frame))?;
+        write_json(open, |c| c.panorama, at, &FrameRecord::of(frame))?;
         if let Some(seg) = &pano.segmentation {
-            let ch = open.channels.segmentation;
-            write_json(open, ch, at, &SegmentationRecord::of(frame, seg))?;
+            let record = SegmentationRecord::of(frame, seg);
+            write_json(open, |c| c.segmentation, at, &record)?;
         }
     }
     let records = stage_records(stage, ps, ts);
-    let c = &open.channels;
-    let (cp, cm, cd, ct, cs) = (c.particles, c.mirror, c.detections, c.targets, c.stage);
-    write_json(open, cp, now, &records.particles)?;
-    write_json(open, cm, now, &records.mirror)?;
-    write_json(open, cd, now, &records.detections)?;
-    write_json(open, ct, now, &records.targets)?;
-    write_json(open, cs, now, row)?;
+    write_json(open, |c| c.particles, now, &records.particles)?;
+    write_json(open, |c| c.mirror, now, &records.mirror)?;
+    write_json(open, |c| c.detections, now, &records.detections)?;
+    write_json(open, |c| c.targets, now, &records.targets)?;
+    write_json(open, |c| c.stage, now, row)?;
     // A cut file keeps every finished stage.
     open.writer.flush()
 }
@@ -409,16 +415,38 @@ fn header(open: &mut Open, channel_id: u16, at: RigTime) -> MessageHeader {
     }
 }
 
-fn write_json(open: &mut Open, ch: u16, at: RigTime, v: &impl Serialize) -> mcap::McapResult<()> {
+/// Writes a decision on the channel `pick` names, the decision channels
+/// first if it is the first.
+fn write_json(
+    open: &mut Open,
+    pick: fn(&Decisions) -> u16,
+    at: RigTime,
+    v: &impl Serialize,
+) -> mcap::McapResult<()> {
     let data = serde_json::to_vec(v).expect("records serialise");
-    let h = header(open, ch, at);
+    let channels = match open.decisions {
+        Some(c) => c,
+        None => *open.decisions.insert(add_decisions(&mut open.writer)?),
+    };
+    let h = header(open, pick(&channels), at);
     open.writer.write_to_known_channel(&h, &data)
 }
 
-fn write_proto(open: &mut Open, ch: u16, at: RigTime, v: &impl Encode) -> mcap::McapResult<()> {
+/// Writes an image or its overlay on the channel `pick` names, the image
+/// channels first if it is the first.
+fn write_proto(
+    open: &mut Open,
+    pick: fn(&Images) -> u16,
+    at: RigTime,
+    v: &impl Encode,
+) -> mcap::McapResult<()> {
     let mut data = Vec::with_capacity(v.encoded_len().unwrap_or(1024));
     v.encode(&mut data).expect("a Vec grows");
-    let h = header(open, ch, at);
+    let channels = match open.images {
+        Some(c) => c,
+        None => *open.images.insert(add_images(&mut open.writer)?),
+    };
+    let h = header(open, pick(&channels), at);
     open.writer.write_to_known_channel(&h, &data)
 }
 

@@ -57,9 +57,10 @@ pub struct RunReport {
     pub setup_time_s: f64,
     /// Encoding and writing the recording (`--record`).
     pub recording_time_s: f64,
-    /// Compute time less setup, recording, detector, segmenter, render and
-    /// scoring time, per gaze: the search's own work in steady state (every
-    /// wall-clock figure is named `*_time_s`).
+    /// Compute time less setup, recording, Detect's wait for the detector's
+    /// thread (the Detect set's time; the detector works beside Acquire),
+    /// segmenter, render and scoring time, per gaze: the search's own work
+    /// in steady state (every wall-clock figure is named `*_time_s`).
     pub framework_overhead_per_gaze_time_s: f64,
     pub detector_per_frame_time_s: f64,
     pub mean_deviation_px: Option<f64>,
@@ -166,13 +167,7 @@ fn set_times(search: &Search, stages: usize) -> (SetTimes, Vec<SetTimes>) {
         .take(stages)
         .map(SetTimes::from_ns)
         .collect();
-    let mut total = [0.0; 9];
-    for r in &rows {
-        for (t, v) in total.iter_mut().zip(r.to_array()) {
-            *t += v;
-        }
-    }
-    (SetTimes::from_array(total), rows)
+    (SetTimes::from_ns(&clock.totals), rows)
 }
 
 /// The detector and segmenter a run was asked for, as named.
@@ -268,7 +263,7 @@ pub(super) fn make_report(
         framework_overhead_per_gaze_time_s: (compute
             - setup
             - recording_s
-            - detector_s
+            - set_time_s.detect
             - segmenter_s
             - render_s
             - scoring_s)

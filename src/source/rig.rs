@@ -213,13 +213,19 @@ fn acquire_stage(
             progress.done = true;
             stopped = true;
         }
-        if let (Some(detector), Ok(GazeOutcome { frame: Ok(f), .. })) = (&mut detector, &outcome) {
-            detector.0.hand(visit.order, f);
-        }
         let observation = match outcome {
             Ok(o) => Observation {
                 trigger: o.trigger,
-                frame: o.frame.ok(),
+                // The frame goes to the detector's thread now, and Detect
+                // puts it back into the observation with its answer.
+                frame: match (&mut detector, o.frame) {
+                    (Some(detector), Ok(frame)) => {
+                        detector.0.hand(visit.order, frame);
+                        None
+                    }
+                    (None, frame) => frame.ok(),
+                    (Some(_), Err(_)) => None,
+                },
                 pointing: Some(o.mirror),
                 down,
             },

@@ -86,3 +86,19 @@ pub fn rewrite_recording(
     drop(w);
     out.into_inner()
 }
+
+/// The chunks of an MCAP file (from its summary's chunk indexes) that hold
+/// no message: readers such as Foxglove Studio's refuse a chunk without a
+/// message index. Panics on a file without a summary.
+#[allow(dead_code)]
+pub fn chunks_without_messages(bytes: &[u8]) -> (usize, usize) {
+    let summary = mcap::Summary::read(bytes)
+        .expect("a summary")
+        .expect("the file has a summary");
+    let empty = summary
+        .chunk_indexes
+        .iter()
+        .filter(|c| c.message_index_offsets.is_empty())
+        .count();
+    (empty, summary.chunk_indexes.len())
+}

@@ -1,9 +1,11 @@
 //! Detect: the answers of the active detector's worker thread for the
 //! stage's frames, which Acquire handed it as it took them (so a real rig
-//! detects while the mirror moves; [`saccade_components::worker`]). A frame
-//! observed but not handed over (a source that hands nothing) is handed
-//! here, in visit order; either way the detector sees one frame a call, in
-//! visit order, and nothing reads an answer before all are in.
+//! detects while the mirror moves; [`saccade_components::worker`]). Each
+//! frame comes back with its answer and goes back into its observation. A
+//! frame still in an observation (a source that hands nothing over) is
+//! handed over here, in visit order; either way the detector sees one
+//! frame a call, in visit order, and nothing reads an answer before all
+//! are in.
 //!
 //! A detector is a device like any other: detections it gives that no
 //! search can use (not finite, a score outside [0, 1]) are dropped and
@@ -18,29 +20,25 @@ use saccade_components::search::*;
 pub fn detect_stage(
     mut detector: ResMut<ActiveDetector>,
     mut progress: ResMut<Progress>,
-    particles: Query<(Entity, &Visit, &Observation)>,
+    mut particles: Query<(Entity, &Visit, &mut Observation)>,
     mut commands: Commands,
 ) {
-    let mut seen: Vec<(Entity, &Visit, &Observation)> = particles
-        .iter()
-        .filter(|(_, _, o)| o.frame.is_some())
-        .collect();
+    let mut seen: Vec<_> = particles.iter_mut().collect();
     seen.sort_by_key(|(_, v, _)| v.order);
     let worker = &mut detector.0;
-    for (_, v, o) in &seen {
-        if let Some(frame) = &o.frame
-            && !worker.is_pending(v.order)
-        {
+    for (_, v, o) in seen.iter_mut() {
+        if let Some(frame) = o.frame.take() {
             worker.hand(v.order, frame);
         }
     }
     let answers = worker.collect();
     let name = worker.name().to_string();
-    for (tag, answer) in answers {
-        let Some((e, _, _)) = seen.iter().find(|(_, v, _)| v.order == tag) else {
+    for (tag, frame, answer) in answers {
+        let Some((e, _, o)) = seen.iter_mut().find(|(_, v, _)| v.order == tag) else {
             // A frame of a particle that is gone: nothing to give it to.
             continue;
         };
+        o.frame = frame;
         match answer {
             Ok(mut lists) if lists.len() == 1 => {
                 let mut dets = lists.remove(0);
@@ -204,17 +202,20 @@ mod tests {
         for order in [2, 0, 1] {
             let mut frame = crate::testing::frame(4, 4, Gaze::ZERO);
             frame.sequence = order as u64;
-            if order == 1 {
-                // As Acquire does.
-                detector.0.hand(order, &frame);
-            }
+            let frame = if order == 1 {
+                // As Acquire does: the frame goes to the detector's thread.
+                detector.0.hand(order, frame);
+                None
+            } else {
+                Some(frame)
+            };
             let visit = Visit {
                 order,
                 predicted: RigTime::ZERO,
             };
             let seen = Observation {
                 trigger: RigTime::ZERO,
-                frame: Some(frame),
+                frame,
                 pointing: None,
                 down: None,
             };
@@ -227,6 +228,9 @@ mod tests {
         for (e, order) in particles.iter().zip([2, 0, 1]) {
             let d = world.get::<Detections>(*e).expect("detected");
             assert_eq!(d.0[0].score, order as f64 / 10.0);
+            // Every frame is back in its observation.
+            let o = world.get::<Observation>(*e).unwrap();
+            assert_eq!(o.frame.as_ref().map(|f| f.sequence), Some(order as u64));
         }
     }
 }
