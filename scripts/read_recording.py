@@ -1,6 +1,6 @@
 """Reads a saccade recording with the official Python MCAP reader and checks
-every message: JSON channels parse and carry the fields their embedded
-schema requires (at the top level and in each item), Foxglove channels
+every message: JSON channels parse and validate against the JSON schema
+embedded in the file (draft 2020-12, with the `jsonschema` package), Foxglove channels
 decode as protobuf with the schemas embedded in the file. Prints counts per
 topic; exits non-zero on the first message that does not decode.
 
@@ -11,6 +11,7 @@ import collections
 import json
 import sys
 
+from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -18,6 +19,7 @@ from mcap_protobuf.decoder import DecoderFactory
 def main(path):
     counts = collections.Counter()
     decoder = DecoderFactory()
+    validators = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[decoder])
         header = reader.get_header()
@@ -25,14 +27,13 @@ def main(path):
         for schema, channel, message in reader.iter_messages():
             if channel.message_encoding == "json":
                 assert schema.encoding == "jsonschema", schema.encoding
-                spec = json.loads(schema.data)
+                if schema.id not in validators:
+                    spec = json.loads(schema.data)
+                    Draft202012Validator.check_schema(spec)
+                    validators[schema.id] = Draft202012Validator(spec)
                 body = json.loads(message.data)
-                for key in spec["required"]:
-                    assert key in body, (channel.topic, key)
-                item_spec = spec["properties"].get("items", {}).get("items", {})
-                for item in body.get("items", []):
-                    for key in item_spec.get("required", []):
-                        assert key in item, (channel.topic, key)
+                errors = list(validators[schema.id].iter_errors(body))
+                assert not errors, (channel.topic, errors[0].message, list(errors[0].path))
             elif channel.message_encoding == "protobuf":
                 decode = decoder.decoder_for("protobuf", schema)
                 msg = decode(message.data)

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 # agreement (the default run needs none; the wheel ships libonnxruntime.so,
 # which saccade loads at run time and finds through python3).
 python3 -m pip install --quiet --disable-pip-version-check \
-  "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" \
+  "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" "jsonschema==4.26.0" \
   "onnxruntime==1.31.1"
 
 # GenICam cameras through Aravis (the `aravis` feature): the library and

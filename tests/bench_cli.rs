@@ -146,8 +146,11 @@ fn the_quick_speed_suite_writes_its_tables_and_plot() {
     for p in points {
         let f = |k: &str| p[k].as_f64().unwrap();
         assert!(f("total_s") > 0.0);
-        assert!(f("render_s") + f("detector_s") <= f("total_s"), "{p}");
-        assert!(f("framework_s") >= 0.0);
+        // The detector works on its thread during Acquire's rendering: what
+        // the stage waited for it is the Detect set's time.
+        let detect_wait = p["sets_s"]["detect"].as_f64().unwrap();
+        assert!(f("render_s") + detect_wait <= f("total_s"), "{p}");
+        assert!(f("detector_s") > 0.0 && f("framework_s") >= 0.0, "{p}");
     }
     for t in v["throughput"].as_array().unwrap() {
         assert!(t["host_gazes_per_s"].as_f64().unwrap() > 0.0);

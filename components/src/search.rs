@@ -421,7 +421,9 @@ pub struct StageRow {
     /// Rig time of the stage's gazes in the sampled order and as scheduled.
     pub sampled_order_s: f64,
     pub scheduled_s: f64,
-    /// Recall after the stage, where ground truth is known.
+    /// Recall after the stage, where ground truth is known (left out of
+    /// the JSON where it is not: a viewer's schema reader takes no null).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recall: Option<f64>,
     /// Rig time the host's work added to the stage.
     #[serde(default, skip_serializing_if = "crate::host::HostCharge::is_zero")]

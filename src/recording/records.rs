@@ -5,7 +5,7 @@
 //! was written. Fields and schemas: `docs/recording.md`.
 
 use bevy_ecs::prelude::*;
-use saccade_components::search::{Detections, Observation, Particle, Target, Visit};
+use saccade_components::search::{Detections, Observation, Origin, Particle, Target, Visit};
 use saccade_components::segment::{LabelMap, PanoramaObject, Segmentation};
 use saccade_components::{Frame, Label, RigTime};
 use serde::{Deserialize, Serialize};
@@ -48,12 +48,85 @@ pub mod topic {
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(try_from = "ParticleWire", into = "ParticleWire")]
 pub struct ParticleRecord {
     pub index: u32,
     pub gaze: [f64; 2],
     pub weight: f64,
     pub sigma: [f64; 2],
-    pub origin: saccade_components::search::Origin,
+    pub origin: Origin,
+}
+
+/// A particle as the file holds it: its origin a name, and the region's
+/// or object's index beside it (`part`), so that every field has one JSON
+/// type (viewers' schema readers want that). Files made before 2026-12-18
+/// hold the origin as serde tags it (`{"Region": 3}`); they read the same.
+#[derive(Serialize, Deserialize)]
+struct ParticleWire {
+    index: u32,
+    gaze: [f64; 2],
+    weight: f64,
+    sigma: [f64; 2],
+    origin: OriginWire,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    part: Option<u32>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(untagged)]
+enum OriginWire {
+    Name(String),
+    Tagged(Origin),
+}
+
+impl From<ParticleRecord> for ParticleWire {
+    fn from(p: ParticleRecord) -> ParticleWire {
+        let (name, part) = match p.origin {
+            Origin::Region(r) => ("Region", Some(r)),
+            Origin::Object(o) => ("Object", Some(o)),
+            Origin::Proposal => ("Proposal", None),
+            Origin::Explore => ("Explore", None),
+            Origin::Route => ("Route", None),
+            Origin::Scan => ("Scan", None),
+        };
+        ParticleWire {
+            index: p.index,
+            gaze: p.gaze,
+            weight: p.weight,
+            sigma: p.sigma,
+            origin: OriginWire::Name(name.into()),
+            part,
+        }
+    }
+}
+
+impl TryFrom<ParticleWire> for ParticleRecord {
+    type Error = String;
+
+    fn try_from(w: ParticleWire) -> Result<ParticleRecord, String> {
+        let origin = match (w.origin, w.part) {
+            (OriginWire::Tagged(o), None) => o,
+            (OriginWire::Name(n), part) => match (n.as_str(), part) {
+                ("Region", Some(r)) => Origin::Region(r),
+                ("Object", Some(o)) => Origin::Object(o),
+                ("Proposal", None) => Origin::Proposal,
+                ("Explore", None) => Origin::Explore,
+                ("Route", None) => Origin::Route,
+                ("Scan", None) => Origin::Scan,
+                (n, part) => return Err(format!("no particle origin `{n}` with part {part:?}")),
+            },
+            (OriginWire::Tagged(o), Some(part)) => {
+                return Err(format!("origin {o:?} with a part ({part}) besides"));
+            }
+        };
+        Ok(ParticleRecord {
+            index: w.index,
+            gaze: w.gaze,
+            weight: w.weight,
+            sigma: w.sigma,
+            origin,
+        })
+    }
 }
 
 /// One mirror command and what the devices did with it.
@@ -64,9 +137,12 @@ pub struct MirrorRecord {
     pub gaze: [f64; 2],
     pub predicted_ns: u64,
     pub trigger_ns: u64,
-    /// The move, or none if the mirror refused the command.
+    /// The move; left out if the mirror refused the command (files made
+    /// before 2026-12-18 hold a null instead).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub moved: Option<MoveRecord>,
-    /// The frame, or none if it was dropped (or never triggered).
+    /// The frame; left out if it was dropped (or never triggered).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frame: Option<FrameRecord>,
     /// The error of a mirror that went down at this command, ending the run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -354,3 +430,66 @@ pub type ParticleRow<'a> = (
     Option<&'a Observation>,
     Option<&'a Detections>,
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_particle_is_written_with_one_type_a_field_and_read_in_either_form() {
+        let p = ParticleRecord {
+            index: 3,
+            gaze: [1.5, -2.0],
+            weight: 0.25,
+            sigma: [0.5, 0.5],
+            origin: Origin::Region(7),
+        };
+        let text = serde_json::to_string(&p).unwrap();
+        assert_eq!(
+            text,
+            r#"{"index":3,"gaze":[1.5,-2.0],"weight":0.25,"sigma":[0.5,0.5],"origin":"Region","part":7}"#
+        );
+        assert_eq!(serde_json::from_str::<ParticleRecord>(&text).unwrap(), p);
+        // As files made before 2026-12-18 hold it.
+        let old = r#"{"index":3,"gaze":[1.5,-2.0],"weight":0.25,"sigma":[0.5,0.5],"origin":{"Region":7}}"#;
+        assert_eq!(serde_json::from_str::<ParticleRecord>(old).unwrap(), p);
+        let plain = ParticleRecord {
+            origin: Origin::Explore,
+            ..p.clone()
+        };
+        let text = serde_json::to_string(&plain).unwrap();
+        assert!(text.ends_with(r#""origin":"Explore"}"#), "{text}");
+        assert_eq!(
+            serde_json::from_str::<ParticleRecord>(&text).unwrap(),
+            plain
+        );
+        // What names no origin is refused.
+        for bad in [
+            r#""origin":"Region""#,
+            r#""origin":"Nowhere""#,
+            r#""origin":"Explore","part":1"#,
+        ] {
+            let text =
+                format!(r#"{{"index":3,"gaze":[1.5,-2.0],"weight":0.25,"sigma":[0.5,0.5],{bad}}}"#);
+            assert!(
+                serde_json::from_str::<ParticleRecord>(&text).is_err(),
+                "{text}"
+            );
+        }
+        // A mirror command that moved nothing leaves the move out.
+        let m = MirrorRecord {
+            index: 0,
+            order: 0,
+            gaze: [0.0, 0.0],
+            predicted_ns: 1,
+            trigger_ns: 2,
+            moved: None,
+            frame: None,
+            down: None,
+        };
+        let text = serde_json::to_string(&m).unwrap();
+        assert!(!text.contains("null") && !text.contains("moved"), "{text}");
+        let old = r#"{"index":0,"order":0,"gaze":[0.0,0.0],"predicted_ns":1,"trigger_ns":2,"moved":null,"frame":null}"#;
+        assert_eq!(serde_json::from_str::<MirrorRecord>(old).unwrap(), m);
+    }
+}

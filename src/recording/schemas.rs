@@ -1,6 +1,14 @@
 //! JSON schemas of the search's own channels, written into every recording
 //! so that any MCAP tool can read them (DESIGN §8). `docs/recording.md`
 //! describes the same fields in prose.
+//!
+//! They keep to the part of JSON Schema that Foxglove's schema reader
+//! takes (it drops a channel whose schema it cannot read): every property
+//! has one `type`, nothing is `null`, no `$ref` or `$defs`, no `oneOf`. So
+//! the pair and the frame header are written out where they are used, and
+//! a field that can be absent is left out rather than null. They stay
+//! valid draft 2020-12 schemas, which `scripts/read_recording.py`
+//! validates every message against.
 
 /// The JSON schema (draft 2020-12) of one of our message types.
 pub fn json_schema(name: &str) -> String {
@@ -22,13 +30,23 @@ pub fn json_schema(name: &str) -> String {
     )
 }
 
-/// Adds the dialect, the title and the shared definitions to an object schema.
+/// Adds the dialect and the title to an object schema, and writes the
+/// pair and the frame header out where they are named (`PAIR_REF`,
+/// `FRAME_REF`).
 fn stamp(name: &str, body: &str) -> String {
+    let frame = &FRAME[1..FRAME.len() - 1];
+    let body = body
+        .replace(PAIR_REF, &PAIR[1..PAIR.len() - 1])
+        .replace(FRAME_REF, frame);
     format!(
-        r##"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"{name}","$defs":{{"pair":{PAIR},"frame":{FRAME}}},{}"##,
+        r##"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"{name}",{}"##,
         &body[1..]
     )
 }
+
+/// Where a schema below takes the pair's keywords, and the frame header's.
+const PAIR_REF: &str = r##""$ref":"#/$defs/pair""##;
+const FRAME_REF: &str = r##""$ref":"#/$defs/frame""##;
 
 const FRAME: &str = concat!(
     r##"{"type":"object","required":["sequence","exposure_start_ns","exposure_ns","gaze","width","height"],"properties":{"##,
@@ -48,7 +66,8 @@ const PARTICLE: &str = concat!(
     r##""gaze":{"$ref":"#/$defs/pair","description":"gaze, degrees (horizontal, vertical)"},"##,
     r##""weight":{"type":"number","description":"particle weight w_k"},"##,
     r##""sigma":{"$ref":"#/$defs/pair","description":"spread of its children, degrees per axis"},"##,
-    r##""origin":{"description":"what drew it: \"Proposal\", \"Explore\", \"Route\", \"Scan\", {\"Region\": r} or {\"Object\": o}"}}}"##
+    r##""origin":{"type":"string","description":"what drew it: Proposal, Explore, Route, Scan, Region or Object"},"##,
+    r##""part":{"type":"integer","description":"the region's (origin Region) or object's (origin Object) index in the map; absent otherwise"}}}"##
 );
 
 const MIRROR: &str = concat!(
@@ -57,12 +76,11 @@ const MIRROR: &str = concat!(
     r##""gaze":{"$ref":"#/$defs/pair"},"##,
     r##""predicted_ns":{"type":"integer","description":"trigger time the mirror model predicted, rig ns"},"##,
     r##""trigger_ns":{"type":"integer","description":"trigger time on the rig clock, ns"},"##,
-    r##""moved":{"oneOf":[{"type":"null","description":"the mirror refused the command"},{"type":"object","required":["from","start_ns","settled_ns"],"properties":{"##,
+    r##""moved":{"type":"object","description":"the move; absent when the mirror refused the command","required":["from","start_ns","settled_ns"],"properties":{"##,
     r##""from":{"$ref":"#/$defs/pair","description":"where the move started, degrees"},"##,
     r##""to":{"$ref":"#/$defs/pair","description":"where the mirror went, degrees, when not exactly the commanded gaze (a DAC's nearest code)"},"##,
-    r##""start_ns":{"type":"integer"},"settled_ns":{"type":"integer","description":"when the mirror was still, rig ns"}}}]},"##,
-    r##""frame":{"oneOf":[{"type":"null","description":"the frame was dropped"},"##,
-    r##"{"$ref":"#/$defs/frame","description":"the frame's header; its pixels are on /search/image at exposure_start_ns"}]},"##,
+    r##""start_ns":{"type":"integer"},"settled_ns":{"type":"integer","description":"when the mirror was still, rig ns"}}},"##,
+    r##""frame":{"$ref":"#/$defs/frame","description":"the frame's header (absent when the frame was dropped); its pixels are on /search/image at exposure_start_ns"},"##,
     r##""down":{"type":"string","description":"present when the mirror went down at this command, ending the run: the error"}}}"##
 );
 
@@ -101,7 +119,7 @@ const STAGE: &str = concat!(
     r##""stage":{"type":"integer"},"particles":{"type":"integer"},"detections":{"type":"integer"},"##,
     r##""targets":{"type":"integer"},"rig_time_s":{"type":"number","description":"rig clock at the end of the stage"},"##,
     r##""sampled_order_s":{"type":"number"},"scheduled_s":{"type":"number"},"##,
-    r##""recall":{"type":["number","null"]},"##,
+    r##""recall":{"type":"number","description":"recall after the stage; absent without ground truth"},"##,
     r##""host":{"type":"object","description":"rig ns the host's work added to the stage (absent on a free host; docs/timing.md)","properties":{"##,
     r##""planning_ns":{"type":"integer"},"detection_ns":{"type":"integer"},"map_wait_ns":{"type":"integer"},"##,
     r##""detector_ns_per_frame":{"type":"integer","description":"measured, with --host-time measured"},"##,
@@ -126,7 +144,55 @@ mod tests {
             let v: serde_json::Value =
                 serde_json::from_str(&json_schema(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(v["title"], name);
-            assert!(v["$defs"]["pair"].is_object() && v["$defs"]["frame"].is_object());
+            assert_eq!(v["type"], "object", "{name}");
+            if let Err(e) = in_viewers_subset(&v, name) {
+                panic!("{name}: {e}");
+            }
+        }
+    }
+
+    /// What Foxglove's JSON-schema reader takes: one `type` for every
+    /// property and array item, none of them `null`, and no references or
+    /// alternatives.
+    fn in_viewers_subset(v: &serde_json::Value, path: &str) -> Result<(), String> {
+        let o = v.as_object().ok_or(format!("{path}: not an object"))?;
+        for bad in ["$ref", "$defs", "oneOf", "anyOf", "allOf"] {
+            if o.contains_key(bad) {
+                return Err(format!("{path}: has {bad}"));
+            }
+        }
+        let ty = o
+            .get("type")
+            .and_then(|t| t.as_str())
+            .ok_or(format!("{path}: no single type"))?;
+        let types = ["object", "array", "string", "number", "integer", "boolean"];
+        if !types.contains(&ty) {
+            return Err(format!("{path}: type {ty}"));
+        }
+        if ty == "array" {
+            let items = o
+                .get("items")
+                .ok_or(format!("{path}: an array without items"))?;
+            in_viewers_subset(items, &format!("{path}[]"))?;
+        }
+        if let Some(props) = o.get("properties").and_then(|p| p.as_object()) {
+            for (k, p) in props {
+                in_viewers_subset(p, &format!("{path}.{k}"))?;
+            }
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn the_subset_check_refuses_what_the_viewer_cannot_read() {
+        for bad in [
+            r#"{"type":"object","properties":{"a":{"description":"untyped"}}}"#,
+            r#"{"type":"object","properties":{"a":{"type":["number","null"]}}}"#,
+            r##"{"type":"object","properties":{"a":{"$ref":"#/$defs/pair"}}}"##,
+            r#"{"type":"array","items":{"oneOf":[{"type":"null"}]}}"#,
+        ] {
+            let v: serde_json::Value = serde_json::from_str(bad).unwrap();
+            assert!(in_viewers_subset(&v, "x").is_err(), "{bad}");
         }
     }
 }

@@ -3,8 +3,11 @@
 //! difference named by stage, channel, item and field.
 
 use super::load::RecordedStage;
-use super::records::{StageRecords, topic};
+use super::records::{
+    DetectionRecord, MirrorRecord, ParticleRecord, StageRecords, Stamped, TargetRecord, topic,
+};
 use serde::Serialize;
+use serde::de::DeserializeOwned;
 use serde_json::Value;
 
 /// The first difference between a stage's recorded and replayed records.
@@ -58,8 +61,17 @@ pub fn compare_channels(
         if bytes.as_deref() == Some(mine.as_slice()) {
             continue;
         }
+        // A file of an earlier version writes some fields otherwise (a
+        // null for what is absent, the particles' origin as serde tags
+        // it): read as records and written again, they are this version's
+        // bytes if nothing differs.
+        let again = bytes.as_deref().and_then(|b| written_again(channel, b));
+        if again.as_deref() == Some(mine.as_slice()) {
+            continue;
+        }
+        let theirs = again.as_deref().or(bytes.as_deref()).unwrap_or(b"null");
         let mut mine: Value = serde_json::from_slice(&mine).expect("records read back");
-        let mut theirs: Value = match serde_json::from_slice(bytes.as_deref().unwrap_or(b"null")) {
+        let mut theirs: Value = match serde_json::from_slice(theirs) {
             Ok(v) => v,
             Err(e) => {
                 return Some(format!(
@@ -88,6 +100,21 @@ pub fn compare_channels(
 /// A record as the writer writes it.
 fn to_json(v: &impl Serialize) -> Vec<u8> {
     serde_json::to_vec(v).expect("records serialise")
+}
+
+/// A channel's recorded bytes read as its records and written as this
+/// version writes them; none if they do not read.
+fn written_again(channel: &str, bytes: &[u8]) -> Option<Vec<u8>> {
+    fn again<T: Serialize + DeserializeOwned>(bytes: &[u8]) -> Option<Vec<u8>> {
+        serde_json::from_slice::<T>(bytes).ok().map(|v| to_json(&v))
+    }
+    match channel {
+        topic::PARTICLES => again::<Stamped<ParticleRecord>>(bytes),
+        topic::MIRROR => again::<Stamped<MirrorRecord>>(bytes),
+        topic::DETECTIONS => again::<Stamped<DetectionRecord>>(bytes),
+        topic::TARGETS => again::<Stamped<TargetRecord>>(bytes),
+        _ => again::<saccade_components::search::StageRow>(bytes),
+    }
 }
 
 /// Names the item a path points into: the particle, command, detection or

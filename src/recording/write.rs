@@ -390,9 +390,19 @@ fn posterior_image(grid: &PpmGrid, at: RigTime) -> Option<RawImage> {
     if post.is_empty() || post.prior.mass.len() != cols * rows {
         return None;
     }
+    // Scaled to its own largest cell: a cell holds about 1e-4 of the mass,
+    // which an image viewer shows as black; where the mass lies is what
+    // the image is for.
+    let mass = post.map().mass;
+    let top = mass.iter().copied().fold(0.0, f64::max);
+    let scale = if top > 0.0 && top.is_finite() {
+        1.0 / top
+    } else {
+        0.0
+    };
     let mut data = Vec::with_capacity(4 * cols * rows);
-    for m in post.map().mass {
-        data.extend_from_slice(&(m as f32).to_le_bytes());
+    for m in mass {
+        data.extend_from_slice(&((m * scale) as f32).to_le_bytes());
     }
     Some(RawImage {
         timestamp: stamp(at),
