@@ -5,11 +5,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # The official Python MCAP reader, to read our recordings as others will;
+# `websockets`, for the live view's test viewer (scripts/live_client.py);
 # ONNX Runtime for the tests of `backend=ort` and of the two engines'
 # agreement (the default run needs none; the wheel ships libonnxruntime.so,
 # which saccade loads at run time and finds through python3).
 python3 -m pip install --quiet --disable-pip-version-check \
-  "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" "jsonschema==4.26.0" \
+  "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" "jsonschema==4.26.0" "websockets==17.4" \
   "onnxruntime==1.31.1"
 
 # GenICam cameras through Aravis (the `aravis` feature): the library and

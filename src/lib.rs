@@ -15,6 +15,7 @@ pub mod error;
 pub mod eval;
 pub mod files;
 pub mod fuzz;
+pub mod live;
 pub mod models;
 pub mod picture;
 pub mod prelude;

@@ -79,6 +79,21 @@ pub struct ReplayArgs {
     /// With --set: write the what-if as a recording of its own.
     #[arg(long, value_name = "OUT.mcap", requires = "sets")]
     pub record: Option<PathBuf>,
+    /// Serve the replay live to Foxglove (ws://ADDR), on the same channels
+    /// as the recording, at the pace --pace says; ADDR as for `run --live`
+    /// (default 127.0.0.1:8765).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, conflicts_with = "sets",
+          default_missing_value = crate::live::DEFAULT_ADDR, value_parser = crate::live::parse_addr)]
+    pub live: Option<std::net::SocketAddr>,
+    /// Which search frames the live view gets: hits, every:N, all or none.
+    #[arg(long, default_value = "hits", value_parser = crate::live::LiveImages::parse,
+          requires = "live", value_name = "MODE")]
+    pub live_images: crate::live::LiveImages,
+    /// How fast a served replay goes against rig time: 1x (as the rig
+    /// ran; the default with --live), Nx (N times as fast, e.g. 0.25x or
+    /// 4x) or max (as fast as it computes).
+    #[arg(long, value_parser = parse_pace, requires = "live", value_name = "PACE")]
+    pub pace: Option<Pace>,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -117,11 +132,21 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         plugins,
         detector: args.detector.clone(),
         segmenter: args.segmenter.clone(),
+        live: Default::default(),
     };
     if !args.sets.is_empty() {
         return what_if_command(&args, recording, &options);
     }
+    let mut options = options;
+    if let Some(addr) = args.live {
+        options.live = serve(addr, &recording, args.live_images, args.quiet)?;
+    }
     let quiet = args.quiet;
+    let pace = match (args.live, args.pace) {
+        (Some(_), None) => Pace::Times(1.0),
+        (_, pace) => pace.unwrap_or(Pace::Max),
+    };
+    let begun = std::time::Instant::now();
     let damage = recording
         .damaged
         .then(|| recording.stopped.clone().unwrap_or_default());
@@ -129,6 +154,7 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         if !quiet {
             crate::cli::args::print_stage(row);
         }
+        pace.wait(begun, row.rig_time_s);
     })
     .map_err(fail)?;
     if args.dump {
@@ -167,6 +193,61 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         )));
     }
     Ok(())
+}
+
+/// How fast a served replay goes (`--pace`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pace {
+    /// This many rig seconds a wall second.
+    Times(f64),
+    /// As fast as it computes.
+    Max,
+}
+
+impl Pace {
+    /// Waits until `rig_s` of rig time is due, counted from `begun`.
+    fn wait(self, begun: std::time::Instant, rig_s: f64) {
+        if let Pace::Times(k) = self {
+            let due = std::time::Duration::from_secs_f64((rig_s / k).clamp(0.0, 1e6));
+            if let Some(left) = due.checked_sub(begun.elapsed()) {
+                std::thread::sleep(left);
+            }
+        }
+    }
+}
+
+/// Reads `--pace`: `max`, or `Nx` with 0.01 ≤ N ≤ 1000.
+fn parse_pace(s: &str) -> std::result::Result<Pace, String> {
+    if s == "max" {
+        return Ok(Pace::Max);
+    }
+    s.strip_suffix('x')
+        .and_then(|n| n.parse::<f64>().ok())
+        .filter(|n| (0.01..=1000.0).contains(n))
+        .map(Pace::Times)
+        .ok_or_else(|| {
+            format!("--pace {s:?}: give 1x, Nx (N from 0.01 to 1000, e.g. 0.25x or 4x) or max")
+        })
+}
+
+/// Starts the live view of a replay, its `serverInfo` naming the file's
+/// run.
+fn serve(
+    addr: std::net::SocketAddr,
+    recording: &Recording,
+    images: crate::live::LiveImages,
+    quiet: bool,
+) -> Result<crate::run::replay::LiveSlot> {
+    let run = &recording.run;
+    let metadata = [
+        ("method".to_string(), run.config.method.name().to_string()),
+        ("seed".to_string(), run.config.seed.to_string()),
+        ("detector".to_string(), run.detector.clone()),
+        ("segmenter".to_string(), run.segmenter.clone()),
+        ("replay".to_string(), "true".to_string()),
+    ];
+    let view = crate::cli::run::start_live(addr, &metadata, images, quiet)?;
+    Ok(crate::run::replay::LiveSlot::of(view))
 }
 
 /// `--set`: the what-if, its table (or JSON), and where it stopped.
@@ -261,6 +342,9 @@ fn print_summary(r: &ReplayReport) {
     }
     if let Some(e) = &r.ended {
         println!("stopped     {e}");
+    }
+    if let Some(l) = &r.live {
+        crate::cli::run::print_live(l);
     }
 }
 

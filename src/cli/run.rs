@@ -63,6 +63,19 @@ pub struct RunArgs {
     /// Which search frames the recording keeps.
     #[arg(long, value_enum, default_value_t = ImageMode::All, requires = "record")]
     pub record_images: ImageMode,
+    /// Serve the run live to Foxglove (Open connection → Foxglove
+    /// WebSocket, ws://ADDR) on the same channels as --record, at rig time.
+    /// ADDR defaults to 127.0.0.1:8765; naming another interface (e.g.
+    /// 0.0.0.0:8765) makes the view reachable from the network.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = crate::live::DEFAULT_ADDR, value_parser = crate::live::parse_addr)]
+    pub live: Option<std::net::SocketAddr>,
+    /// Which search frames the live view gets: hits (those with a
+    /// detection), every:N, all or none. The recording keeps what
+    /// --record-images says.
+    #[arg(long, default_value = "hits", value_parser = crate::live::LiveImages::parse,
+          requires = "live", value_name = "MODE")]
+    pub live_images: crate::live::LiveImages,
     /// Drive a mirror controller instead of the simulated mirror:
     /// `serial:/dev/ttyUSB0[@921600]` or `tcp:HOST:PORT` (what
     /// `saccade emulate mirror` prints). The cameras stay simulated.
@@ -187,6 +200,16 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
     setup.search_camera = devices.search_camera;
     setup.wide_camera = devices.wide_camera;
     let renderer = setup.renderer.clone();
+    // The server first: a port in use ends the run before a file is made.
+    if let Some(addr) = args.live {
+        let metadata = [
+            ("method".to_string(), setup.config.method.name().to_string()),
+            ("seed".to_string(), setup.config.seed.to_string()),
+            ("detector".to_string(), setup.detector.clone()),
+            ("segmenter".to_string(), setup.segmenter.clone()),
+        ];
+        setup.live = Some(start_live(addr, &metadata, args.live_images, args.quiet)?);
+    }
     if let Some(path) = &args.record {
         let recorder =
             crate::run::recorder_for(path, &setup, args.record_images).map_err(|message| {
@@ -197,8 +220,9 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
             })?;
         setup.recorder = Some(recorder);
     }
-    // A recorded run finishes its file on a signal; a continuous one ends.
-    if args.record.is_some() || args.continuous {
+    // A recorded run finishes its file on a signal, a served one closes
+    // its viewers' connections; a continuous one ends.
+    if args.record.is_some() || args.live.is_some() || args.continuous {
         setup.interrupt = Some(interrupt_on_signal());
     }
     let quiet = args.quiet;
@@ -240,6 +264,46 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
         print_summary(&report);
     }
     Ok(())
+}
+
+/// Starts the live view's server on `addr`, warning when it is reachable
+/// from the network; `metadata` (the run's method, seed and models) goes
+/// to each viewer in `serverInfo`.
+pub(super) fn start_live(
+    addr: std::net::SocketAddr,
+    metadata: &[(String, String)],
+    images: crate::live::LiveImages,
+    quiet: bool,
+) -> Result<crate::live::LiveView> {
+    if !addr.ip().is_loopback() {
+        eprintln!(
+            "warning: the live view on {addr} is reachable from the network: anyone who can \
+             reach this port can watch the run"
+        );
+    }
+    let mut metadata = metadata.to_vec();
+    metadata.push(("time".into(), "rig time, ns from the run's start".into()));
+    let server = crate::live::LiveServer::start(
+        addr,
+        &crate::recording::channels::live_channels(),
+        &metadata,
+    )
+    .map_err(Error::Usage)?;
+    if !quiet {
+        eprintln!(
+            "live view on ws://{} (Foxglove: Open connection → Foxglove WebSocket)",
+            server.addr()
+        );
+    }
+    Ok(crate::live::LiveView::new(server, images))
+}
+
+/// The summary's line on what the live view served.
+pub(super) fn print_live(l: &crate::live::LiveStats) {
+    println!(
+        "live view   {}: {} viewers ({} refused), {} messages sent, {} dropped",
+        l.address, l.clients, l.refused, l.sent, l.dropped
+    );
 }
 
 fn print_summary(r: &RunReport) {
@@ -294,6 +358,9 @@ fn print_summary(r: &RunReport) {
         println!("deviation   {d:.1} px mean offset of found targets from the frame centre");
     }
     println!("devices     {}", devices_line(&r.devices));
+    if let Some(l) = &r.live {
+        print_live(l);
+    }
     if r.invalid_outputs > 0 {
         println!(
             "models      {} detections or panorama objects dropped: not finite, or a score \

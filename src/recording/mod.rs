@@ -1,7 +1,9 @@
 //! Recordings: MCAP files a run writes and `saccade inspect` reads
 //! (DESIGN §8).
 
+pub mod channels;
 pub mod drift;
+pub mod images;
 pub mod inspect;
 pub mod load;
 pub mod modes;

@@ -1,26 +1,29 @@
-//! Writing a run to MCAP as it goes (DESIGN §8).
+//! Writing a run as it goes (DESIGN §8): to an MCAP file, to the live
+//! view (`--live`), or both.
 //!
-//! The Record set's `record_stage` writes each stage's decisions on the
+//! The Record set's `record_stage` makes each stage's decisions on the
 //! search's own JSON channels and its frames on Foxglove's well-known
-//! schemas, all at rig time, then closes the stage's chunk: a run killed
-//! mid-way leaves a file readable up to the last finished stage. Nothing
-//! from the host's clock goes in, so the same run gives the same bytes.
-//! The channels and their fields are documented in `docs/recording.md`.
+//! schemas ([`super::images`]), all at rig time, once, and hands them to
+//! each output: the file closes the stage's chunks, so a run killed
+//! mid-way leaves a file readable up to the last finished stage; the live
+//! view offers them to its viewers ([`crate::live`]). Nothing from the
+//! host's clock goes in, so the same run gives the same bytes, with
+//! viewers or without. The channels and their fields are documented in
+//! `docs/recording.md`.
 
+use super::channels::{Chan, live_id};
+use super::images::{posterior_image, raw_image, search_annotations, wide_annotations};
 use super::records::{
-    FrameRecord, ImageMode, ParticleRow, SegmentationRecord, stage_particles, stage_records, topic,
+    FrameRecord, ImageMode, ParticleRow, SegmentationRecord, stage_particles, stage_records,
 };
 use super::{MODELS_METADATA, PROFILE, RUN_METADATA};
+use crate::live::LiveView;
 use crate::timing::HostTimes;
 use bevy_ecs::prelude::*;
 use foxglove::Encode;
-use foxglove::messages::{
-    Color, ImageAnnotations, Point2, PointsAnnotation, RawImage, Timestamp,
-    points_annotation::Type as PointsType,
-};
 use mcap::records::MessageHeader;
 use saccade_components::search::{Panorama, PpmGrid, RigGeometry, SearchConfig, StageLog, Target};
-use saccade_components::{Frame, GazeBox, RigClock, RigTime};
+use saccade_components::{RigClock, RigTime};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -50,28 +53,6 @@ pub struct ModelsDescription<'a> {
     pub segmenter_engine: Option<&'a str>,
 }
 
-/// The decisions' channels (JSON).
-#[derive(Clone, Copy)]
-struct Decisions {
-    particles: u16,
-    mirror: u16,
-    detections: u16,
-    targets: u16,
-    stage: u16,
-    panorama: u16,
-    segmentation: u16,
-}
-
-/// The images' channels (protobuf).
-#[derive(Clone, Copy)]
-struct Images {
-    ppm: u16,
-    search_image: u16,
-    search_annotations: u16,
-    wide_image: u16,
-    wide_annotations: u16,
-}
-
 /// An open recording. Each kind's schemas and channels are written just
 /// before its first message, into the chunk that holds it: a chunk of
 /// schemas and channels alone has no message index, and some readers
@@ -81,10 +62,11 @@ struct Images {
 /// defines every channel it has messages of.
 struct Open {
     writer: mcap::Writer<BufWriter<File>>,
-    decisions: Option<Decisions>,
-    images: Option<Images>,
+    /// The file's ids of the decision channels, once defined.
+    decisions: Option<Vec<u16>>,
+    /// The file's ids of the image channels, once defined.
+    images: Option<Vec<u16>>,
     sequence: u32,
-    last_panorama: Option<u64>,
 }
 
 /// The recording being written; a resource of the world while the run goes.
@@ -121,7 +103,6 @@ impl Recorder {
                 decisions: None,
                 images: None,
                 sequence: 0,
-                last_panorama: None,
             })),
             images: run.images,
             error: Mutex::new(None),
@@ -181,42 +162,17 @@ impl Recorder {
     }
 }
 
-fn add_decisions(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Decisions> {
+/// Defines the channels of one kind (images or decisions), in the table's
+/// order; their ids in the file.
+fn add_channels(w: &mut mcap::Writer<BufWriter<File>>, images: bool) -> mcap::McapResult<Vec<u16>> {
     let none = BTreeMap::new();
-    let mut json = |name: &str, topic: &str| {
-        let schema = w.add_schema(
-            name,
-            "jsonschema",
-            super::schemas::json_schema(name).as_bytes(),
-        )?;
-        w.add_channel(schema, topic, "json", &none)
-    };
-    Ok(Decisions {
-        particles: json("saccade.Particles", topic::PARTICLES)?,
-        mirror: json("saccade.MirrorCommands", topic::MIRROR)?,
-        detections: json("saccade.Detections", topic::DETECTIONS)?,
-        targets: json("saccade.Targets", topic::TARGETS)?,
-        stage: json("saccade.Stage", topic::STAGE)?,
-        panorama: json("saccade.Panorama", topic::PANORAMA)?,
-        segmentation: json("saccade.Segmentation", topic::SEGMENTATION)?,
-    })
-}
-
-fn add_images(w: &mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<Images> {
-    let none = BTreeMap::new();
-    let mut proto = |schema: &foxglove::Schema, topic: &str| {
-        let id = w.add_schema(&schema.name, &schema.encoding, &schema.data)?;
-        w.add_channel(id, topic, "protobuf", &none)
-    };
-    let image = RawImage::get_schema().expect("RawImage has a schema");
-    let notes = ImageAnnotations::get_schema().expect("ImageAnnotations has a schema");
-    Ok(Images {
-        ppm: proto(&image, topic::PPM)?,
-        search_image: proto(&image, topic::SEARCH_IMAGE)?,
-        search_annotations: proto(&notes, topic::SEARCH_ANNOTATIONS)?,
-        wide_image: proto(&image, topic::WIDE_IMAGE)?,
-        wide_annotations: proto(&notes, topic::WIDE_ANNOTATIONS)?,
-    })
+    let mut ids = Vec::new();
+    for chan in Chan::ALL.into_iter().filter(|c| c.is_image() == images) {
+        let s = chan.schema();
+        let schema = w.add_schema(&s.name, &s.encoding, &s.data)?;
+        ids.push(w.add_channel(schema, chan.topic(), chan.message_encoding(), &none)?);
+    }
+    Ok(ids)
 }
 
 fn run_metadata(run: &RunDescription) -> BTreeMap<String, String> {
@@ -262,6 +218,15 @@ pub struct StageWorld<'w, 's> {
     targets: Query<'w, 's, &'static Target>,
 }
 
+/// Where a stage goes: the file, the live view, either or both.
+#[derive(bevy_ecs::system::SystemParam)]
+pub struct StageOutputs<'w, 's> {
+    recorder: Option<Res<'w, Recorder>>,
+    live: Option<Res<'w, LiveView>>,
+    /// The sequence number of the last panorama written.
+    last_panorama: Local<'s, Option<u64>>,
+}
+
 /// One stage to write: its row, the panorama, the map and its particles
 /// (index order) and targets (id order).
 struct StageView<'a> {
@@ -274,15 +239,114 @@ struct StageView<'a> {
     ts: &'a [&'a Target],
 }
 
-/// Writes this stage to the recording.
-pub fn record_stage(recorder: Res<Recorder>, world: StageWorld) {
-    let mut guard = recorder.open.lock().expect("recorder lock");
-    let Some(open) = guard.as_mut() else {
+/// What an output takes of a stage.
+struct Takers<'a> {
+    /// The file, and which search frames it keeps.
+    file: Option<ImageMode>,
+    live: Option<&'a LiveView>,
+}
+
+impl Takers<'_> {
+    /// Who takes a message on `chan`: (the file, the live view).
+    fn of(&self, chan: Chan) -> (bool, bool) {
+        let live = self.live.is_some_and(|l| l.server.wants(live_id(chan)));
+        (self.file.is_some(), live)
+    }
+
+    /// Who takes a search frame and its overlay.
+    fn of_frame(&self, has_hits: bool) -> (bool, bool) {
+        let file = match self.file {
+            Some(ImageMode::All) => true,
+            Some(ImageMode::Hits) => has_hits,
+            Some(ImageMode::None) | None => false,
+        };
+        let live = self.live.is_some_and(|l| {
+            l.takes_frame(has_hits)
+                && [Chan::SearchImage, Chan::SearchAnnotations]
+                    .iter()
+                    .any(|c| l.server.wants(live_id(*c)))
+        });
+        (file, live)
+    }
+}
+
+/// A message made once for the outputs that take it.
+struct Msg {
+    chan: Chan,
+    at: RigTime,
+    data: Vec<u8>,
+    file: bool,
+    live: bool,
+}
+
+/// A stage's messages: its images (a new panorama, the PPM posterior, the
+/// kept search frames, with their overlays), then its decisions (the new
+/// panorama's header and segmentation, particles, mirror commands,
+/// detections, targets, the stage row). The file writes each kind as a
+/// chunk: a replay from recorded detections skips the first kind unread
+/// ([`super::read::without_chunks_of`]), and a cut file keeps every stage
+/// whose decisions it holds with its images, which come first.
+#[derive(Default)]
+struct StageMessages {
+    images: Vec<Msg>,
+    decisions: Vec<Msg>,
+}
+
+impl Msg {
+    /// A message for `who`: (the file, the live view).
+    fn new(chan: Chan, at: RigTime, data: Vec<u8>, who: (bool, bool)) -> Msg {
+        let (file, live) = who;
+        Msg {
+            chan,
+            at,
+            data,
+            file,
+            live,
+        }
+    }
+}
+
+impl StageMessages {
+    fn json(&mut self, takers: &Takers, chan: Chan, at: RigTime, v: &impl Serialize) {
+        let who = takers.of(chan);
+        if who.0 || who.1 {
+            let data = serde_json::to_vec(v).expect("records serialise");
+            self.decisions.push(Msg::new(chan, at, data, who));
+        }
+    }
+
+    fn proto<E: Encode>(
+        &mut self,
+        who: (bool, bool),
+        chan: Chan,
+        at: RigTime,
+        v: impl FnOnce() -> Option<E>,
+    ) {
+        if !(who.0 || who.1) {
+            return;
+        }
+        if let Some(v) = v() {
+            let mut data = Vec::with_capacity(v.encoded_len().unwrap_or(1024));
+            v.encode(&mut data).expect("a Vec grows");
+            self.images.push(Msg::new(chan, at, data, who));
+        }
+    }
+}
+
+/// Writes this stage to the recording and offers it to the live view.
+pub fn record_stage(mut out: StageOutputs, world: StageWorld) {
+    let recorder = out.recorder.as_deref().filter(|r| r.is_open());
+    let live = out.live.as_deref();
+    if recorder.is_none() && live.is_none() {
         return;
-    };
+    }
     let Some(row) = world.log.rows.last() else {
         return;
     };
+    let times = recorder
+        .map(|r| &r.times)
+        .or(live.map(|l| &l.times))
+        .expect("an output");
     let ps = stage_particles(row.stage, &world.particles);
     let mut ts: Vec<&Target> = world.targets.iter().collect();
     ts.sort_by_key(|t| t.id);
@@ -295,44 +359,47 @@ pub fn record_stage(recorder: Res<Recorder>, world: StageWorld) {
         ps: &ps,
         ts: &ts,
     };
-    let result = HostTimes::time(&recorder.times.recording_ns, || {
-        write_stage(open, recorder.images, &view)
-    });
-    drop(guard);
-    if recorder
-        .fail_on(result.map_err(|e| e.to_string()))
-        .is_none()
-    {
-        // Keep what is written; write no more.
-        if let Some(mut open) = recorder.open.lock().expect("recorder lock").take() {
-            let _ = open.writer.finish();
+    let takers = Takers {
+        file: recorder.map(|r| r.images),
+        live,
+    };
+    HostTimes::time(&times.recording_ns, || {
+        let msgs = stage_messages(&takers, &view, &mut out.last_panorama);
+        if let Some(recorder) = recorder {
+            recorder.write_stage(&msgs);
         }
-    }
+        if let Some(live) = live {
+            publish(live, msgs, view.now);
+        }
+    });
 }
 
-/// Writes a stage as two chunks: its images (a new panorama, the PPM
-/// posterior, the kept search frames, with their overlays), then its
-/// decisions (the new panorama's header and segmentation, particles,
-/// mirror commands, detections, targets, the stage row). A replay from
-/// recorded detections skips the first kind unread
-/// ([`super::read::without_chunks_of`]); a cut file keeps every stage
-/// whose decisions it holds with its images, which come first.
-fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapResult<()> {
-    let (now, row, pano, geom, grid, ps, ts) = (v.now, v.row, v.pano, v.geom, v.grid, v.ps, v.ts);
-    let stage = row.stage;
-    let new_panorama = pano
+/// Makes a stage's messages for the outputs that take them.
+fn stage_messages(who: &Takers, v: &StageView, last_panorama: &mut Option<u64>) -> StageMessages {
+    let mut m = StageMessages::default();
+    let (now, ps, ts) = (v.now, v.ps, v.ts);
+    let new_panorama = v
+        .pano
         .frame
         .as_ref()
-        .filter(|f| open.last_panorama != Some(f.sequence));
+        .filter(|f| *last_panorama != Some(f.sequence));
     if let Some(frame) = new_panorama {
         let at = frame.exposure_start;
-        write_proto(open, |c| c.wide_image, at, &raw_image(frame, "wide"))?;
-        let notes = wide_annotations(frame, geom, ps, ts);
-        write_proto(open, |c| c.wide_annotations, at, &notes)?;
+        // A frame without its pixels (a replay from recorded detections
+        // reads none) is no image; its overlay still is.
+        m.proto(who.of(Chan::WideImage), Chan::WideImage, at, || {
+            (!frame.rgb.is_empty()).then(|| raw_image(frame, "wide"))
+        });
+        m.proto(
+            who.of(Chan::WideAnnotations),
+            Chan::WideAnnotations,
+            at,
+            || Some(wide_annotations(frame, v.geom, ps, ts)),
+        );
     }
-    if let Some(image) = posterior_image(grid, now) {
-        write_proto(open, |c| c.ppm, now, &image)?;
-    }
+    m.proto(who.of(Chan::Ppm), Chan::Ppm, now, || {
+        posterior_image(v.grid, now)
+    });
     // Search frames in visit order.
     let mut visits: Vec<_> = ps
         .iter()
@@ -341,78 +408,99 @@ fn write_stage(open: &mut Open, images: ImageMode, v: &StageView) -> mcap::McapR
     visits.sort_by_key(|(order, ..)| *order);
     for (_, p, frame, d) in visits {
         let hits = d.map(|d| d.0.as_slice()).unwrap_or(&[]);
-        let keep = match images {
-            ImageMode::All => true,
-            ImageMode::Hits => !hits.is_empty(),
-            ImageMode::None => false,
-        };
-        if !keep {
-            continue;
-        }
-        write_proto(
-            open,
-            |c| c.search_image,
-            frame.exposure_start,
-            &raw_image(frame, &format!("search/{}", p.index)),
-        )?;
-        write_proto(
-            open,
-            |c| c.search_annotations,
-            frame.exposure_start,
-            &search_annotations(frame, hits),
-        )?;
-    }
-    open.writer.flush()?;
-    if let Some(frame) = new_panorama {
-        open.last_panorama = Some(frame.sequence);
+        let who = who.of_frame(!hits.is_empty());
         let at = frame.exposure_start;
-        write_json(open, |c| c.panorama, at, &FrameRecord::of(frame))?;
-        if let Some(seg) = &pano.segmentation {
+        m.proto(who, Chan::SearchImage, at, || {
+            (!frame.rgb.is_empty()).then(|| raw_image(frame, &format!("search/{}", p.index)))
+        });
+        m.proto(who, Chan::SearchAnnotations, at, || {
+            Some(search_annotations(frame, hits))
+        });
+    }
+    if let Some(frame) = new_panorama {
+        *last_panorama = Some(frame.sequence);
+        let at = frame.exposure_start;
+        m.json(who, Chan::Panorama, at, &FrameRecord::of(frame));
+        if let Some(seg) = &v.pano.segmentation {
             let record = SegmentationRecord::of(frame, seg);
-            write_json(open, |c| c.segmentation, at, &record)?;
+            m.json(who, Chan::Segmentation, at, &record);
         }
     }
-    let records = stage_records(stage, ps, ts);
-    write_json(open, |c| c.particles, now, &records.particles)?;
-    write_json(open, |c| c.mirror, now, &records.mirror)?;
-    write_json(open, |c| c.detections, now, &records.detections)?;
-    write_json(open, |c| c.targets, now, &records.targets)?;
-    write_json(open, |c| c.stage, now, row)?;
-    // A cut file keeps every finished stage.
+    let records = stage_records(v.row.stage, ps, ts);
+    m.json(who, Chan::Particles, now, &records.particles);
+    m.json(who, Chan::Mirror, now, &records.mirror);
+    m.json(who, Chan::Detections, now, &records.detections);
+    m.json(who, Chan::Targets, now, &records.targets);
+    m.json(who, Chan::Stage, now, v.row);
+    m
+}
+
+/// Offers a stage's messages to the live view's viewers, then the rig
+/// clock's time.
+fn publish(live: &LiveView, msgs: StageMessages, now: RigTime) {
+    for m in msgs
+        .images
+        .into_iter()
+        .chain(msgs.decisions)
+        .filter(|m| m.live)
+    {
+        live.server
+            .publish(live_id(m.chan), m.at.0, Arc::new(m.data));
+    }
+    live.server.time(now.0);
+}
+
+impl Recorder {
+    /// Whether it still writes (a write error closes it).
+    fn is_open(&self) -> bool {
+        self.open.lock().expect("recorder lock").is_some()
+    }
+
+    /// Writes a stage's messages as two chunks, images then decisions;
+    /// on an error, keeps what is written and writes no more.
+    fn write_stage(&self, msgs: &StageMessages) {
+        let mut guard = self.open.lock().expect("recorder lock");
+        let Some(open) = guard.as_mut() else {
+            return;
+        };
+        let written =
+            write_chunk(open, &msgs.images).and_then(|_| write_chunk(open, &msgs.decisions));
+        drop(guard);
+        if self.fail_on(written.map_err(|e| e.to_string())).is_none()
+            && let Some(mut open) = self.open.lock().expect("recorder lock").take()
+        {
+            let _ = open.writer.finish();
+        }
+    }
+}
+
+/// Writes the messages the file takes and closes the chunk; a kind's
+/// channels are defined with its first message.
+fn write_chunk(open: &mut Open, msgs: &[Msg]) -> mcap::McapResult<()> {
+    for m in msgs.iter().filter(|m| m.file) {
+        let id = channel_id(open, m.chan)?;
+        let h = header(open, id, m.at);
+        open.writer.write_to_known_channel(&h, &m.data)?;
+    }
+    // A cut file keeps every finished chunk.
     open.writer.flush()
 }
 
-/// The probability searching posterior (prior density × what gazes left
-/// unseen) on its square gaze grid, as a 32-bit float image.
-fn posterior_image(grid: &PpmGrid, at: RigTime) -> Option<RawImage> {
-    let post = &grid.posterior;
-    let (cols, rows) = (post.prior.cols, post.prior.rows);
-    if post.is_empty() || post.prior.mass.len() != cols * rows {
-        return None;
-    }
-    // Scaled to its own largest cell: a cell holds about 1e-4 of the mass,
-    // which an image viewer shows as black; where the mass lies is what
-    // the image is for.
-    let mass = post.map().mass;
-    let top = mass.iter().copied().fold(0.0, f64::max);
-    let scale = if top > 0.0 && top.is_finite() {
-        1.0 / top
+/// The file's id of `chan`, its kind's channels defined first if it is
+/// the kind's first message.
+fn channel_id(open: &mut Open, chan: Chan) -> mcap::McapResult<u16> {
+    let image = chan.is_image();
+    let slot = if image {
+        &mut open.images
     } else {
-        0.0
+        &mut open.decisions
     };
-    let mut data = Vec::with_capacity(4 * cols * rows);
-    for m in mass {
-        data.extend_from_slice(&((m * scale) as f32).to_le_bytes());
-    }
-    Some(RawImage {
-        timestamp: stamp(at),
-        frame_id: "ppm".into(),
-        width: cols as u32,
-        height: rows as u32,
-        encoding: "32FC1".into(),
-        step: 4 * cols as u32,
-        data: data.into(),
-    })
+    let ids = match slot {
+        Some(ids) => ids,
+        None => slot.insert(add_channels(&mut open.writer, image)?),
+    };
+    let first = if image { Chan::DECISIONS } else { 0 };
+    Ok(ids[chan.index() - first])
 }
 
 fn header(open: &mut Open, channel_id: u16, at: RigTime) -> MessageHeader {
@@ -422,159 +510,5 @@ fn header(open: &mut Open, channel_id: u16, at: RigTime) -> MessageHeader {
         sequence: open.sequence,
         log_time: at.0,
         publish_time: at.0,
-    }
-}
-
-/// Writes a decision on the channel `pick` names, the decision channels
-/// first if it is the first.
-fn write_json(
-    open: &mut Open,
-    pick: fn(&Decisions) -> u16,
-    at: RigTime,
-    v: &impl Serialize,
-) -> mcap::McapResult<()> {
-    let data = serde_json::to_vec(v).expect("records serialise");
-    let channels = match open.decisions {
-        Some(c) => c,
-        None => *open.decisions.insert(add_decisions(&mut open.writer)?),
-    };
-    let h = header(open, pick(&channels), at);
-    open.writer.write_to_known_channel(&h, &data)
-}
-
-/// Writes an image or its overlay on the channel `pick` names, the image
-/// channels first if it is the first.
-fn write_proto(
-    open: &mut Open,
-    pick: fn(&Images) -> u16,
-    at: RigTime,
-    v: &impl Encode,
-) -> mcap::McapResult<()> {
-    let mut data = Vec::with_capacity(v.encoded_len().unwrap_or(1024));
-    v.encode(&mut data).expect("a Vec grows");
-    let channels = match open.images {
-        Some(c) => c,
-        None => *open.images.insert(add_images(&mut open.writer)?),
-    };
-    let h = header(open, pick(&channels), at);
-    open.writer.write_to_known_channel(&h, &data)
-}
-
-fn stamp(t: RigTime) -> Option<Timestamp> {
-    Some(Timestamp::new(
-        (t.0 / 1_000_000_000) as u32,
-        (t.0 % 1_000_000_000) as u32,
-    ))
-}
-
-fn raw_image(frame: &Frame, frame_id: &str) -> RawImage {
-    RawImage {
-        timestamp: stamp(frame.exposure_start),
-        frame_id: frame_id.into(),
-        width: frame.width,
-        height: frame.height,
-        encoding: "rgb8".into(),
-        step: 3 * frame.width,
-        data: frame.rgb.clone().into(),
-    }
-}
-
-fn outline(
-    t: RigTime,
-    min: [f64; 2],
-    max: [f64; 2],
-    color: Color,
-    thickness: f64,
-) -> PointsAnnotation {
-    let p = |x: f64, y: f64| Point2 { x, y };
-    PointsAnnotation {
-        timestamp: stamp(t),
-        r#type: PointsType::LineLoop as i32,
-        points: vec![
-            p(min[0], min[1]),
-            p(max[0], min[1]),
-            p(max[0], max[1]),
-            p(min[0], max[1]),
-        ],
-        outline_color: Some(color),
-        outline_colors: Vec::new(),
-        fill_color: None,
-        thickness,
-        metadata: Vec::new(),
-    }
-}
-
-const GREEN: Color = Color {
-    r: 0.2,
-    g: 1.0,
-    b: 0.3,
-    a: 1.0,
-};
-const YELLOW: Color = Color {
-    r: 1.0,
-    g: 0.9,
-    b: 0.1,
-    a: 1.0,
-};
-
-/// Detection boxes on a search frame.
-fn search_annotations(
-    frame: &Frame,
-    hits: &[saccade_components::detect::Detection],
-) -> ImageAnnotations {
-    ImageAnnotations {
-        timestamp: stamp(frame.exposure_start),
-        points: hits
-            .iter()
-            .map(|d| {
-                outline(
-                    frame.exposure_start,
-                    d.min.to_array(),
-                    d.max.to_array(),
-                    GREEN,
-                    2.0,
-                )
-            })
-            .collect(),
-        ..Default::default()
-    }
-}
-
-/// Particles (points) and targets (boxes) on the panorama, in its pixels.
-fn wide_annotations(
-    frame: &Frame,
-    geom: &RigGeometry,
-    ps: &[ParticleRow],
-    ts: &[&Target],
-) -> ImageAnnotations {
-    let to_px = |g: saccade_components::Gaze| {
-        let p = geom.wide.gaze_to_wide(g);
-        Point2 { x: p.x, y: p.y }
-    };
-    let mut points = vec![PointsAnnotation {
-        timestamp: stamp(frame.exposure_start),
-        r#type: PointsType::Points as i32,
-        points: ps.iter().map(|(p, ..)| to_px(p.gaze)).collect(),
-        outline_color: Some(YELLOW),
-        outline_colors: Vec::new(),
-        fill_color: Some(YELLOW),
-        thickness: 4.0,
-        metadata: Vec::new(),
-    }];
-    for t in ts {
-        let b: GazeBox = t.bbox;
-        let (a, c) = (to_px(b.min), to_px(b.max));
-        points.push(outline(
-            frame.exposure_start,
-            [a.x, a.y],
-            [c.x, c.y],
-            GREEN,
-            2.0,
-        ));
-    }
-    ImageAnnotations {
-        timestamp: stamp(frame.exposure_start),
-        points,
-        ..Default::default()
     }
 }

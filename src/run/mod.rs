@@ -11,6 +11,7 @@ pub mod whatif;
 use report::make_report;
 pub use report::{DevicesReport, RunReport};
 
+use crate::live::LiveView;
 use crate::models::vision::palette::LabelSet;
 use crate::models::{ModelContext, ModelRegistry};
 use crate::recording::{ImageMode, Recorder, RunDescription, record_stage};
@@ -41,6 +42,8 @@ pub struct RunSetup {
     pub plugins: SearchPlugins,
     /// Where to record the run, if anywhere.
     pub recorder: Option<Recorder>,
+    /// The live view to serve the run on (`--live`), if any.
+    pub live: Option<LiveView>,
     /// Set (by a signal handler) to end the run after the current stage.
     pub interrupt: Option<Arc<AtomicBool>>,
     /// Where ONNX Runtime is (`--onnxruntime`), for ONNX models.
@@ -71,6 +74,7 @@ impl RunSetup {
             segmenter: crate::models::DEFAULT_SEGMENTER.into(),
             plugins: SearchPlugins::default(),
             recorder: None,
+            live: None,
             interrupt: None,
             onnxruntime: None,
             mirror: None,
@@ -98,6 +102,7 @@ pub fn build_search(setup: RunSetup) -> Result<Search, String> {
         labels: setup.labels,
         plugins: setup.plugins,
         recorder: setup.recorder,
+        live: setup.live,
         onnxruntime: setup.onnxruntime,
         models: Models::Named,
     };
@@ -122,6 +127,8 @@ pub struct SearchSpec {
     pub labels: LabelSet,
     pub plugins: SearchPlugins,
     pub recorder: Option<Recorder>,
+    /// The live view, if the run is served (`--live`).
+    pub live: Option<LiveView>,
     /// Where ONNX Runtime is (`--onnxruntime`), for ONNX spec.
     pub onnxruntime: Option<std::path::PathBuf>,
     /// Where the detector and the segmenter come from.
@@ -195,6 +202,11 @@ pub fn build_with(
     })));
     app.add_plugins(MethodPlugin(config.method));
     add_source(&mut app, &times);
+    let writes = spec.recorder.is_some() || spec.live.is_some();
+    if let Some(mut live) = spec.live {
+        live.times = times.clone();
+        app.insert_resource(live);
+    }
     if let Some(mut recorder) = spec.recorder {
         recorder.times = times.clone();
         let world = app.world();
@@ -205,6 +217,8 @@ pub fn build_with(
             segmenter_engine: world.resource::<ActiveSegmenter>().0.engine(),
         });
         app.insert_resource(recorder);
+    }
+    if writes {
         app.add_systems(StageSchedule, record_stage.in_set(RecordStep::Write));
     }
     app.world_mut()
@@ -290,7 +304,9 @@ pub fn run_search(
     drive(&mut search, interrupt.as_deref(), &mut on_stage);
     let compute = start.elapsed().as_secs_f64();
     finish_recording(&mut search);
-    let report = make_report(&config, &models, &renderer, &mut search, compute, setup);
+    let live = stop_live(&mut search);
+    let mut report = make_report(&config, &models, &renderer, &mut search, compute, setup);
+    report.live = live;
     Ok((report, search))
 }
 
@@ -352,6 +368,13 @@ pub fn finish_recording(search: &mut Search) {
             progress.error = Some(format!("the recording failed: {e}"));
         }
     }
+}
+
+/// Stops the live view, if the run was served: its viewers get a close
+/// frame; what it served.
+pub fn stop_live(search: &mut Search) -> Option<crate::live::LiveStats> {
+    let live = search.app.world_mut().remove_resource::<LiveView>()?;
+    Some(live.server.stop())
 }
 
 /// A recorder writing to `path` the run `setup` describes: the recorder

@@ -64,6 +64,23 @@ pub struct ReplayOptions {
     /// names; see [`replayed_model`]).
     pub detector: Option<String>,
     pub segmenter: Option<String>,
+    /// The live view to serve the replay on (`--live`): the first pass
+    /// takes it.
+    pub live: LiveSlot,
+}
+
+/// A live view waiting for the replay pass that serves it.
+#[derive(Clone, Default)]
+pub struct LiveSlot(Arc<Mutex<Option<crate::live::LiveView>>>);
+
+impl LiveSlot {
+    pub fn of(view: crate::live::LiveView) -> LiveSlot {
+        LiveSlot(Arc::new(Mutex::new(Some(view))))
+    }
+
+    fn take(&self) -> Option<crate::live::LiveView> {
+        self.0.lock().expect("live slot").take()
+    }
 }
 
 /// The model spec a replay builds: the one the user named, else the
@@ -133,6 +150,8 @@ pub struct ReplayReport {
     pub ended: Option<String>,
     /// The file ended properly.
     pub complete: bool,
+    /// What the live view served (`--live`).
+    pub live: Option<crate::live::LiveStats>,
 }
 
 /// Replays `recording`, calling `on_stage` after each stage.
@@ -358,6 +377,7 @@ fn replay_pass(
         labels: run.labels,
         plugins: options.plugins.clone(),
         recorder,
+        live: options.live.take(),
         onnxruntime: options.onnxruntime.clone(),
         models,
     };
@@ -376,6 +396,7 @@ fn replay_pass(
     }
     crate::run::drive(&mut search, None, &mut on_stage);
     let compute = start.elapsed().as_secs_f64();
+    let live = crate::run::stop_live(&mut search);
     let world = search.app.world();
     let outcome = world.resource::<ReplayOutcome>().clone();
     let progress = world.resource::<Progress>().clone();
@@ -408,6 +429,7 @@ fn replay_pass(
         diverged: outcome.diverged,
         ended: outcome.ended,
         complete: recording.complete,
+        live,
     };
     Ok((report, search))
 }

@@ -55,7 +55,8 @@ pub struct RunReport {
     /// Building the world once before the first stage: the detector's and
     /// segmenter's tables, the schedule.
     pub setup_time_s: f64,
-    /// Encoding and writing the recording (`--record`).
+    /// Encoding and writing the recording (`--record`), and offering it
+    /// to the live view's viewers (`--live`).
     pub recording_time_s: f64,
     /// Compute time less setup, recording, Detect's wait for the detector's
     /// thread (the Detect set's time; the detector works beside Acquire),
@@ -68,6 +69,9 @@ pub struct RunReport {
     pub deviations: Vec<eval::Deviation>,
     /// Host seconds in each system set: the whole run and each stage.
     pub set_time_s: SetTimes,
+    /// What the live view served (`--live`): viewers, messages sent and
+    /// dropped.
+    pub live: Option<crate::live::LiveStats>,
     pub per_stage_set_time_s: Vec<SetTimes>,
     /// Rig time of the stages in sampled order over the scheduled order.
     pub steer_saving: f64,
@@ -260,6 +264,7 @@ pub(super) fn make_report(
         scoring_time_s: scoring_s,
         setup_time_s: setup,
         recording_time_s: recording_s,
+        live: None,
         framework_overhead_per_gaze_time_s: (compute
             - setup
             - recording_s
