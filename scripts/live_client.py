@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """A viewer of `saccade run --live`, independent of saccade's own code.
 
-Speaks the Foxglove WebSocket protocol (foxglove.websocket.v1) with the
+Speaks the Foxglove WebSocket protocol (foxglove.sdk.v1, or by its older
+name foxglove.websocket.v1) with the
 `websockets` package: waits for the server, reads `serverInfo` and
 `advertise`, subscribes to the topics named, and decodes each message it
 gets with the schema the server advertised (protobuf through
@@ -26,7 +27,8 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+# The protocol's two names: Foxglove Studio's and the Foxglove SDK's.
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 
 def connect_when_up(uri, patience_s):
@@ -34,7 +36,7 @@ def connect_when_up(uri, patience_s):
     end = time.monotonic() + patience_s
     while True:
         try:
-            return connect(uri, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=5)
+            return connect(uri, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=5)
         except OSError:
             if time.monotonic() > end:
                 raise
@@ -71,8 +73,8 @@ def main():
 
 
 def watch(ws, args):
-    if ws.subprotocol != SUBPROTOCOL:
-        sys.exit(f"the server answered subprotocol {ws.subprotocol!r}, not {SUBPROTOCOL}")
+    if ws.subprotocol not in SUBPROTOCOLS:
+        sys.exit(f"the server answered subprotocol {ws.subprotocol!r}, not one of {SUBPROTOCOLS}")
     info = json.loads(ws.recv(timeout=10))
     if info.get("op") != "serverInfo":
         sys.exit(f"the first message is {info.get('op')!r}, not serverInfo")
@@ -148,7 +150,7 @@ def watch(ws, args):
         if s["first_log_time_ns"] is None:
             s["first_log_time_ns"] = log_time
     ws.close()
-    print(json.dumps({"server": info.get("name"), "bytes": received, "capabilities": info.get("capabilities"),
+    print(json.dumps({"server": info.get("name"), "subprotocol": ws.subprotocol, "bytes": received, "capabilities": info.get("capabilities"),
                       "channels": len(channels), "time_messages": times, "topics": seen}))
 
 

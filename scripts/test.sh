@@ -5,12 +5,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # The official Python MCAP reader, to read our recordings as others will;
-# `websockets`, for the live view's test viewer (scripts/live_client.py);
+# `websockets`, for the live view's test viewer (scripts/live_client.py),
+# and Foxglove's SDK, whose reference server checks that viewer;
 # ONNX Runtime for the tests of `backend=ort` and of the two engines'
 # agreement (the default run needs none; the wheel ships libonnxruntime.so,
 # which saccade loads at run time and finds through python3).
 python3 -m pip install --quiet --disable-pip-version-check \
-  "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" "jsonschema==4.26.0" "websockets==17.4" \
+  "mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.0" "jsonschema==4.26.0" "websockets==17.4" "foxglove-sdk==0.30.3" \
   "onnxruntime==1.31.1"
 
 # GenICam cameras through Aravis (the `aravis` feature): the library and
@@ -53,6 +54,13 @@ for replay in replays/*.mcap; do
     status=1
   fi
 done
+# The live view's test viewer against Foxglove's own reference server.
+if python3 scripts/check_live_client.py; then
+  echo "test result: ok. 1 passed; 0 failed (live test viewer against foxglove-sdk's server)" | tee -a "$log"
+else
+  echo "test result: FAILED. 0 passed; 1 failed (live test viewer against foxglove-sdk's server)" | tee -a "$log"
+  status=1
+fi
 # The layout's rules: no import cycle between modules, no file over 600 lines.
 if python3 scripts/check_modules.py >/dev/null; then
   echo "test result: ok. 1 passed; 0 failed (module layout)" | tee -a "$log"

@@ -110,6 +110,8 @@ fn an_independent_viewer_decodes_a_search_frame_and_the_targets_of_a_continuous_
     );
     let seen: serde_json::Value = serde_json::from_str(&seen).unwrap();
     assert_eq!(seen["server"], "saccade");
+    // The protocol's newer name, which the test viewer offers first.
+    assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
     assert_eq!(seen["channels"], 12, "{seen}");
     assert_eq!(
         seen["topics"]["/search/image"]["image"],

@@ -202,7 +202,7 @@ impl State {
     }
 }
 
-/// Accepts only the Foxglove WebSocket subprotocol, and names it in the
+/// Accepts only the Foxglove WebSocket protocol, and names it in the
 /// answer (a Foxglove client requires that).
 fn accept_subprotocol(
     request: &Request,
@@ -212,20 +212,18 @@ fn accept_subprotocol(
         .headers()
         .get_all("Sec-WebSocket-Protocol")
         .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(','))
-        .any(|p| p.trim() == protocol::SUBPROTOCOL);
-    if !offered {
+        .filter_map(|v| v.to_str().ok());
+    let Some(chosen) = protocol::choose_subprotocol(offered) else {
         let mut refusal = ErrorResponse::new(Some(format!(
             "this server speaks the Foxglove WebSocket protocol only ({})",
-            protocol::SUBPROTOCOL
+            protocol::SUBPROTOCOLS.join(" or ")
         )));
         *refusal.status_mut() = tungstenite::http::StatusCode::BAD_REQUEST;
         return Err(refusal);
-    }
+    };
     response.headers_mut().insert(
         "Sec-WebSocket-Protocol",
-        tungstenite::http::HeaderValue::from_static(protocol::SUBPROTOCOL),
+        tungstenite::http::HeaderValue::from_static(chosen),
     );
     Ok(response)
 }

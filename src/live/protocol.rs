@@ -1,14 +1,32 @@
-//! The Foxglove WebSocket protocol (`foxglove.websocket.v1`), the part a
-//! viewer of a live run needs: the server's `serverInfo` and `advertise`,
-//! the client's `subscribe` and `unsubscribe`, and the binary message and
-//! time frames. The spec is the `foxglove/ws-protocol` repository's
-//! `docs/spec.md`; everything else a client sends is ignored.
+//! The Foxglove WebSocket protocol, the part a viewer of a live run needs:
+//! the server's `serverInfo` and `advertise`, the client's `subscribe`
+//! and `unsubscribe`, and the binary message and time frames. The spec is
+//! the `foxglove/ws-protocol` repository's `docs/spec.md`; everything else
+//! a client sends is ignored.
+//!
+//! The protocol has two names. Foxglove Studio (up to 1.48) and its open
+//! forks ask for `foxglove.websocket.v1`; the Foxglove SDK's servers (0.30)
+//! speak the same messages, with schemas inline in `advertise`, as
+//! `foxglove.sdk.v1`, which newer viewers ask for. The server answers to
+//! either.
 
 use serde::Deserialize;
 use serde_json::json;
 
-/// The subprotocol a client asks for and the server names in its answer.
-pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
+/// The protocol's names, the one the server prefers first.
+pub const SUBPROTOCOLS: [&str; 2] = ["foxglove.sdk.v1", "foxglove.websocket.v1"];
+
+/// The name to answer a client that offered `offered` (the
+/// `Sec-WebSocket-Protocol` values, comma-separated lists included), if it
+/// offered one the server speaks.
+pub fn choose_subprotocol<'a>(offered: impl IntoIterator<Item = &'a str>) -> Option<&'static str> {
+    let offered: Vec<&str> = offered
+        .into_iter()
+        .flat_map(|v| v.split(','))
+        .map(str::trim)
+        .collect();
+    SUBPROTOCOLS.into_iter().find(|p| offered.contains(p))
+}
 
 /// Binary opcode of a message on a subscription.
 const MESSAGE_DATA: u8 = 0x01;
@@ -158,6 +176,20 @@ fn base64(bytes: &[u8]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn either_name_of_the_protocol_is_answered() {
+        assert_eq!(
+            choose_subprotocol(["foxglove.websocket.v1"]),
+            Some("foxglove.websocket.v1")
+        );
+        assert_eq!(
+            choose_subprotocol(["foxglove.websocket.v1, foxglove.sdk.v1"]),
+            Some("foxglove.sdk.v1")
+        );
+        assert_eq!(choose_subprotocol(["foxglove.sdk.v1.1", "chat"]), None);
+        assert_eq!(choose_subprotocol([]), None);
+    }
 
     #[test]
     fn base64_is_rfc_4648() {

@@ -22,17 +22,22 @@ fn channels() -> Vec<ChannelInfo> {
         .collect()
 }
 
-fn viewer(server: &LiveServer, subprotocol: bool) -> Result<Ws, tungstenite::Error> {
+fn viewer(server: &LiveServer, subprotocol: Option<&str>) -> Result<Ws, tungstenite::Error> {
     let mut request = format!("ws://{}", server.addr())
         .into_client_request()
         .unwrap();
-    if subprotocol {
-        request.headers_mut().insert(
-            "Sec-WebSocket-Protocol",
-            protocol::SUBPROTOCOL.parse().unwrap(),
-        );
+    if let Some(name) = subprotocol {
+        request
+            .headers_mut()
+            .insert("Sec-WebSocket-Protocol", name.parse().unwrap());
     }
-    tungstenite::connect(request).map(|(ws, _)| ws)
+    tungstenite::connect(request).map(|(ws, response)| {
+        assert_eq!(
+            response.headers()["Sec-WebSocket-Protocol"],
+            subprotocol.unwrap()
+        );
+        ws
+    })
 }
 
 fn text(ws: &mut Ws) -> serde_json::Value {
@@ -61,7 +66,7 @@ fn a_viewer_gets_the_channels_and_the_messages_it_subscribed_to() {
         &[("seed".into(), "3".into())],
     )
     .unwrap();
-    let mut ws = viewer(&server, true).unwrap();
+    let mut ws = viewer(&server, Some("foxglove.websocket.v1")).unwrap();
     let info = text(&mut ws);
     assert_eq!(info["op"], "serverInfo");
     assert_eq!(info["metadata"]["seed"], "3");
@@ -106,22 +111,24 @@ fn a_viewer_gets_the_channels_and_the_messages_it_subscribed_to() {
 #[test]
 fn a_client_that_is_not_a_foxglove_viewer_is_refused_and_counted() {
     let server = LiveServer::start("127.0.0.1:0".parse().unwrap(), &channels(), &[]).unwrap();
-    match viewer(&server, false) {
+    match viewer(&server, None) {
         Err(tungstenite::Error::Http(response)) => assert_eq!(response.status(), 400),
         other => panic!("not refused: {:?}", other.map(|_| ())),
     }
     until(|| server.stats().refused == 1);
+    assert!(viewer(&server, Some("foxglove.sdk.v2")).is_err());
+    until(|| server.stats().refused == 2);
     // Garbage instead of a handshake.
     let mut raw = TcpStream::connect(server.addr()).unwrap();
     std::io::Write::write_all(&mut raw, b"\x00\xffnot http\r\n\r\n").unwrap();
-    until(|| server.stats().refused == 2);
+    until(|| server.stats().refused == 3);
     assert_eq!(server.stop().clients, 0);
 }
 
 #[test]
 fn a_viewer_that_does_not_read_loses_messages_and_the_publisher_never_waits() {
     let server = LiveServer::start("127.0.0.1:0".parse().unwrap(), &channels(), &[]).unwrap();
-    let mut ws = viewer(&server, true).unwrap();
+    let mut ws = viewer(&server, Some("foxglove.sdk.v1")).unwrap();
     let _ = (text(&mut ws), text(&mut ws));
     ws.send(Message::text(
         r#"{"op":"subscribe","subscriptions":[{"id":0,"channelId":1}]}"#,
