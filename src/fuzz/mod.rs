@@ -30,7 +30,7 @@ pub struct Target {
 }
 
 /// Every target, in the order a campaign runs them.
-pub const TARGETS: [Target; 7] = [
+pub const TARGETS: [Target; 8] = [
     Target {
         name: "mcap",
         run: targets::mcap_file,
@@ -58,6 +58,10 @@ pub const TARGETS: [Target; 7] = [
     Target {
         name: "mirror-host",
         run: targets::mirror_host,
+    },
+    Target {
+        name: "live-viewer",
+        run: targets::live_viewer,
     },
 ];
 

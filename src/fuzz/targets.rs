@@ -315,6 +315,40 @@ pub fn onnx_outputs(rng: &mut ChaCha8Rng, _: &Corpus, input: &mut Vec<u8>) {
     let _ = objects.iter().filter(|o| o.is_valid()).count();
 }
 
+/// A live viewer's ops, valid ones mutated (ids and channels at the
+/// extremes, fields dropped, bytes flipped) and hundreds of
+/// subscriptions, into the op parser and a viewer's subscriptions.
+pub fn live_viewer(rng: &mut ChaCha8Rng, _: &Corpus, input: &mut Vec<u8>) {
+    input.clear();
+    let mut messages = Vec::new();
+    for _ in 0..rng.random_range(1..8) {
+        let n = rng.random_range(0..300u32);
+        let ids: Vec<u64> = (0..n)
+            .map(|_| rng.random_range(0..u64::from(u32::MAX) + 2))
+            .collect();
+        let mut op = if rng.random_bool(0.7) {
+            let subs: Vec<_> = ids
+                .iter()
+                .map(|&id| serde_json::json!({"id": id, "channelId": id % 16}))
+                .collect();
+            serde_json::json!({"op": "subscribe", "subscriptions": subs})
+        } else {
+            serde_json::json!({"op": "unsubscribe", "subscriptionIds": ids})
+        };
+        if rng.random_bool(0.5) {
+            mutate::json(rng, &mut op);
+        }
+        let mut bytes = serde_json::to_vec(&op).expect("JSON serialises");
+        if rng.random_bool(0.3) {
+            mutate::bytes(rng, &mut bytes);
+        }
+        input.extend(&bytes);
+        input.push(b'\n');
+        messages.push(bytes);
+    }
+    crate::live::viewer_ops(&messages);
+}
+
 /// Random and mutated frames into the controller's parser and state
 /// machine, and into the host's reply decoder.
 pub fn protocol(rng: &mut ChaCha8Rng, _: &Corpus, input: &mut Vec<u8>) {

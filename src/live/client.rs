@@ -359,6 +359,20 @@ fn on_op(state: &Mutex<State>, op: ClientOp) {
     }
 }
 
+/// What a viewer's text messages do to its subscriptions, as its thread
+/// would take them; how many subscriptions it holds after (for the
+/// fuzzer: hostile ops into the parser and the state).
+pub fn viewer_ops(messages: &[Vec<u8>]) -> usize {
+    let state = Mutex::new(State::default());
+    for m in messages {
+        let op = protocol::parse_client_op(&String::from_utf8_lossy(m));
+        on_op(&state, op);
+    }
+    let state = state.into_inner().expect("live client");
+    assert!(state.subscriptions.len() <= MAX_SUBSCRIPTIONS);
+    state.subscriptions.len()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -18,6 +18,7 @@ mod server_tests;
 
 use crate::timing::HostTimes;
 use bevy_ecs::prelude::*;
+pub use client::viewer_ops;
 use client::{Client, Item};
 pub use protocol::ChannelInfo;
 use serde::Serialize;
