@@ -21,6 +21,12 @@ pub const QUEUE_MESSAGES: usize = 1024;
 /// Bytes a viewer's queue holds (a panorama is 5.2 MB, a search frame
 /// 150 KB).
 pub const QUEUE_BYTES: usize = 64 << 20;
+/// What a viewer's queue keeps for small messages (the decisions, which
+/// are a few KB, and the time) that images cannot take.
+pub const RESERVE_MESSAGES: usize = 256;
+pub const RESERVE_BYTES: usize = 4 << 20;
+/// A message this long or shorter is small.
+const SMALL: usize = 64 << 10;
 /// Subscriptions a viewer may hold (there are 12 channels).
 pub const MAX_SUBSCRIPTIONS: usize = 64;
 /// The largest message a viewer may send (its ops are a few hundred
@@ -176,9 +182,20 @@ impl Client {
 }
 
 impl State {
+    /// Queues `item` if it fits. Images may fill the queue only up to
+    /// [`RESERVE_MESSAGES`] and [`RESERVE_BYTES`] short of its caps, so a
+    /// viewer flooded with frames still gets the decisions and the time.
     fn push(&mut self, item: Item) -> bool {
         let len = item.len();
-        if self.queue.len() >= QUEUE_MESSAGES || self.queued_bytes + len > QUEUE_BYTES {
+        let (room_messages, room_bytes) = if len > SMALL {
+            (
+                QUEUE_MESSAGES - RESERVE_MESSAGES,
+                QUEUE_BYTES - RESERVE_BYTES,
+            )
+        } else {
+            (QUEUE_MESSAGES, QUEUE_BYTES)
+        };
+        if self.queue.len() >= room_messages || self.queued_bytes + len > room_bytes {
             return false;
         }
         self.queued_bytes += len;
@@ -393,10 +410,36 @@ mod tests {
         }
         assert!(!s.push(Item::Time(0)));
         let mut s = State::default();
-        assert!(s.push(message(QUEUE_BYTES - 13)));
-        assert!(!s.push(Item::Time(0)));
+        assert!(!s.push(message(QUEUE_BYTES - RESERVE_BYTES)));
+        assert!(s.push(message(QUEUE_BYTES - RESERVE_BYTES - 13)));
+        assert!(!s.push(message(SMALL + 1)));
+        assert!(s.push(message(SMALL - 13)));
         assert_eq!(s.take_batch().len(), 1);
-        assert_eq!(s.queued_bytes, 0);
+        assert_eq!(s.queued_bytes, SMALL);
+        assert!(s.push(Item::Time(0)));
+    }
+
+    #[test]
+    fn frames_leave_room_for_the_decisions() {
+        let mut s = State::default();
+        let frames = (0..QUEUE_MESSAGES)
+            .take_while(|_| s.push(message(150_000)))
+            .count();
+        assert_eq!(frames, (QUEUE_BYTES - RESERVE_BYTES) / (150_000 + 13));
+        assert!(!s.push(message(150_000)));
+        let decisions = (0..QUEUE_MESSAGES)
+            .take_while(|_| s.push(message(2_000)))
+            .count();
+        // The rest of the queue's count is theirs (605 here), never less
+        // than the reserve.
+        assert_eq!(decisions, QUEUE_MESSAGES - frames);
+        assert!(decisions >= RESERVE_MESSAGES);
+        // By count as well: small frames stop short of the reserve.
+        let mut s = State::default();
+        let small_frames = (0..2 * QUEUE_MESSAGES)
+            .take_while(|_| s.push(message(SMALL + 1)))
+            .count();
+        assert_eq!(small_frames, QUEUE_MESSAGES - RESERVE_MESSAGES);
         assert!(s.push(Item::Time(0)));
     }
 
