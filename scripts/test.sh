@@ -23,6 +23,14 @@ if ! pkg-config --exists aravis-0.8 2>/dev/null; then
   $sudo apt-get update -qq
   $sudo apt-get install -y -qq libaravis-dev aravis-tools-cli libusb-1.0-0-dev pkg-config >/dev/null
 fi
+# A real viewer for the viewer test (tests/viewer/): Chromium, and Node
+# for Playwright and Foxglove Studio 1.48.0's web bundle (npm, pinned by
+# tests/viewer/package-lock.json).
+if ! command -v chromium >/dev/null || ! command -v npm >/dev/null; then
+  $sudo apt-get update -qq
+  $sudo apt-get install -y -qq --no-install-recommends chromium fonts-liberation nodejs npm >/dev/null
+fi
+npm ci --prefix tests/viewer --no-audit --no-fund --silent
 if ! grep -q "127.0.0.2/" <<<"$(ip -4 addr show dev lo)"; then
   $sudo ip addr add 127.0.0.2/8 dev lo || {
     echo "cannot add 127.0.0.2 to lo (needs root or CAP_NET_ADMIN); the GenICam tests run a fake camera there" >&2
@@ -44,7 +52,6 @@ else
   echo "test result: FAILED. 0 passed; 1 failed (python mcap reader)" | tee -a "$log"
   status=1
 fi
-rm -f "$rec"
 # The shipped replays, read the same way.
 for replay in replays/*.mcap; do
   if python3 scripts/read_recording.py "$replay" >/dev/null; then
@@ -54,6 +61,26 @@ for replay in replays/*.mcap; do
     status=1
   fi
 done
+# A real viewer's reader, not ours: Foxglove Studio 1.48.0 in headless
+# Chromium opens the fresh recording and the shipped replays (made without
+# search frames) with no problem on any channel; and it still refuses the
+# earlier version's recording, which it was seen to refuse (the check of
+# the check).
+viewer() {
+  local what=$1
+  shift
+  if node tests/viewer/foxglove-check.js "$@"; then
+    echo "test result: ok. 1 passed; 0 failed (foxglove studio 1.48: $what)" | tee -a "$log"
+  else
+    echo "test result: FAILED. 0 passed; 1 failed (foxglove studio 1.48: $what)" | tee -a "$log"
+    status=1
+  fi
+}
+viewer "a fresh recording" "$rec"
+viewer "the shipped replays" --allow-empty /search/image,/search/annotations replays/*.mcap
+viewer "an earlier version's recording is refused" --expect-problem "Chunks without message indexes" \
+  replays/earlier/paper-outdoor-builtin.mcap
+rm -f "$rec"
 # The live view's test viewer against Foxglove's own reference server.
 if python3 scripts/check_live_client.py; then
   echo "test result: ok. 1 passed; 0 failed (live test viewer against foxglove-sdk's server)" | tee -a "$log"
