@@ -81,6 +81,21 @@ viewer "the shipped replays" --allow-empty /search/image,/search/annotations rep
 viewer "an earlier version's recording is refused" --expect-problem "Chunks without message indexes" \
   replays/earlier/paper-outdoor-builtin.mcap
 rm -f "$rec"
+# The same viewer, live: it connects to `saccade run --continuous --live`
+# with the layout made on files, and every panel gets its messages.
+port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+./target/release/saccade run --continuous --live "$port" --live-images all --quiet >/dev/null &
+live=$!
+for _ in $(seq 200); do
+  (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null && break
+  sleep 0.1
+done
+viewer "a live run, with the layout made on files" "ws://127.0.0.1:$port"
+kill -INT "$live"
+if ! wait "$live"; then
+  echo "test result: FAILED. 0 passed; 1 failed (a live run ends on SIGINT with a viewer attached)" | tee -a "$log"
+  status=1
+fi
 # The live view's test viewer against Foxglove's own reference server.
 if python3 scripts/check_live_client.py; then
   echo "test result: ok. 1 passed; 0 failed (live test viewer against foxglove-sdk's server)" | tee -a "$log"

@@ -7,7 +7,7 @@
 // seeked to the end of the recording.
 //
 //   node tests/viewer/foxglove-check.js [--layout FILE.json] [--out DIR] [--seek end|start|none]
-//        [--source remote|local] [--allow-empty TOPIC,...] [--expect-problem TEXT] FILE.mcap...
+//        [--source remote|local] [--allow-empty TOPIC,...] [--expect-problem TEXT] FILE.mcap|ws://HOST:PORT...
 //
 // --source remote (default) opens a file by deep link (the remote-file reader, HTTP range reads);
 // local puts it into Studio's own file input, as "Open local file" does.
@@ -16,6 +16,9 @@
 // --allow-empty names: a recording made with --record-images none has no search frames).
 // --expect-problem turns it round: the file passes only if the viewer reports a problem holding
 // TEXT (the check of the check, on a recording the viewer is known to refuse).
+// A ws:// URL is a live run (`saccade run --live`): the viewer connects as a Foxglove WebSocket
+// client with the same layout, and passes when it shows no problem, all twelve channels advertised,
+// and messages on every channel the layout's panels subscribe to after --live-seconds (8).
 // Writes DIR/<name>.json, .png and .problems-tab.png (DIR: a new temporary folder unless given);
 // prints one line a file ("ok FILE" or "FAILED FILE: why"). Exit status 1 if any file failed.
 const { chromium } = require("playwright-core");
@@ -30,11 +33,14 @@ const CHANNELS = ["/saccade/particles", "/saccade/mirror", "/saccade/detections"
 const ROOT = __dirname;
 const args = process.argv.slice(2);
 const opt = { layout: path.join(ROOT, "../../docs/foxglove-layout.json"), seek: "end", source: "remote", timeout: "90",
-  "allow-empty": "", "expect-problem": "" };
+  "allow-empty": "", "expect-problem": "", "live-seconds": "8" };
+// The channels the layout's panels subscribe to: what a live viewer gets.
+const SUBSCRIBED = ["/wide/image", "/wide/annotations", "/search/image", "/search/annotations", "/saccade/ppm",
+  "/saccade/stage", "/saccade/targets"];
 const files = [];
 for (let i = 0; i < args.length; i++) {
   if (args[i].startsWith("--")) opt[args[i].slice(2)] = args[++i];
-  else files.push(path.resolve(args[i]));
+  else files.push(args[i].startsWith("ws://") ? args[i] : path.resolve(args[i]));
 }
 if (!files.length) {
   console.error("usage: foxglove-check.js [--layout L.json] [--out DIR] [--seek end|start|none] [--allow-empty TOPICS] [--expect-problem TEXT] FILE.mcap...");
@@ -63,11 +69,12 @@ function verdict(report) {
   for (const e of report.reportedErrors) why.push(`error: ${e.message.split("\n")[0]}`);
   for (const n of report.notifications) why.push(`notification: ${n}`);
   if (report.fatal) why.push(`host page: ${report.fatal.split("\n")[0]}`);
-  if (!(report.endSec > report.startSec)) why.push(`no duration (start ${report.startSec}, end ${report.endSec})`);
+  if (!report.live && !(report.endSec > report.startSec)) why.push(`no duration (start ${report.startSec}, end ${report.endSec})`);
   const topics = new Set((report.topics || []).map((t) => t.name));
   for (const c of CHANNELS) {
+    const wanted = !allowEmpty.has(c) && (!report.live || SUBSCRIBED.includes(c));
     if (!topics.has(c)) why.push(`${c} is not shown`);
-    else if (!allowEmpty.has(c) && !(report.topicStats?.[c]?.numMessages > 0)) why.push(`${c} shows no message`);
+    else if (wanted && !(report.topicStats?.[c]?.numMessages > 0)) why.push(`${c} shows no message`);
   }
   return why;
 }
@@ -87,23 +94,24 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
   let failed = false;
   const names = new Set();
   for (const [i, file] of files.entries()) {
-    let name = path.basename(file, ".mcap");
+    const live = file.startsWith("ws://");
+    let name = live ? "live-" + new URL(file).port : path.basename(file, ".mcap");
     if (names.has(name)) name = path.basename(path.dirname(file)) + "-" + name; // e.g. earlier-paper-outdoor-builtin
     names.add(name);
     const served = `${i}-${path.basename(file)}`;
-    try { fs.unlinkSync(path.join(filesDir, served)); } catch {}
-    fs.symlinkSync(file, path.join(filesDir, served));
+    if (!live) fs.symlinkSync(file, path.join(filesDir, served));
     const context = await browser.newContext({ viewport: { width: 1920, height: 1080 }, timezoneId: "UTC" });
     const page = await context.newPage();
     const consoleLog = [];
     page.on("console", (m) => { if (!/GL Driver Message/.test(m.text())) consoleLog.push(`[${m.type()}] ${m.text()}`.slice(0, 2000)); });
     page.on("pageerror", (e) => consoleLog.push(`[pageerror] ${e.stack || e}`));
-    const q = new URLSearchParams(opt.source === "local" ? {} : { ds: "remote-file", "ds.url": `${base}/files/${encodeURIComponent(served)}` });
+    const q = new URLSearchParams(live ? { ds: "foxglove-websocket", "ds.url": file }
+      : opt.source === "local" ? {} : { ds: "remote-file", "ds.url": `${base}/files/${encodeURIComponent(served)}` });
     if (opt.layout !== "none") { q.set("layoutFile", `/layouts/${layoutName}`); q.set("layoutId", "saccade"); }
     const url = `${base}/?${q}`;
     const t0 = Date.now();
     await page.goto(url);
-    if (opt.source === "local") {
+    if (!live && opt.source === "local") {
       await page.locator("input[data-puppeteer-file-upload]").setInputFiles(file, { timeout: 60000 });
     }
     // Wait for the player to be PRESENT and the whole file to be preloaded (or an error).
@@ -116,6 +124,12 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
     for (;;) {
       probe = await page.evaluate(() => window.__probe && JSON.parse(JSON.stringify(window.__probe)));
       const last = probe && probe.last;
+      if (live) {
+        // Connected, and the advertisement in: then the panels' subscriptions get their messages.
+        if ((last && last.presence === "PRESENT" && last.topics.length >= CHANNELS.length) || probe?.fatal || Date.now() > deadline) break;
+        await sleep(500);
+        continue;
+      }
       const loaded = last && last.presence === "PRESENT" && last.progress && (last.progress.fullyLoadedFractionRanges || []).some((r) => r.start < 1e-6 && r.end >= 0.999);
       if (loaded || (last && last.presence === "ERROR") || probe?.fatal || Date.now() > deadline) break;
       const key = (last && last.presence) + ranges(probe);
@@ -130,7 +144,8 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
     const loadSec = (Date.now() - t0) / 1000;
     const loadTimedOut = Date.now() > deadline;
     const preloadComplete = !!(probe?.last?.progress?.fullyLoadedFractionRanges || []).some((r) => r.start < 1e-6 && r.end >= 0.999);
-    if (opt.seek !== "none" && probe?.last?.endTime) {
+    if (live) await sleep(+opt["live-seconds"] * 1000);
+    else if (opt.seek !== "none" && probe?.last?.endTime) {
       await page.evaluate((which) => {
         const s = window.__probe.last;
         window.__player.seekPlayback(which === "start" ? s.startTime : s.endTime);
@@ -162,6 +177,7 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
     const last = probe.last || {};
     const report = {
       file,
+      live,
       viewer: "@foxglove/studio-base@1.48.0 in " + (await browser.version()),
       loaded: last.presence === "PRESENT",
       loadSeconds: loadSec,
@@ -196,8 +212,8 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
       console.log(`ok ${file}: the viewer reports ${report.problems.length} problems, the expected one among them`);
     } else {
       const shown = CHANNELS.filter((c) => report.topicStats?.[c]?.numMessages > 0).length;
-      console.log(`ok ${file}: ${report.startSec.toFixed(3)} to ${report.endSec.toFixed(3)} s, ` +
-        `${shown} of 12 channels with messages, no problem`);
+      const span = live ? "live" : `${report.startSec.toFixed(3)} to ${report.endSec.toFixed(3)} s`;
+      console.log(`ok ${file}: ${span}, ${shown} of 12 channels with messages, no problem`);
     }
     await context.close();
   }

@@ -104,6 +104,7 @@
     const dataSources = [
       new S.McapLocalDataSourceFactory(),
       new S.RemoteDataSourceFactory(),
+      new S.FoxgloveWebSocketDataSourceFactory(),
     ].map(wrapFactory);
     S.__factories = dataSources;
     const app = h(S.App, {
