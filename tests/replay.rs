@@ -286,26 +286,25 @@ fn the_shipped_replays_verify() {
         // From the frames (the models run again) and from the recorded
         // detections and segmentations (the search alone).
         for from in ["acquire", "detect"] {
-            let out = saccade(&[
-                "replay",
-                file.to_str().unwrap(),
-                "--verify",
-                "--quiet",
-                "--from",
-                from,
-            ]);
-            let text = String::from_utf8_lossy(&out.stdout);
-            assert!(
-                out.status.success() && text.contains("match the recording bit for bit"),
-                "{name} from {from}: {}{text}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            assert_verifies(&file, &["--from", from]);
         }
         // Made with the host's work on the rig clock.
         let out = saccade(&["inspect", file.to_str().unwrap()]);
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(text.contains("host time   model"), "{name}: {text}");
     }
+}
+
+/// `saccade replay FILE --verify` with `args` matches the recording.
+fn assert_verifies(file: &Path, args: &[&str]) {
+    let f = file.to_str().unwrap();
+    let out = saccade(&[&["replay", f, "--verify", "--quiet"], args].concat());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && text.contains("match the recording bit for bit"),
+        "{f} {args:?}: {}{text}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -316,13 +315,7 @@ fn a_recording_of_an_earlier_version_still_verifies() {
     let file =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("replays/earlier/paper-outdoor-builtin.mcap");
     let f = file.to_str().unwrap();
-    let out = saccade(&["replay", f, "--verify", "--quiet"]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success() && text.contains("match the recording bit for bit"),
-        "{}{text}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_verifies(&file, &[]);
     let out = saccade(&["inspect", f]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("host time   none"), "{text}");

@@ -142,9 +142,10 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         options.live = serve(addr, &recording, args.live_images, args.quiet)?;
     }
     let quiet = args.quiet;
-    let pace = match (args.live, args.pace) {
-        (Some(_), None) => Pace::Times(1.0),
-        (_, pace) => pace.unwrap_or(Pace::Max),
+    // --pace needs --live; a served replay goes at the rig's pace unless told.
+    let pace = match args.live {
+        Some(_) => args.pace.unwrap_or(Pace::Times(1.0)),
+        None => Pace::Max,
     };
     let begun = std::time::Instant::now();
     let damage = recording
@@ -239,13 +240,8 @@ fn serve(
     quiet: bool,
 ) -> Result<crate::run::replay::LiveSlot> {
     let run = &recording.run;
-    let metadata = [
-        ("method".to_string(), run.config.method.name().to_string()),
-        ("seed".to_string(), run.config.seed.to_string()),
-        ("detector".to_string(), run.detector.clone()),
-        ("segmenter".to_string(), run.segmenter.clone()),
-        ("replay".to_string(), "true".to_string()),
-    ];
+    let mut metadata = crate::cli::run::live_metadata(&run.config, &run.detector, &run.segmenter);
+    metadata.push(("replay".into(), "true".into()));
     let view = crate::cli::run::start_live(addr, &metadata, images, quiet)?;
     Ok(crate::run::replay::LiveSlot::of(view))
 }

@@ -202,12 +202,7 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
     let renderer = setup.renderer.clone();
     // The server first: a port in use ends the run before a file is made.
     if let Some(addr) = args.live {
-        let metadata = [
-            ("method".to_string(), setup.config.method.name().to_string()),
-            ("seed".to_string(), setup.config.seed.to_string()),
-            ("detector".to_string(), setup.detector.clone()),
-            ("segmenter".to_string(), setup.segmenter.clone()),
-        ];
+        let metadata = live_metadata(&setup.config, &setup.detector, &setup.segmenter);
         setup.live = Some(start_live(addr, &metadata, args.live_images, args.quiet)?);
     }
     if let Some(path) = &args.record {
@@ -264,6 +259,24 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
         print_summary(&report);
     }
     Ok(())
+}
+
+/// What a viewer is told of the run in `serverInfo`: its method, seed and
+/// models.
+pub(super) fn live_metadata(
+    config: &SearchConfig,
+    detector: &str,
+    segmenter: &str,
+) -> Vec<(String, String)> {
+    [
+        ("method", config.method.name().to_string()),
+        ("seed", config.seed.to_string()),
+        ("detector", detector.to_string()),
+        ("segmenter", segmenter.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
 }
 
 /// Starts the live view's server on `addr`, warning when it is reachable
