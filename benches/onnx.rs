@@ -11,11 +11,14 @@
 //! timings swing by tens of per cent). ONNX Runtime's rows are
 //! skipped with the reason when it is not installed
 //! (`python3 -m pip install onnxruntime==1.31.1`).
+//! Last, the shipped panorama model on a whole panorama through tract in
+//! both layouts and ONNX Runtime, which is why the segmenter runs it as
+//! the file lays it out (`engine::Layout`).
 //! Run: `cargo bench --bench onnx`.
 
 use saccade::components::detect::Detector;
 use saccade::components::{CameraTiming, Frame, MirrorMove, RigTime};
-use saccade::models::engine::{self, Backend};
+use saccade::models::engine::{self, Backend, Layout};
 use saccade::models::onnx::detector::SHIPPED_MODEL;
 use saccade::models::onnx::{OnnxDetector, OnnxSpec};
 use saccade::run::default_renderer;
@@ -143,7 +146,7 @@ fn main() {
     );
     let mut sessions: Vec<_> = [Backend::Tract, Backend::Ort]
         .iter()
-        .map(|&b| engine::open(b, SHIPPED_MODEL, 1, None).ok())
+        .map(|&b| engine::open(b, SHIPPED_MODEL, 1, Layout::ChannelsLastIfDepthwise, None).ok())
         .collect();
     for batch in [1usize, 8, 40] {
         let data = vec![0.5f32; batch * 3 * 224 * 224];
@@ -166,7 +169,57 @@ fn main() {
             "session", cells[0], cells[1], cells[2]
         );
     }
+    panorama();
 }
+
+/// The shipped panorama model on the wide camera's 1440×1200 panorama, ms:
+/// tract as the file lays it out (what the segmenter runs), tract
+/// channels-last (what the detector runs), and ONNX Runtime, in turns,
+/// median of [`PANORAMA_ROUNDS`].
+fn panorama() {
+    use saccade::models::onnx::panorama::SHIPPED_PANORAMA_MODEL;
+    let (h, w) = (1200usize, 1440usize);
+    let data = vec![0.4f32; 3 * h * w];
+    let mut sessions: Vec<Option<Box<dyn engine::Session>>> = [
+        (Backend::Tract, Layout::AsWritten),
+        (Backend::Tract, Layout::ChannelsLastIfDepthwise),
+        (Backend::Ort, Layout::AsWritten),
+    ]
+    .iter()
+    .map(|&(b, l)| engine::open(b, SHIPPED_PANORAMA_MODEL, 1, l, None).ok())
+    .collect();
+    let mut times = vec![Vec::new(); sessions.len()];
+    for round in 0..=PANORAMA_ROUNDS {
+        for (s, t) in sessions.iter_mut().zip(times.iter_mut()) {
+            if let Some(s) = s {
+                let start = Instant::now();
+                s.run([1, 3, h, w], data.clone()).expect("runs");
+                // The first round makes the plans.
+                if round > 0 {
+                    t.push(start.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+        }
+    }
+    let cell = |mut t: Vec<f64>| match t.is_empty() {
+        true => "—".to_string(),
+        false => {
+            t.sort_by(f64::total_cmp);
+            format!("{:.1}", t[t.len() / 2])
+        }
+    };
+    println!(
+        "\nthe shipped panorama model, one 1440×1200 panorama, ms, median of {PANORAMA_ROUNDS}"
+    );
+    println!(
+        "{:>16} {:>16} {:>9}",
+        "tract as written", "tract chan-last", "ort"
+    );
+    let c: Vec<String> = times.into_iter().map(cell).collect();
+    println!("{:>16} {:>16} {:>9}", c[0], c[1], c[2]);
+}
+
+const PANORAMA_ROUNDS: usize = 9;
 
 /// The shipped detector in tract on `data`, `batch` frames, optimised by
 /// tract alone: the layout ONNX gives it, channels first throughout.

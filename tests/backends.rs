@@ -7,7 +7,7 @@
 
 use saccade::components::detect::Detector;
 use saccade::components::{CameraTiming, Frame, MirrorMove, RigTime};
-use saccade::models::engine::{self, Backend, Session};
+use saccade::models::engine::{self, Backend, Layout, Session};
 use saccade::models::onnx::decode::Letterbox;
 use saccade::models::onnx::detector::SHIPPED_MODEL;
 use saccade::models::onnx::input::letterbox_into;
@@ -69,9 +69,40 @@ fn panorama(seed: u64) -> Frame {
     wide.capture(RigTime::ZERO).unwrap()
 }
 
-fn both(bytes: &[u8]) -> [Box<dyn Session>; 2] {
-    [Backend::Tract, Backend::Ort]
-        .map(|b| engine::open(b, bytes, 1, None).unwrap_or_else(|e| panic!("{}: {e}", b.name())))
+/// The model on both engines, laid out as saccade runs it.
+fn both(bytes: &[u8], layout: Layout) -> [Box<dyn Session>; 2] {
+    [Backend::Tract, Backend::Ort].map(|b| {
+        engine::open(b, bytes, 1, layout, None).unwrap_or_else(|e| panic!("{}: {e}", b.name()))
+    })
+}
+
+/// The panorama's top-left multiple-of-4 pixels as the panorama model's
+/// RGB planes in [0, 1], and their shape.
+fn panorama_input(pano: &Frame) -> ([usize; 4], Vec<f32>) {
+    let (w, h) = (pano.width as usize / 4 * 4, pano.height as usize / 4 * 4);
+    let plane = w * h;
+    let mut data = vec![0f32; 3 * plane];
+    for y in 0..h {
+        for x in 0..w {
+            for c in 0..3 {
+                let v = pano.rgb[3 * (y * pano.width as usize + x) + c];
+                data[c * plane + y * w + x] = v as f32 / 255.0;
+            }
+        }
+    }
+    ([1, 3, h, w], data)
+}
+
+/// A detector input of `frames` search frames, letterboxed to 224×224.
+fn detector_input(frames: &[Frame]) -> Vec<f32> {
+    let size = 224usize;
+    let plane = 3 * size * size;
+    let mut data = vec![0f32; frames.len() * plane];
+    for (f, input) in frames.iter().zip(data.chunks_exact_mut(plane)) {
+        let fit = Letterbox::fit(f.width, f.height, size as u32, size as u32);
+        letterbox_into(f, &fit, (size as u32, size as u32), input);
+    }
+    data
 }
 
 /// Checks two runs' outputs have the same names, shapes and types and
@@ -99,16 +130,12 @@ fn assert_agree(a: &Outputs, b: &Outputs) {
 
 #[test]
 fn the_engines_agree_on_every_output_of_the_shipped_detector() {
-    let mut sessions = both(SHIPPED_MODEL);
+    let mut sessions = both(SHIPPED_MODEL, Layout::ChannelsLastIfDepthwise);
     let size = 224usize;
     for seed in [0, 7] {
         let frames = search_frames(seed);
         let plane = 3 * size * size;
-        let mut data = vec![0f32; frames.len() * plane];
-        for (f, input) in frames.iter().zip(data.chunks_exact_mut(plane)) {
-            let fit = Letterbox::fit(f.width, f.height, size as u32, size as u32);
-            letterbox_into(f, &fit, (size as u32, size as u32), input);
-        }
+        let data = detector_input(&frames);
         // The whole batch, and one frame alone (another plan in tract).
         for n in [frames.len(), 1] {
             let shape = [n, 3, size, size];
@@ -122,24 +149,46 @@ fn the_engines_agree_on_every_output_of_the_shipped_detector() {
 
 #[test]
 fn the_engines_agree_on_every_output_of_the_shipped_panorama_model() {
-    let mut sessions = both(SHIPPED_PANORAMA_MODEL);
+    let mut sessions = both(SHIPPED_PANORAMA_MODEL, Layout::AsWritten);
     for seed in [0, 7] {
-        let pano = panorama(seed);
-        let (w, h) = (pano.width as usize / 4 * 4, pano.height as usize / 4 * 4);
-        let plane = w * h;
-        let mut data = vec![0f32; 3 * plane];
-        for y in 0..h {
-            for x in 0..w {
-                for c in 0..3 {
-                    let v = pano.rgb[3 * (y * pano.width as usize + x) + c];
-                    data[c * plane + y * w + x] = v as f32 / 255.0;
-                }
-            }
-        }
+        let (shape, data) = panorama_input(&panorama(seed));
         let [tract, ort] = &mut sessions;
-        let a = tract.run([1, 3, h, w], data.clone()).unwrap();
-        let b = ort.run([1, 3, h, w], data).unwrap();
+        let a = tract.run(shape, data.clone()).unwrap();
+        let b = ort.run(shape, data).unwrap();
         assert_agree(&a, &b);
+    }
+}
+
+/// Every output value's bits, by output name.
+fn bits(o: &Outputs, names: &[String]) -> Vec<Vec<u32>> {
+    names
+        .iter()
+        .map(|n| o.f32(n).unwrap().1.iter().map(|v| v.to_bits()).collect())
+        .collect()
+}
+
+#[test]
+fn tracts_two_layouts_give_the_same_bits_on_both_shipped_models() {
+    // The layout is chosen for speed alone (engine::Layout): the detector
+    // channels-last, the panorama model as written. Both ways give every
+    // output bit for bit, so the choice cannot change a decision.
+    let frames = search_frames(0);
+    let detector = ([frames.len(), 3, 224, 224], detector_input(&frames));
+    let panorama = panorama_input(&panorama(0));
+    for (bytes, (shape, data)) in [
+        (SHIPPED_MODEL, detector),
+        (SHIPPED_PANORAMA_MODEL, panorama),
+    ] {
+        let outs: Vec<Vec<Vec<u32>>> = [Layout::AsWritten, Layout::ChannelsLastIfDepthwise]
+            .into_iter()
+            .map(|layout| {
+                let mut s = engine::open(Backend::Tract, bytes, 1, layout, None).unwrap();
+                let names: Vec<String> = s.outputs().iter().map(|o| o.name.clone()).collect();
+                bits(&s.run(shape, data.clone()).unwrap(), &names)
+            })
+            .collect();
+        assert!(outs[0].iter().all(|o| !o.is_empty()));
+        assert!(outs[0] == outs[1], "the layouts disagree on {shape:?}");
     }
 }
 

@@ -102,6 +102,29 @@ pub struct SearchConfig {
     /// recall at a budget of gazes (`docs/timing.md`).
     #[serde(default)]
     pub travel_aware: bool,
+    /// How Steer improves a stage's tour. A recorded config without it
+    /// was made with 2-opt alone, and replays so.
+    #[serde(default = "TourSearch::two_opt")]
+    pub tour: TourSearch,
+}
+
+/// How Steer improves a stage's tour after nearest neighbour built it
+/// (`saccade_systems::steer`; `docs/timing.md`, "The tour").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TourSearch {
+    /// 2-opt alone: what every run did before 2026-12-18's Or-opt.
+    TwoOpt,
+    /// 2-opt and Or-opt in turn until neither shortens the tour.
+    #[default]
+    OrOpt,
+}
+
+impl TourSearch {
+    /// What a recorded config without the field was made with.
+    pub fn two_opt() -> TourSearch {
+        TourSearch::TwoOpt
+    }
 }
 
 impl Default for SearchConfig {
@@ -120,6 +143,7 @@ impl Default for SearchConfig {
             priors: Priors::default(),
             host_time: crate::host::HostTime::default(),
             travel_aware: false,
+            tour: TourSearch::default(),
         }
     }
 }
@@ -482,6 +506,20 @@ pub struct ActiveSegmenter(pub Box<dyn crate::segment::Segmenter>);
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_config_recorded_before_or_opt_replays_with_2_opt_alone() {
+        let new = SearchConfig::default();
+        assert_eq!(new.tour, TourSearch::OrOpt, "new runs use Or-opt");
+        let json = serde_json::to_value(&new).unwrap();
+        assert_eq!(json["tour"], "or-opt");
+        let back: SearchConfig = serde_json::from_value(json.clone()).unwrap();
+        assert_eq!(back, new);
+        let mut old = json;
+        old.as_object_mut().unwrap().remove("tour");
+        let old: SearchConfig = serde_json::from_value(old).unwrap();
+        assert_eq!(old.tour, TourSearch::TwoOpt);
+    }
 
     #[test]
     fn output_score_discounts_a_loosely_placed_box() {

@@ -22,11 +22,17 @@ fn detector_ms(spec: &str) -> f64 {
 }
 
 /// Figures for a segmenter and the map made from it: ms a panorama.
+///
+/// tract's figure is ONNX Runtime's times the ratio of the two measured
+/// side by side since tract runs the panorama model as the file lays it
+/// out (`engine::Layout`): 1.66–1.74 in three runs of the speed suite,
+/// 2.4–3.2 before. ONNX Runtime's figure is the slow end of its runs and
+/// did not change, so tract's keeps that end too: 160 × 1.74 ≈ 280.
 fn segmenter_ms(spec: &str) -> f64 {
     match model_key(spec) {
         ("builtin", _) => 90.0,
         ("learned", Engine::Ort) | ("onnx", _) => 160.0,
-        _ => 390.0,
+        _ => 280.0,
     }
 }
 

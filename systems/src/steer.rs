@@ -1,11 +1,12 @@
 //! Mirror scheduling: visiting a stage's gazes in the order that costs the
 //! least rig time under the ramp-limited mirror model (Chebyshev moves).
-//! Nearest neighbour builds a tour, 2-opt improves it. Both are quadratic
-//! (and the cost matrix is n² in memory), so stages of more than
+//! Nearest neighbour builds a tour, 2-opt and Or-opt improve it. All are
+//! quadratic (and the cost matrix is n² in memory), so stages of more than
 //! [`EXACT_LIMIT`] gazes take a Hilbert-curve order improved by 2-opt
 //! within a sliding window instead: O(n log n) time, O(n) memory.
 
 use glam::DVec2;
+use saccade_components::search::TourSearch;
 use saccade_components::{CameraTiming, MirrorModel, RigDuration, gaze_cost};
 
 /// Rig time of one gaze from `a` to `b`: `max(frame period, move + exposure)`.
@@ -36,28 +37,31 @@ pub const EXACT_LIMIT: usize = 256;
 /// Segment lengths the windowed 2-opt of large stages tries.
 const WINDOW: usize = 24;
 
-/// A visit order of `gazes` from `start` that keeps rig time low.
+/// A visit order of `gazes` from `start` that keeps rig time low, the
+/// tour improved as `search` says.
 pub fn schedule(
     model: &MirrorModel,
     timing: &CameraTiming,
     start: DVec2,
     gazes: &[DVec2],
+    search: TourSearch,
 ) -> Vec<usize> {
     if gazes.len() <= EXACT_LIMIT {
-        schedule_exact(model, timing, start, gazes)
+        schedule_exact(model, timing, start, gazes, search)
     } else {
         schedule_large(model, timing, start, gazes)
     }
 }
 
-/// Nearest neighbour, then 2-opt until no reversal of a segment shortens
-/// the open tour. Costs come from a matrix computed once (node 0 is the
-/// start).
+/// Nearest neighbour, then 2-opt (and Or-opt, if `search` says) until
+/// nothing shortens the open tour. Costs come from a matrix computed once
+/// (node 0 is the start).
 pub fn schedule_exact(
     model: &MirrorModel,
     timing: &CameraTiming,
     start: DVec2,
     gazes: &[DVec2],
+    search: TourSearch,
 ) -> Vec<usize> {
     let n = gazes.len();
     let node = |k: usize| if k == 0 { start } else { gazes[k - 1] };
@@ -82,24 +86,86 @@ pub fn schedule_exact(
         at = left.swap_remove(k);
         tour.push(at);
     }
-    let prev = |tour: &[usize], i: usize| if i == 0 { 0 } else { tour[i - 1] };
-    let mut improved = true;
     let mut rounds = 0;
-    while improved && rounds < 50 {
-        improved = false;
+    let or = search == TourSearch::OrOpt;
+    while rounds < 50 && (two_opt(&c, &mut tour) | (or && or_opt(&c, &mut tour))) {
         rounds += 1;
-        for i in 0..n {
-            for j in i + 1..n {
-                // Reverse tour[i..=j]: edges (prev, t[i]) and (t[j], t[j+1]).
-                let next = (j + 1 < n).then(|| tour[j + 1]);
-                if reversal_shortens(&c, prev(&tour, i), tour[i], tour[j], next) {
-                    tour[i..=j].reverse();
-                    improved = true;
-                }
+    }
+    tour.into_iter().map(|k| k - 1).collect()
+}
+
+/// One sweep of 2-opt over an open tour of nodes after node 0: every
+/// segment reversal that shortens it. Whether any did.
+fn two_opt(c: &impl Fn(usize, usize) -> u64, tour: &mut [usize]) -> bool {
+    let n = tour.len();
+    let mut improved = false;
+    for i in 0..n {
+        for j in i + 1..n {
+            // Reverse tour[i..=j]: edges (prev, t[i]) and (t[j], t[j+1]).
+            let prev = if i == 0 { 0 } else { tour[i - 1] };
+            let next = (j + 1 < n).then(|| tour[j + 1]);
+            if reversal_shortens(c, prev, tour[i], tour[j], next) {
+                tour[i..=j].reverse();
+                improved = true;
             }
         }
     }
-    tour.into_iter().map(|k| k - 1).collect()
+    improved
+}
+
+/// Longest run of visits [`or_opt`] moves.
+const OR_OPT_RUN: usize = 3;
+
+/// One sweep of Or-opt over an open tour of nodes after node 0: every run
+/// of up to [`OR_OPT_RUN`] consecutive visits moved, either way round, to
+/// the gap where it shortens the tour most, if any does. 2-opt only
+/// reverses, so it leaves a gaze stranded on the far side of a hop that
+/// moving it would save. Whether any move was made.
+fn or_opt(c: &impl Fn(usize, usize) -> u64, tour: &mut Vec<usize>) -> bool {
+    // The cost of a hop to a node, or to the tour's open end (free).
+    let to = |a: usize, b: Option<usize>| b.map_or(0, |b| c(a, b) as i64);
+    let mut improved = false;
+    for len in 1..=OR_OPT_RUN {
+        let mut i = 0;
+        while i + len <= tour.len() {
+            let run: Vec<usize> = tour[i..i + len].to_vec();
+            let prev = if i == 0 { 0 } else { tour[i - 1] };
+            let next = tour.get(i + len).copied();
+            let freed = c(prev, run[0]) as i64 + to(run[len - 1], next) - to(prev, next);
+            let rest: Vec<usize> = [&tour[..i], &tour[i + len..]].concat();
+            // Gap g is between rest[g − 1] (node 0 for g = 0) and rest[g].
+            let mut best: Option<(i64, usize, bool)> = None;
+            for g in (0..=rest.len()).filter(|&g| g != i) {
+                let a = if g == 0 { 0 } else { rest[g - 1] };
+                let b = rest.get(g).copied();
+                for reversed in [false, true] {
+                    let (first, last) = match reversed {
+                        false => (run[0], run[len - 1]),
+                        true => (run[len - 1], run[0]),
+                    };
+                    let added = c(a, first) as i64 + to(last, b) - to(a, b);
+                    let gain = freed - added;
+                    if gain > 0 && best.is_none_or(|(g0, _, _)| gain > g0) {
+                        best = Some((gain, g, reversed));
+                    }
+                }
+            }
+            match best {
+                Some((_, g, reversed)) => {
+                    let mut moved = run;
+                    if reversed {
+                        moved.reverse();
+                    }
+                    let mut next_tour = rest;
+                    next_tour.splice(g..g, moved);
+                    *tour = next_tour;
+                    improved = true;
+                }
+                None => i += 1,
+            }
+        }
+    }
+    improved
 }
 
 /// Hilbert-curve order from whichever end lies nearer `start`, then
@@ -222,7 +288,7 @@ mod tests {
     fn assert_saves_three_times(gazes: &[DVec2]) {
         let (m, t) = (MirrorModel::default(), CameraTiming::SEARCH);
         let sampled: Vec<usize> = (0..gazes.len()).collect();
-        let order = schedule(&m, &t, DVec2::ZERO, gazes);
+        let order = schedule(&m, &t, DVec2::ZERO, gazes, TourSearch::OrOpt);
         let mut sorted = order.clone();
         sorted.sort();
         assert_eq!(sorted, sampled, "a permutation");
@@ -282,13 +348,52 @@ mod tests {
     fn the_large_scheduler_is_close_to_the_exact_one_at_the_limit() {
         let (m, t) = (MirrorModel::default(), CameraTiming::SEARCH);
         let gazes = random_gazes(5, EXACT_LIMIT);
-        let exact = schedule_exact(&m, &t, DVec2::ZERO, &gazes);
+        let exact = schedule_exact(&m, &t, DVec2::ZERO, &gazes, TourSearch::OrOpt);
         let large = schedule_large(&m, &t, DVec2::ZERO, &gazes);
         let (e, l) = (
             tour_cost(&m, &t, DVec2::ZERO, &gazes, &exact),
             tour_cost(&m, &t, DVec2::ZERO, &gazes, &large),
         );
         assert!((l as f64) < 1.25 * e as f64, "exact {e} ns, large {l} ns");
+    }
+
+    #[test]
+    fn or_opt_moves_a_stranded_visit_to_where_it_saves_most() {
+        // Nodes on a line at their own numbers, the tour 0 → 2 → 3 → 1
+        // (2 + 1 + 2 = 5). Moving 1 to between 0 and 2 frees its hop of 2
+        // and adds 1 + 1 − 2 = 0: 0 → 1 → 2 → 3, cost 3. Moving 3 to the
+        // end or 2 anywhere saves nothing.
+        let c = |a: usize, b: usize| a.abs_diff(b) as u64;
+        let mut tour = vec![2, 3, 1];
+        assert!(or_opt(&c, &mut tour));
+        assert_eq!(tour, [1, 2, 3]);
+        assert!(!or_opt(&c, &mut tour), "nothing left to move");
+    }
+
+    #[test]
+    fn or_opt_shortens_tours_two_opt_has_finished_with() {
+        let (m, t) = (MirrorModel::default(), CameraTiming::SEARCH);
+        let mut shorter = 0;
+        for seed in 0..20 {
+            let gazes = random_gazes(100 + seed, 40);
+            let node = |k: usize| if k == 0 { DVec2::ZERO } else { gazes[k - 1] };
+            let c = |a: usize, b: usize| hop_cost(&m, &t, node(a), node(b));
+            let mut tour: Vec<usize> = (1..=40).collect();
+            while two_opt(&c, &mut tour) {}
+            let cost = |tour: &[usize]| {
+                let order: Vec<usize> = tour.iter().map(|k| k - 1).collect();
+                tour_cost(&m, &t, DVec2::ZERO, &gazes, &order)
+            };
+            let before = cost(&tour);
+            or_opt(&c, &mut tour);
+            let mut sorted = tour.clone();
+            sorted.sort();
+            assert_eq!(sorted, (1..=40).collect::<Vec<_>>(), "a permutation");
+            let after = cost(&tour);
+            assert!(after <= before, "seed {seed}: {before} → {after}");
+            shorter += usize::from(after < before);
+        }
+        assert!(shorter >= 10, "{shorter} of 20 shortened");
     }
 
     #[test]

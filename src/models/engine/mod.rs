@@ -49,6 +49,21 @@ impl Backend {
     }
 }
 
+/// How tract lays a model's tensors out while it runs it (ONNX Runtime
+/// picks its own). Both give the same outputs bit for bit on the shipped
+/// models (`tests/backends.rs`); only the speed differs, and it differs
+/// by model, measured side by side (docs/models.md, "The two engines"):
+/// the shipped detector runs about 10 % faster channels-last, the shipped
+/// panorama model 1.6–2.2× slower (224×224 to 1440×1200).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    /// Channels first, as the ONNX file has it: the panorama model's.
+    AsWritten,
+    /// Channels last when the model has a depthwise convolution: the
+    /// detector's.
+    ChannelsLastIfDepthwise,
+}
+
 /// A tensor's element type, as far as the decoders care.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Elem {
@@ -108,16 +123,18 @@ pub trait Session: Send + Sync {
     fn run(&mut self, shape: [usize; 4], data: Vec<f32>) -> Result<Outputs, String>;
 }
 
-/// `bytes` (an ONNX model file) loaded into `backend` on `threads` threads;
+/// `bytes` (an ONNX model file) loaded into `backend` on `threads` threads,
+/// laid out as `layout` says where the engine lets us choose;
 /// `onnxruntime` is where the user said ONNX Runtime is, if they did.
 pub fn open(
     backend: Backend,
     bytes: &[u8],
     threads: usize,
+    layout: Layout,
     onnxruntime: Option<&Path>,
 ) -> Result<Box<dyn Session>, String> {
     match backend {
-        Backend::Tract => Ok(Box::new(tract::TractSession::load(bytes, threads)?)),
+        Backend::Tract => Ok(Box::new(tract::TractSession::load(bytes, threads, layout)?)),
         Backend::Ort => {
             let env = library::environment(onnxruntime)?;
             Ok(Box::new(onnxruntime::OrtSession::load(

@@ -10,7 +10,7 @@
 //! milliseconds) and kept, the latest [`PLANS_KEPT`], so a search's few
 //! batch sizes and its one panorama size are each optimised once.
 
-use super::{Backend, Elem, Session, TensorInfo};
+use super::{Backend, Elem, Layout, Session, TensorInfo};
 use crate::models::onnx::outputs::{Outputs, Values};
 use std::sync::Arc;
 use tract_linalg::multithread::Executor;
@@ -31,11 +31,12 @@ pub struct TractSession {
     /// Plans by input shape, the latest used last.
     plans: Vec<([usize; 4], Plan)>,
     executor: Option<Executor>,
+    layout: Layout,
 }
 
 impl TractSession {
     /// `bytes` decoded and checked: every operator one tract implements.
-    pub fn load(bytes: &[u8], threads: usize) -> Result<TractSession, String> {
+    pub fn load(bytes: &[u8], threads: usize, layout: Layout) -> Result<TractSession, String> {
         let onnx = tract_onnx::onnx();
         let proto = onnx
             .proto_model_for_read(&mut &bytes[..])
@@ -78,6 +79,7 @@ impl TractSession {
             metadata,
             plans: Vec::new(),
             executor,
+            layout,
         })
     }
 
@@ -87,7 +89,7 @@ impl TractSession {
             let entry = self.plans.remove(i);
             self.plans.push(entry);
         } else {
-            let plan = optimise(&self.model, shape, self.executor.clone())
+            let plan = optimise(&self.model, shape, self.executor.clone(), self.layout)
                 .map_err(|e| format!("tract cannot run it on an input {shape:?}: {e}"))?;
             if self.plans.len() == PLANS_KEPT {
                 self.plans.remove(0);
@@ -116,6 +118,7 @@ fn optimise(
     model: &InferenceModel,
     shape: [usize; 4],
     executor: Option<Executor>,
+    layout: Layout,
 ) -> Result<Plan, String> {
     let build = || -> Result<Plan, String> {
         let typed = model
@@ -125,7 +128,9 @@ fn optimise(
             .map_err(|e| format!("{e:#}"))?;
         check_tensor_sizes(&typed)?;
         let mut typed = typed.into_decluttered().map_err(|e| format!("{e:#}"))?;
-        channels_last_if_depthwise(&mut typed).map_err(|e| format!("{e:#}"))?;
+        if layout == Layout::ChannelsLastIfDepthwise {
+            channels_last_if_depthwise(&mut typed).map_err(|e| format!("{e:#}"))?;
+        }
         let options = RunOptions {
             executor,
             ..Default::default()
@@ -147,11 +152,13 @@ fn optimise(
 /// convolution channels-last. Measured side by side
 /// (`cargo bench --bench onnx`, columns `tract` and `nchw`), it makes the
 /// shipped detector, whose body is depthwise blocks, about 10 % faster at
-/// batch 1 and 25 % at batch 8, with bit-identical outputs; it made the
-/// panorama model (plain convolutions and residual sums) twice as slow, and
-/// moving only the depthwise convolutions gained nothing at batch 1 (the
-/// moves around each cost what the kernel saved). So a model is moved only
-/// when it has a depthwise convolution.
+/// batch 1 and 25 % at batch 8, with bit-identical outputs; moving only
+/// the depthwise convolutions gained nothing at batch 1 (the moves around
+/// each cost what the kernel saved). A model with no depthwise convolution
+/// has nothing to gain. The shipped panorama model, a few depthwise
+/// convolutions among plain ones on planes up to 1440×1200, runs 1.6–2.2×
+/// slower channels-last at every size measured (bit-identical outputs
+/// too), so the panorama segmenter asks for [`Layout::AsWritten`].
 fn channels_last_if_depthwise(model: &mut TypedModel) -> TractResult<()> {
     use tract_onnx::tract_core::ops::cnn::Conv;
     let depthwise = model.nodes().iter().any(|n| {

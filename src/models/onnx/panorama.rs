@@ -113,7 +113,9 @@ impl LearnedSegmenter {
             "learned segmenter model",
         )?;
         let at = |m: String| format!("learned segmenter model {shown}: {m}");
-        let session = engine::open(spec.backend, &bytes, spec.threads, runtime_flag).map_err(at)?;
+        let layout = engine::Layout::AsWritten;
+        let session =
+            engine::open(spec.backend, &bytes, spec.threads, layout, runtime_flag).map_err(at)?;
         check_shapes(session.inputs(), session.outputs()).map_err(at)?;
         Ok(LearnedSegmenter {
             name: format!("learned {shown} on {}", spec.backend.name()),

@@ -41,7 +41,8 @@ pub fn load_session(
     threads: usize,
     onnxruntime: Option<&Path>,
 ) -> Result<Loaded, String> {
-    let session = engine::open(backend, bytes, threads, onnxruntime)?;
+    let layout = engine::Layout::ChannelsLastIfDepthwise;
+    let session = engine::open(backend, bytes, threads, layout, onnxruntime)?;
     let (size, single) = check_input(session.inputs())?;
     Ok(Loaded {
         session,

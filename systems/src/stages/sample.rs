@@ -90,7 +90,7 @@ pub fn sample_stage(
         let room = left.min(cap).saturating_sub(drawn.len());
         let gazes: Vec<Gaze> = drawn.iter().map(|x| x.0).collect();
         let start = mirror_position(&from.devices);
-        let route = d.route(start, &gazes, timing, room);
+        let route = d.route(start, &gazes, timing, room, cfg.tour);
         drawn.extend(route.into_iter().map(|g| (g, 1.0, sigma, Origin::Route)));
     }
     for (index, (gaze, weight, sigma, origin)) in drawn.into_iter().enumerate() {
@@ -191,13 +191,14 @@ impl<'a> Drawing<'a> {
         gazes: &[Gaze],
         timing: &MirrorTiming,
         room: usize,
+        tour_search: TourSearch,
     ) -> Vec<Gaze> {
         let cam = saccade_components::CameraTiming {
             fps: 1e9 / timing.frame_period_ns as f64,
             exposure_ms: timing.exposure_ns as f64 * 1e-6,
         };
         let reach = free_reach(&timing.model, &cam);
-        let order = crate::steer::schedule(&timing.model, &cam, start, gazes);
+        let order = crate::steer::schedule(&timing.model, &cam, start, gazes, tour_search);
         let tour: Vec<Gaze> = order.iter().map(|&i| gazes[i]).collect();
         let points = waypoints(start, &tour, reach, room);
         let mut map = match self.planner.take() {

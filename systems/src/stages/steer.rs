@@ -4,15 +4,24 @@
 
 use crate::steer::{predicted_triggers, schedule, tour_cost};
 use bevy_ecs::prelude::*;
+use bevy_ecs::system::SystemParam;
 use glam::DVec2;
 use saccade_components::search::*;
 use saccade_components::{CameraTiming, Gaze, RigClock};
 
+/// What Steer plans with: the mirror's timing, the run's config (its tour
+/// search) and the clock the triggers are predicted on.
+#[derive(SystemParam)]
+pub struct SteerWith<'w> {
+    timing: Res<'w, MirrorTiming>,
+    cfg: Res<'w, SearchConfig>,
+    clock: Res<'w, RigClock>,
+}
+
 /// Orders the stage's gazes to minimise rig time and predicts each trigger;
 /// logs the saving against the sampled order.
 pub fn steer_stage(
-    timing: Res<MirrorTiming>,
-    clock: Res<RigClock>,
+    with: SteerWith,
     progress: Res<Progress>,
     devices: Query<(&Device, &DeviceState)>,
     particles: Query<(Entity, &Particle)>,
@@ -29,12 +38,13 @@ pub fn steer_stage(
         .find(|(d, _)| **d == Device::Mirror)
         .and_then(|(_, s)| s.position)
         .unwrap_or(DVec2::ZERO);
+    let timing = &with.timing;
     let cam = CameraTiming {
         fps: 1e9 / timing.frame_period_ns as f64,
         exposure_ms: timing.exposure_ns as f64 * 1e-6,
     };
     let gazes: Vec<Gaze> = ps.iter().map(|(_, p)| p.gaze).collect();
-    let order = schedule(&timing.model, &cam, start, &gazes);
+    let order = schedule(&timing.model, &cam, start, &gazes, with.cfg.tour);
     let sampled: Vec<usize> = (0..gazes.len()).collect();
     let before = tour_cost(&timing.model, &cam, start, &gazes, &sampled);
     let after = tour_cost(&timing.model, &cam, start, &gazes, &order);
@@ -42,7 +52,7 @@ pub fn steer_stage(
     for (rank, (&i, t)) in order.iter().zip(predicted).enumerate() {
         commands.entity(ps[i].0).insert(Visit {
             order: rank as u32,
-            predicted: clock.now() + t,
+            predicted: with.clock.now() + t,
         });
     }
     log.open(StageRow {
