@@ -52,7 +52,7 @@ impl Backend {
 /// How tract lays a model's tensors out while it runs it (ONNX Runtime
 /// picks its own). Both give the same outputs bit for bit on the shipped
 /// models (`tests/backends.rs`); only the speed differs, and it differs
-/// by model, measured side by side (docs/models.md, "The two engines"):
+/// by model, measured side by side (docs/models.md, "Two inference engines"):
 /// the shipped detector runs about 10 % faster channels-last, the shipped
 /// panorama model 1.6–2.2× slower (224×224 to 1440×1200).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
