@@ -170,6 +170,7 @@ fn the_quick_speed_suite_writes_its_tables_and_plot() {
     assert!(charged < free, "{charged} against a free host's {free}");
     assert!(h["host_charged_s"].as_f64().unwrap() > 0.0);
     assert!(md.contains("[host_time]\ndetector_ms_per_frame = "), "{md}");
+    assert!(md.contains("\nlabel_map_ms_per_panorama = "), "{md}");
     assert!(out.join("host_time.csv").is_file());
 }
 

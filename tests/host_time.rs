@@ -82,6 +82,7 @@ fn model(detector_ms: f64) -> HostTime {
         costs: Some(HostCosts {
             detector_ms_per_frame: detector_ms,
             segmenter_ms_per_panorama: 80.0,
+            label_map_ms_per_panorama: 10.0,
             stage_ms: 0.9,
         }),
     }
@@ -159,21 +160,7 @@ fn a_slow_detector_sets_the_pace_instead_of_adding_to_the_camera() {
 fn a_measured_run_is_marked_and_replays_as_it_ran() {
     let path = common::scratch("host", "measured.mcap");
     let p = path.to_str().unwrap();
-    let o = common::saccade(&[
-        "run",
-        "--quiet",
-        "--budget",
-        "120",
-        "--detector",
-        "builtin",
-        "--segmenter",
-        "builtin",
-        "--host-time",
-        "measured",
-        "--record",
-        p,
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    builtin_run(&["--host-time", "measured", "--record", p]);
     let o = common::saccade(&["inspect", p]);
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("host time   measured"), "{text}");
@@ -322,4 +309,52 @@ fn the_detector_works_on_its_own_thread_beside_the_acquisition() {
         "the detector began during acquisition in {overlapped} of {} stages",
         marks.len()
     );
+}
+
+/// `saccade run` of 120 gazes with the pixel-rule pair and `extra` flags,
+/// which must succeed; its stdout.
+fn builtin_run(extra: &[&str]) -> Vec<u8> {
+    let mut args = vec![
+        "run",
+        "--quiet",
+        "--budget",
+        "120",
+        "--detector",
+        "builtin",
+        "--segmenter",
+        "builtin",
+    ];
+    args.extend_from_slice(extra);
+    let o = common::saccade(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    o.stdout
+}
+
+/// [`builtin_run`] with `--json`, read.
+fn run_json(extra: &[&str]) -> serde_json::Value {
+    let out = builtin_run(&[&["--json"], extra].concat());
+    serde_json::from_slice(&out).unwrap()
+}
+
+#[test]
+fn first_map_regions_starts_on_the_label_map_and_replays() {
+    let wait = run_json(&[]);
+    let path = common::scratch("host", "regions.mcap");
+    let p = path.to_str().unwrap();
+    let regions = run_json(&["--first-map", "regions", "--record", p]);
+    let waited = |r: &serde_json::Value| r["host_charged"]["map_wait_s"].as_f64().unwrap();
+    // The built-in figures: the label map 40 ms, the whole map 90 ms, each
+    // after the panorama's exposure.
+    let gap = waited(&wait) - waited(&regions);
+    assert!((gap - 0.050).abs() < 1e-6, "{gap}");
+    // Before its objects the map has none: no target is found before a gaze.
+    assert_eq!(regions["panorama_recall"].as_f64(), Some(0.0));
+    assert!(wait["panorama_recall"].as_f64().unwrap() > 0.0);
+    let o = common::saccade(&["replay", "--verify", "--quiet", p]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    // Measured mode cannot time the label map apart: one clear line.
+    let o = common::saccade(&["run", "--first-map", "regions", "--host-time", "measured"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--first-map regions needs"), "{err}");
 }

@@ -59,6 +59,11 @@ pub struct HostCosts {
     /// The segmenter and the map built from its output, per panorama (in
     /// the background: the search goes on with the map it has).
     pub segmenter_ms_per_panorama: f64,
+    /// The label map alone, the segmenter's first part (what `--first-map
+    /// regions` starts from). A recorded config without it waited for its
+    /// first map and never used it.
+    #[serde(default)]
+    pub label_map_ms_per_panorama: f64,
     /// The filter between two stages: refining and reweighting one stage,
     /// sampling and scheduling the next (what no gaze can overlap).
     pub stage_ms: f64,
@@ -74,6 +79,7 @@ impl HostCosts {
         for (name, v) in [
             ("detector_ms_per_frame", self.detector_ms_per_frame),
             ("segmenter_ms_per_panorama", self.segmenter_ms_per_panorama),
+            ("label_map_ms_per_panorama", self.label_map_ms_per_panorama),
             ("stage_ms", self.stage_ms),
         ] {
             if !(0.0..=HOST_COST_MS_MAX).contains(&v) {
@@ -130,6 +136,12 @@ pub trait HostMeter: Send + Sync {
     /// The segmenter's rig time for the panorama it has just segmented in
     /// `stage`, or `None` when a map takes effect at once (mode `none`).
     fn segmenter(&self, stage: u32) -> Option<RigDuration>;
+    /// The rig time of the label map alone, the segmenter's first part,
+    /// when this meter knows it: what `--first-map regions` waits for.
+    /// `None`: the label map takes effect with the objects.
+    fn label_map(&self, _stage: u32) -> Option<RigDuration> {
+        None
+    }
     /// The filter's own time between the previous stage's detections and
     /// the first move of `stage`.
     fn planning(&self, stage: u32) -> RigDuration;
@@ -164,6 +176,13 @@ impl HostMeter for ModelMeter {
         }
     }
 
+    fn label_map(&self, _stage: u32) -> Option<RigDuration> {
+        match self.mode {
+            HostTimeMode::None => None,
+            _ => Some(RigDuration::from_ms(self.costs.label_map_ms_per_panorama)),
+        }
+    }
+
     fn planning(&self, _stage: u32) -> RigDuration {
         match self.mode {
             HostTimeMode::None => RigDuration::ZERO,
@@ -184,6 +203,7 @@ impl HostCost {
             costs: HostCosts {
                 detector_ms_per_frame: 0.0,
                 segmenter_ms_per_panorama: 0.0,
+                label_map_ms_per_panorama: 0.0,
                 stage_ms: 0.0,
             },
         }))
@@ -280,6 +300,7 @@ mod tests {
         let costs = HostCosts {
             detector_ms_per_frame: 2.0,
             segmenter_ms_per_panorama: 100.0,
+            label_map_ms_per_panorama: 10.0,
             stage_ms: 1.0,
         };
         let none = ModelMeter {
@@ -301,6 +322,7 @@ mod tests {
         let mut c = HostCosts {
             detector_ms_per_frame: 1.0,
             segmenter_ms_per_panorama: 1.0,
+            label_map_ms_per_panorama: 10.0,
             stage_ms: f64::NAN,
         };
         assert!(c.validate().unwrap_err().contains("stage_ms"));

@@ -106,6 +106,36 @@ pub struct SearchConfig {
     /// was made with 2-opt alone, and replays so.
     #[serde(default = "TourSearch::two_opt")]
     pub tour: TourSearch,
+    /// What the search starts from while its first map is made
+    /// (`--first-map`). A recorded config without it waited, and replays
+    /// so.
+    #[serde(default)]
+    pub first_map: FirstMap,
+}
+
+/// What the first stage starts from (`docs/timing.md`, "The first map").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FirstMap {
+    /// The whole first map, label map and panorama objects: the search
+    /// waits for the segmenter.
+    #[default]
+    Wait,
+    /// The label map's regions as soon as they are made (the cost model's
+    /// `label_map_ms_per_panorama`); the panorama objects take effect when
+    /// the segmenter is done, as a later panorama's map does.
+    Regions,
+}
+
+impl FirstMap {
+    pub const ALL: [FirstMap; 2] = [FirstMap::Wait, FirstMap::Regions];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FirstMap::Wait => "wait",
+            FirstMap::Regions => "regions",
+        }
+    }
 }
 
 /// How Steer improves a stage's tour after nearest neighbour built it
@@ -144,6 +174,7 @@ impl Default for SearchConfig {
             host_time: crate::host::HostTime::default(),
             travel_aware: false,
             tour: TourSearch::default(),
+            first_map: FirstMap::default(),
         }
     }
 }
@@ -377,6 +408,10 @@ pub struct Panorama {
     /// (DESIGN §2); none once Map has applied it. The search goes on with
     /// the map it has meanwhile, and no panorama is taken while one waits.
     pub pending: Option<RigTime>,
+    /// With `--first-map regions`, when the first panorama's label map
+    /// alone takes effect, before its objects (`pending`); none once Map
+    /// has applied it, and for every later panorama.
+    pub early: Option<RigTime>,
 }
 
 /// The rig's fixed geometry: the search camera's optics, the wide camera's
@@ -519,6 +554,24 @@ mod tests {
         old.as_object_mut().unwrap().remove("tour");
         let old: SearchConfig = serde_json::from_value(old).unwrap();
         assert_eq!(old.tour, TourSearch::TwoOpt);
+    }
+
+    #[test]
+    fn a_config_recorded_before_first_map_waited_for_it() {
+        let mut cfg = SearchConfig {
+            first_map: FirstMap::Regions,
+            ..Default::default()
+        };
+        let mut json = serde_json::to_value(&cfg).unwrap();
+        assert_eq!(json["first_map"], "regions");
+        assert_eq!(
+            serde_json::from_value::<SearchConfig>(json.clone()).unwrap(),
+            cfg
+        );
+        json.as_object_mut().unwrap().remove("first_map");
+        cfg = serde_json::from_value(json).unwrap();
+        assert_eq!(cfg.first_map, FirstMap::Wait);
+        assert_eq!(SearchConfig::default().first_map, FirstMap::Wait);
     }
 
     #[test]

@@ -143,14 +143,43 @@ pub fn write_rows(rows: &[HostRow], md: &mut String) -> String {
 pub struct MeasuredCosts {
     pub detector_ms_per_frame: f64,
     pub segmenter_ms_per_panorama: f64,
+    pub label_map_ms_per_panorama: f64,
     pub stage_ms: f64,
 }
 
+/// The label map alone (the pixel rules every shipped segmenter starts
+/// with, what `--first-map regions` waits for), ms a panorama: the median
+/// over the first `seeds` paper-outdoor scenes' panoramas at rig time 0.
+pub fn label_map_ms(seeds: u64) -> Result<f64, String> {
+    use crate::models::vision::{BuiltinSegmenter, palette::LabelSet};
+    use crate::sim::{Knobs, Preset, generate};
+    use saccade_components::{CameraTiming, RigTime};
+    let ground = BuiltinSegmenter::new(LabelSet::Outdoor);
+    let mut ms = Vec::new();
+    for seed in 0..seeds.max(1) {
+        let scene = generate(Preset::PaperOutdoor, seed, &Knobs::default())?;
+        let pano = crate::run::default_renderer(scene).render_wide(
+            RigTime::ZERO,
+            CameraTiming::WIDE.exposure(),
+            0,
+        );
+        let t = std::time::Instant::now();
+        ground.label_map(&pano).map_err(|e| e.to_string())?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    Ok(ms[ms.len() / 2])
+}
+
 impl MeasuredCosts {
-    /// The means over `reports`.
-    pub fn of(reports: &[&RunReport]) -> MeasuredCosts {
+    /// The means over `reports`, and the label map timed on `seeds`
+    /// scenes' panoramas.
+    pub fn of(reports: &[&RunReport], seeds: u64) -> Result<MeasuredCosts, String> {
         let n = reports.len().max(1) as f64;
-        let mut c = MeasuredCosts::default();
+        let mut c = MeasuredCosts {
+            label_map_ms_per_panorama: label_map_ms(seeds)?,
+            ..Default::default()
+        };
         for r in reports {
             c.detector_ms_per_frame += r.detector_per_frame_time_s * 1e3 / n;
             c.segmenter_ms_per_panorama += r.segmenter_time_s * 1e3 / r.panoramas.max(1) as f64 / n;
@@ -161,14 +190,18 @@ impl MeasuredCosts {
                 .sum();
             c.stage_ms += planning * 1e3 / rows.len().max(1) as f64 / n;
         }
-        c
+        Ok(c)
     }
 
     /// The figures as a rig file's `[host_time]` table.
     pub fn rig_table(&self) -> String {
         format!(
-            "[host_time]\ndetector_ms_per_frame = {:.2}\nsegmenter_ms_per_panorama = {:.0}\nstage_ms = {:.2}\n",
-            self.detector_ms_per_frame, self.segmenter_ms_per_panorama, self.stage_ms
+            "[host_time]\ndetector_ms_per_frame = {:.2}\nsegmenter_ms_per_panorama = {:.0}\n\
+             label_map_ms_per_panorama = {:.0}\nstage_ms = {:.2}\n",
+            self.detector_ms_per_frame,
+            self.segmenter_ms_per_panorama,
+            self.label_map_ms_per_panorama,
+            self.stage_ms
         )
     }
 }
@@ -181,14 +214,17 @@ pub fn write_costs(costs: &[(String, MeasuredCosts)], md: &mut String) {
         "\n## The cost model as measured here\n\n\
          What `--host-time model` charges, as these runs took it on this machine (the built-in \
          figures: `src/models/costs.rs`).\n\n\
-         | detector | detector, ms a frame | segmenter, ms a panorama | planning, ms a stage |\n\
-         | --- | --- | --- | --- |"
+         | detector | detector, ms a frame | segmenter, ms a panorama | label map, ms a panorama | planning, ms a stage |\n\
+         | --- | --- | --- | --- | --- |"
     );
     for (d, c) in costs {
         let _ = writeln!(
             md,
-            "| {d} | {:.2} | {:.0} | {:.2} |",
-            c.detector_ms_per_frame, c.segmenter_ms_per_panorama, c.stage_ms
+            "| {d} | {:.2} | {:.0} | {:.0} | {:.2} |",
+            c.detector_ms_per_frame,
+            c.segmenter_ms_per_panorama,
+            c.label_map_ms_per_panorama,
+            c.stage_ms
         );
     }
     if let Some((d, c)) = costs.first() {
@@ -236,5 +272,15 @@ mod tests {
         assert_eq!(time_to_recall(&r, 0.9), Some(0.125));
         assert_eq!(super::super::run::recall_at_rig_time(&r, 0.1), 0.0);
         assert_eq!(super::super::run::recall_at_rig_time(&r, 0.16), 0.95);
+    }
+
+    #[test]
+    fn the_measured_label_map_goes_into_a_rig_files_table() {
+        let costs = MeasuredCosts::of(&[], 1).unwrap();
+        let ms = costs.label_map_ms_per_panorama;
+        assert!(ms > 0.0 && ms < 10_000.0, "{ms}");
+        let rig: crate::devices::rig_file::RigFile = toml::from_str(&costs.rig_table()).unwrap();
+        let back = rig.host_time.label_map_ms_per_panorama.unwrap();
+        assert!((back - ms).abs() <= 0.5, "{back} against {ms}");
     }
 }

@@ -299,7 +299,7 @@ pub fn run_speed(
             (reports.iter().collect(), free.iter().collect());
         if !charged.is_empty() {
             host.push(super::host::HostRow::of(d, &charged, &free));
-            measured_costs.push((d.clone(), super::host::MeasuredCosts::of(&charged)));
+            measured_costs.push((d.clone(), super::host::MeasuredCosts::of(&charged, seeds)?));
         }
         through.push(throughput(d, &reports, error));
     }

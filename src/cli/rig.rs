@@ -36,8 +36,12 @@ pub fn rig_command(cmd: RigCommand) -> Result<()> {
                  # [host_time]\n\
                  # detector_ms_per_frame = {}\n\
                  # segmenter_ms_per_panorama = {}\n\
+                 # label_map_ms_per_panorama = {}\n\
                  # stage_ms = {}",
-                c.detector_ms_per_frame, c.segmenter_ms_per_panorama, c.stage_ms
+                c.detector_ms_per_frame,
+                c.segmenter_ms_per_panorama,
+                c.label_map_ms_per_panorama,
+                c.stage_ms
             );
             Ok(())
         }

@@ -10,7 +10,7 @@ use crate::recording::ImageMode;
 use crate::run::{RunReport, RunSetup, run_search};
 use crate::source::rig::History;
 use clap::Args;
-use saccade_components::search::{Method, PpmGrid, Priors, Region, SearchConfig};
+use saccade_components::search::{FirstMap, Method, PpmGrid, Priors, Region, SearchConfig};
 use saccade_components::{CameraTiming, HostTime, HostTimeMode, RigTime};
 use std::path::{Path, PathBuf};
 
@@ -110,6 +110,20 @@ pub struct RunArgs {
     /// spends its time exposing rather than slewing (docs/timing.md).
     #[arg(long)]
     pub travel_aware: bool,
+    /// What the search starts from while its first map is made: wait (the
+    /// whole map, panorama objects included) or regions (the label map's
+    /// regions as soon as they are made, the objects when the segmenter is
+    /// done: the first gaze 240 ms sooner with the default pair, a little
+    /// recall at a budget of gazes lost; docs/timing.md, "The first map").
+    #[arg(long, default_value = "wait", value_parser = parse_first_map, value_name = "FROM")]
+    pub first_map: FirstMap,
+}
+
+fn parse_first_map(s: &str) -> std::result::Result<FirstMap, String> {
+    FirstMap::ALL
+        .into_iter()
+        .find(|f| f.name() == s)
+        .ok_or_else(|| format!("unknown first map `{s}`; choose wait or regions"))
 }
 
 fn parse_host_time(s: &str) -> std::result::Result<HostTimeMode, String> {
@@ -138,8 +152,17 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
         },
         seed: args.seed,
         travel_aware: args.travel_aware,
+        first_map: args.first_map,
         ..Default::default()
     };
+    if args.first_map == FirstMap::Regions && args.host_time == HostTimeMode::Measured {
+        return Err(Error::Usage(
+            "--first-map regions needs the label map's own time, which --host-time measured \
+             does not take apart from the segmenter's; use --host-time model (a rig file's \
+             [host_time] can set label_map_ms_per_panorama) or --first-map wait"
+                .into(),
+        ));
+    }
     if let Some(p) = &args.priors {
         config.priors = load_priors(p)?;
     }

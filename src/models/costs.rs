@@ -36,6 +36,14 @@ fn segmenter_ms(spec: &str) -> f64 {
     }
 }
 
+/// The label map alone, ms a panorama: the segmenter's first part, the
+/// same pixel rules for every shipped segmenter (`BuiltinSegmenter::
+/// label_map`), and what `--first-map regions` starts the search from.
+/// Measured at 22.9–23.1 ms a 1440×1200 panorama on the reference
+/// machine; the figure keeps the allowance ONNX Runtime's segmenter figure
+/// has over its own runs (160 against 81–90 ms, about 1.8 times).
+const LABEL_MAP_MS: f64 = 40.0;
+
 /// The filter between two stages (refine, reweight, sample, steer), ms.
 const STAGE_MS: f64 = 1.2;
 
@@ -59,6 +67,7 @@ pub fn host_costs(detector: &str, segmenter: &str) -> HostCosts {
     HostCosts {
         detector_ms_per_frame: detector_ms(detector),
         segmenter_ms_per_panorama: segmenter_ms(segmenter),
+        label_map_ms_per_panorama: LABEL_MAP_MS,
         stage_ms: STAGE_MS,
     }
 }
@@ -73,6 +82,8 @@ pub struct HostCostFigures {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub segmenter_ms_per_panorama: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    pub label_map_ms_per_panorama: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub stage_ms: Option<f64>,
 }
 
@@ -86,6 +97,9 @@ impl HostCostFigures {
             segmenter_ms_per_panorama: self
                 .segmenter_ms_per_panorama
                 .unwrap_or(costs.segmenter_ms_per_panorama),
+            label_map_ms_per_panorama: self
+                .label_map_ms_per_panorama
+                .unwrap_or(costs.label_map_ms_per_panorama),
             stage_ms: self.stage_ms.unwrap_or(costs.stage_ms),
         }
     }
@@ -120,5 +134,17 @@ mod tests {
         let c = rig.over(tract);
         assert_eq!(c.detector_ms_per_frame, 5.0);
         assert_eq!(c.stage_ms, tract.stage_ms);
+        // The label map is the same pixel rules under every segmenter, and
+        // a small part of the learned one's time.
+        assert_eq!(
+            tract.label_map_ms_per_panorama,
+            ort.label_map_ms_per_panorama
+        );
+        assert!(tract.label_map_ms_per_panorama < 0.2 * tract.segmenter_ms_per_panorama);
+        let rig = HostCostFigures {
+            label_map_ms_per_panorama: Some(12.0),
+            ..Default::default()
+        };
+        assert_eq!(rig.over(tract).label_map_ms_per_panorama, 12.0);
     }
 }

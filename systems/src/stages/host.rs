@@ -78,6 +78,7 @@ mod tests {
             costs: HostCosts {
                 detector_ms_per_frame: detector_ms,
                 segmenter_ms_per_panorama: 100.0,
+                label_map_ms_per_panorama: 10.0,
                 stage_ms: 0.5,
             },
         })));

@@ -97,8 +97,10 @@ pub fn map_panorama(
 
 /// The segmentation whose time has come, and its panorama's time. The
 /// search waits for its first map (it has nothing to search with before;
-/// `docs/timing.md` says why it does not start without one); later maps
-/// wait for the search's clock.
+/// `docs/timing.md` says why it does not start without one): the whole of
+/// it, or with `--first-map regions` its label map alone, whose objects
+/// then follow as a later map does. Later maps wait for the search's
+/// clock.
 fn due_segmentation(state: &mut MapState) -> Option<(std::sync::Arc<Segmentation>, RigTime)> {
     let ready = state.pano.pending?;
     if state.progress.done {
@@ -106,17 +108,36 @@ fn due_segmentation(state: &mut MapState) -> Option<(std::sync::Arc<Segmentation
     }
     let first = state.grid.gaze.is_empty();
     let now = state.clock.now();
+    if let Some(early) = state.pano.early.take().filter(|_| first) {
+        wait_for(state, early);
+        let seg = state.pano.segmentation.as_ref()?;
+        let at = state.pano.frame.as_ref()?.exposure_start;
+        let regions = Segmentation {
+            map: seg.map.clone(),
+            objects: Vec::new(),
+        };
+        return Some((std::sync::Arc::new(regions), at));
+    }
     if ready > now {
         if !first {
             return None;
         }
-        state.charge.map_wait_ns += ready.since(now).0;
-        state.clock.advance_to(ready);
+        wait_for(state, ready);
     }
     state.pano.pending = None;
     let seg = state.pano.segmentation.clone()?;
     let at = state.pano.frame.as_ref()?.exposure_start;
     Some((seg, at))
+}
+
+/// The search waits for its first map until `at`, charged as the map's
+/// wait.
+fn wait_for(state: &mut MapState, at: RigTime) {
+    let now = state.clock.now();
+    if at > now {
+        state.charge.map_wait_ns += at.since(now).0;
+        state.clock.advance_to(at);
+    }
 }
 
 /// What a label map's geometry fixes for the whole run (the calibration
@@ -474,6 +495,7 @@ pub(crate) mod tests {
             fresh: true,
             segmentation: None,
             pending: None,
+            early: None,
         });
         world
     }

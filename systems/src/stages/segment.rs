@@ -18,6 +18,7 @@ pub fn segment_panorama(
     mut progress: ResMut<Progress>,
     mut charge: ResMut<HostCharge>,
     host: Res<HostCost>,
+    first: FirstMapOf,
 ) {
     if !pano.fresh || progress.done {
         return;
@@ -46,6 +47,7 @@ pub fn segment_panorama(
             let ready = cost.map_or(frame.exposure_start, |d| {
                 frame.exposure_start + frame.exposure + d
             });
+            pano.early = first.early(frame, host.0.label_map(progress.stage), ready);
             pano.segmentation = Some(std::sync::Arc::new(s));
             pano.pending = Some(ready);
         }
@@ -53,6 +55,32 @@ pub fn segment_panorama(
             progress.error = Some(e);
             progress.done = true;
         }
+    }
+}
+
+/// What decides whether a panorama's label map takes effect before its
+/// objects: the run's `first_map`, and whether the search has a map yet.
+#[derive(bevy_ecs::system::SystemParam)]
+pub struct FirstMapOf<'w> {
+    cfg: Res<'w, SearchConfig>,
+    grid: Res<'w, PpmGrid>,
+}
+
+impl FirstMapOf<'_> {
+    /// When the label map of `frame` alone takes effect: with `--first-map
+    /// regions`, for the run's first map, the end of the exposure plus the
+    /// label map's cost, if that is before the whole map (`ready`).
+    fn early(
+        &self,
+        frame: &saccade_components::Frame,
+        label_map: Option<saccade_components::RigDuration>,
+        ready: saccade_components::RigTime,
+    ) -> Option<saccade_components::RigTime> {
+        if self.cfg.first_map != FirstMap::Regions || !self.grid.gaze.is_empty() {
+            return None;
+        }
+        let at = frame.exposure_start + frame.exposure + label_map?;
+        (at < ready).then_some(at)
     }
 }
 
@@ -64,8 +92,9 @@ mod tests {
     use bevy_ecs::system::RunSystemOnce;
     use saccade_components::{RigClock, RigTime};
 
-    #[test]
-    fn a_map_takes_effect_when_the_segmenter_is_done() {
+    /// The map test world, its host charged 100 ms a panorama (10 ms for
+    /// the label map alone), its panorama exposed for 5 ms.
+    fn charged_world() -> World {
         use saccade_components::host::ModelMeter;
         use saccade_components::{HostCosts, RigDuration};
         let mut world = world();
@@ -74,15 +103,18 @@ mod tests {
             costs: HostCosts {
                 detector_ms_per_frame: 1.0,
                 segmenter_ms_per_panorama: 100.0,
+                label_map_ms_per_panorama: 10.0,
                 stage_ms: 1.0,
             },
         })));
+        let mut pano = world.resource_mut::<Panorama>();
+        pano.frame.as_mut().unwrap().exposure = RigDuration(5_000_000);
         world
-            .resource_mut::<Panorama>()
-            .frame
-            .as_mut()
-            .unwrap()
-            .exposure = RigDuration(5_000_000);
+    }
+
+    #[test]
+    fn a_map_takes_effect_when_the_segmenter_is_done() {
+        let mut world = charged_world();
         world.run_system_once(segment_panorama).unwrap();
         let ready = RigTime(105_000_000);
         assert_eq!(world.resource::<Panorama>().pending, Some(ready));
@@ -108,5 +140,50 @@ mod tests {
         world.run_system_once(map_panorama).unwrap();
         assert!(world.resource::<Panorama>().pending.is_none(), "applied");
         assert_eq!(world.resource::<HostCharge>().map_wait_ns, 105_000_000);
+    }
+
+    #[test]
+    fn with_first_map_regions_the_label_map_leads_and_the_objects_follow() {
+        let mut world = charged_world();
+        world.resource_mut::<SearchConfig>().first_map = FirstMap::Regions;
+        world.run_system_once(segment_panorama).unwrap();
+        // The label map at 5 + 10 ms, the whole map at 5 + 100 ms.
+        let pano = world.resource::<Panorama>();
+        assert_eq!(pano.early, Some(RigTime(15_000_000)));
+        assert_eq!(pano.pending, Some(RigTime(105_000_000)));
+        world.run_system_once(map_panorama).unwrap();
+        assert_eq!(world.resource::<RigClock>().now(), RigTime(15_000_000));
+        assert_eq!(world.resource::<HostCharge>().map_wait_ns, 15_000_000);
+        assert_eq!(world.query::<&Region>().iter(&world).count(), 2);
+        let objects = |w: &mut World| w.query::<&ObjectRegion>().iter(w).count();
+        let targets = |w: &mut World| w.query::<&Target>().iter(w).count();
+        assert_eq!((objects(&mut world), targets(&mut world)), (0, 0));
+        // The search goes on; the objects are not waited for...
+        world.run_system_once(map_panorama).unwrap();
+        assert_eq!(world.resource::<RigClock>().now(), RigTime(15_000_000));
+        assert_eq!(objects(&mut world), 0);
+        // ...and take effect once the clock reaches them.
+        world
+            .resource_mut::<RigClock>()
+            .advance_to(RigTime(105_000_000));
+        world.run_system_once(map_panorama).unwrap();
+        assert_eq!((objects(&mut world), targets(&mut world)), (1, 1));
+        assert_eq!(world.resource::<HostCharge>().map_wait_ns, 15_000_000);
+        // A later panorama's map has no early part.
+        let mut pano = world.resource_mut::<Panorama>();
+        pano.frame.as_mut().unwrap().exposure_start = RigTime(1_000_000_000);
+        pano.fresh = true;
+        world.run_system_once(segment_panorama).unwrap();
+        assert_eq!(world.resource::<Panorama>().early, None);
+    }
+
+    #[test]
+    fn a_free_host_maps_at_once_whatever_the_first_map() {
+        let mut world = world();
+        world.resource_mut::<SearchConfig>().first_map = FirstMap::Regions;
+        world.run_system_once(segment_panorama).unwrap();
+        assert_eq!(world.resource::<Panorama>().early, None);
+        world.run_system_once(map_panorama).unwrap();
+        assert_eq!(world.query::<&ObjectRegion>().iter(&world).count(), 1);
     }
 }
