@@ -1,5 +1,6 @@
-"""Recall at 200 and 400 gazes, AP, and rig gazes per second (over the
+"""Recall at 200 and 400 gazes, AP, rig gazes per second (over the
 whole run, and from the first gaze on, after the wait for the first map)
+and the median rig time to recall 0.5 and 0.9
 of `saccade run --budget 400` on paper-outdoor scene seeds FIRST..FIRST+N-1,
 two runs at a time: the figures of docs/timing.md.
 
@@ -21,11 +22,19 @@ def one(seed):
             rec = row['recall'] if row['recall'] is not None else rec
         return rec
     wait = r['host_charged']['map_wait_s']
+    def time_to(x):
+        # As `saccade bench` reads it: the panorama's targets count once
+        # its map took effect, then the end of the first stage to reach x.
+        if r['panorama_recall'] >= x:
+            return r['per_stage'][0]['host']['map_wait_ns'] * 1e-9
+        return next((row['rig_time_s'] for row in r['per_stage']
+                     if row['recall'] is not None and row['recall'] >= x), float('inf'))
     return dict(seed=seed, r200=at(200), r400=at(400), gps=r['particles_used']/r['rig_time_s'],
                 gps_search=r['particles_used']/(r['rig_time_s']-wait), rig=r['rig_time_s'], ap=r['ap'],
-                found=r['targets_found'], total=r['targets_total'])
+                found=r['targets_found'], total=r['targets_total'], t50=time_to(0.5), t90=time_to(0.9))
 with cf.ThreadPoolExecutor(2) as ex:
     rows = list(ex.map(one, range(first, first+n)))
 m = lambda k: sum(r[k] for r in rows)/len(rows)
-print('seeds %d..%d: recall@200 %.3f  recall@400 %.3f (%d/%d)  AP %.3f  rig gazes/s %.0f  after first map %.0f  rig %.3f s' % (
-    first, first+n-1, m('r200'), m('r400'), sum(r['found'] for r in rows), sum(r['total'] for r in rows), m('ap'), m('gps'), m('gps_search'), m('rig')))
+med = lambda k: sorted(r[k] for r in rows)[len(rows)//2]
+print('seeds %d..%d: recall@200 %.3f  recall@400 %.3f (%d/%d)  AP %.3f  rig gazes/s %.0f  after first map %.0f  rig %.3f s  median s to recall 0.5 %.3f, 0.9 %.3f' % (
+    first, first+n-1, m('r200'), m('r400'), sum(r['found'] for r in rows), sum(r['total'] for r in rows), m('ap'), m('gps'), m('gps_search'), m('rig'), med('t50'), med('t90')))

@@ -60,9 +60,11 @@ pub struct HostCosts {
     /// the background: the search goes on with the map it has).
     pub segmenter_ms_per_panorama: f64,
     /// The label map alone, the segmenter's first part (what `--first-map
-    /// regions` starts from). A recorded config without it waited for its
-    /// first map and never used it.
-    #[serde(default)]
+    /// regions` starts from), without Map's own building of regions from
+    /// it. A recorded config without it ran before the figure existed;
+    /// a what-if replay of it with `first_map=regions` takes the built-in
+    /// figure.
+    #[serde(default = "HostCosts::label_map_builtin")]
     pub label_map_ms_per_panorama: f64,
     /// The filter between two stages: refining and reweighting one stage,
     /// sampling and scheduling the next (what no gaze can overlap).
@@ -73,7 +75,16 @@ pub struct HostCosts {
 /// or a recording): a minute.
 pub const HOST_COST_MS_MAX: f64 = 60_000.0;
 
+/// The built-in figure for the label map alone, ms a panorama
+/// (`saccade::models::costs` says how it was measured).
+pub const LABEL_MAP_MS: f64 = 40.0;
+
 impl HostCosts {
+    /// What a recorded config without a label-map figure reads as.
+    pub fn label_map_builtin() -> f64 {
+        LABEL_MAP_MS
+    }
+
     /// Each figure a number of milliseconds the clock can add up.
     pub fn validate(&self) -> Result<(), String> {
         for (name, v) in [
@@ -328,6 +339,18 @@ mod tests {
         assert!(c.validate().unwrap_err().contains("stage_ms"));
         c.stage_ms = 1e9;
         assert!(c.validate().is_err());
+        c.stage_ms = 1.0;
+        for bad in [f64::NAN, -1.0, f64::INFINITY, 6.0e4 + 1.0] {
+            c.label_map_ms_per_panorama = bad;
+            let e = c.validate().unwrap_err();
+            assert!(e.contains("label_map_ms_per_panorama"), "{bad}: {e}");
+        }
+        // A recorded figure table from before the label map had a figure.
+        let old: HostCosts = serde_json::from_str(
+            r#"{"detector_ms_per_frame":2.0,"segmenter_ms_per_panorama":280.0,"stage_ms":1.2}"#,
+        )
+        .unwrap();
+        assert_eq!(old.label_map_ms_per_panorama, LABEL_MAP_MS);
         assert_eq!(
             HostTimeMode::from_name("measured"),
             Some(HostTimeMode::Measured)

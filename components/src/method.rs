@@ -1,7 +1,9 @@
 //! The search methods as data: what each draws its particles from and how
 //! it merges detections (DESIGN §5). Every method runs the same schedule;
 //! [`Method::policies`] is the one table that tells them apart, so a
-//! comparison of methods is like for like.
+//! comparison of methods is like for like. Beside them, the choices every
+//! method's run makes the same way: how Steer improves a tour
+//! ([`TourSearch`]) and what the first stage starts from ([`FirstMap`]).
 
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -146,6 +148,53 @@ impl Method {
                 RefinePolicy::MergeByDistance,
             ),
             Method::Raster => (sampler(Scan, Scan, 0.0, Some(0.1)), RefinePolicy::Nms),
+        }
+    }
+}
+
+/// How Steer improves a stage's tour after nearest neighbour built it
+/// (`saccade_systems::steer`; `docs/timing.md`, "The tour").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TourSearch {
+    /// 2-opt alone: what every run did before 2026-12-18's Or-opt.
+    TwoOpt,
+    /// 2-opt and Or-opt in turn until neither shortens the tour.
+    #[default]
+    OrOpt,
+}
+
+impl TourSearch {
+    /// What a recorded config without the field was made with.
+    pub fn two_opt() -> TourSearch {
+        TourSearch::TwoOpt
+    }
+}
+
+/// What the first stage starts from (`docs/timing.md`, "The first map").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FirstMap {
+    /// The whole first map, label map and panorama objects: the search
+    /// waits for the segmenter.
+    #[default]
+    Wait,
+    /// The label map's regions as soon as they are made (the cost model's
+    /// `label_map_ms_per_panorama`); the panorama objects take effect when
+    /// the segmenter is done, as a later panorama's map does. Only for the
+    /// methods with panorama objects (`ppm-ps`, `ppm`): the others' map is
+    /// the label map's already. A label map figure no smaller than the
+    /// segmenter's is the same as waiting.
+    Regions,
+}
+
+impl FirstMap {
+    pub const ALL: [FirstMap; 2] = [FirstMap::Wait, FirstMap::Regions];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FirstMap::Wait => "wait",
+            FirstMap::Regions => "regions",
         }
     }
 }

@@ -16,7 +16,9 @@ use glam::DVec2;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-pub use crate::method::{Method, ParticleSource, RefinePolicy, SamplerPolicy};
+pub use crate::method::{
+    FirstMap, Method, ParticleSource, RefinePolicy, SamplerPolicy, TourSearch,
+};
 
 /// `P(T|S_r)`: how likely a target is on each label.
 ///
@@ -113,50 +115,6 @@ pub struct SearchConfig {
     pub first_map: FirstMap,
 }
 
-/// What the first stage starts from (`docs/timing.md`, "The first map").
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum FirstMap {
-    /// The whole first map, label map and panorama objects: the search
-    /// waits for the segmenter.
-    #[default]
-    Wait,
-    /// The label map's regions as soon as they are made (the cost model's
-    /// `label_map_ms_per_panorama`); the panorama objects take effect when
-    /// the segmenter is done, as a later panorama's map does.
-    Regions,
-}
-
-impl FirstMap {
-    pub const ALL: [FirstMap; 2] = [FirstMap::Wait, FirstMap::Regions];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            FirstMap::Wait => "wait",
-            FirstMap::Regions => "regions",
-        }
-    }
-}
-
-/// How Steer improves a stage's tour after nearest neighbour built it
-/// (`saccade_systems::steer`; `docs/timing.md`, "The tour").
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TourSearch {
-    /// 2-opt alone: what every run did before 2026-12-18's Or-opt.
-    TwoOpt,
-    /// 2-opt and Or-opt in turn until neither shortens the tour.
-    #[default]
-    OrOpt,
-}
-
-impl TourSearch {
-    /// What a recorded config without the field was made with.
-    pub fn two_opt() -> TourSearch {
-        TourSearch::TwoOpt
-    }
-}
-
 impl Default for SearchConfig {
     fn default() -> Self {
         SearchConfig {
@@ -216,6 +174,16 @@ impl SearchConfig {
             ));
         }
         self.host_time.validate()?;
+        if self.first_map == FirstMap::Regions
+            && self.host_time.mode == crate::host::HostTimeMode::Measured
+        {
+            return Err(
+                "--first-map regions needs the label map's own time, which --host-time \
+                 measured does not take apart from the segmenter's; use --host-time model (a rig \
+                 file's [host_time] can set label_map_ms_per_panorama) or --first-map wait"
+                    .into(),
+            );
+        }
         self.priors.validate()
     }
 }
@@ -572,6 +540,10 @@ mod tests {
         cfg = serde_json::from_value(json).unwrap();
         assert_eq!(cfg.first_map, FirstMap::Wait);
         assert_eq!(SearchConfig::default().first_map, FirstMap::Wait);
+        // Measured host time cannot time the label map apart.
+        cfg.first_map = FirstMap::Regions;
+        cfg.host_time.mode = crate::host::HostTimeMode::Measured;
+        assert!(cfg.validate().unwrap_err().contains("--first-map regions"));
     }
 
     #[test]

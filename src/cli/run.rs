@@ -115,6 +115,7 @@ pub struct RunArgs {
     /// regions as soon as they are made, the objects when the segmenter is
     /// done: the first gaze 240 ms sooner with the default pair, a little
     /// recall at a budget of gazes lost; docs/timing.md, "The first map").
+    /// For ppm-ps and ppm, the methods with panorama objects.
     #[arg(long, default_value = "wait", value_parser = parse_first_map, value_name = "FROM")]
     pub first_map: FirstMap,
 }
@@ -153,16 +154,14 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
         seed: args.seed,
         travel_aware: args.travel_aware,
         first_map: args.first_map,
+        // The mode now, so that the config's check sees it; the figures
+        // once the rig file is read.
+        host_time: HostTime {
+            mode: args.host_time,
+            costs: None,
+        },
         ..Default::default()
     };
-    if args.first_map == FirstMap::Regions && args.host_time == HostTimeMode::Measured {
-        return Err(Error::Usage(
-            "--first-map regions needs the label map's own time, which --host-time measured \
-             does not take apart from the segmenter's; use --host-time model (a rig file's \
-             [host_time] can set label_map_ms_per_panorama) or --first-map wait"
-                .into(),
-        ));
-    }
     if let Some(p) = &args.priors {
         config.priors = load_priors(p)?;
     }

@@ -42,7 +42,7 @@ fn segmenter_ms(spec: &str) -> f64 {
 /// Measured at 22.9–23.1 ms a 1440×1200 panorama on the reference
 /// machine; the figure keeps the allowance ONNX Runtime's segmenter figure
 /// has over its own runs (160 against 81–90 ms, about 1.8 times).
-const LABEL_MAP_MS: f64 = 40.0;
+const LABEL_MAP_MS: f64 = saccade_components::host::LABEL_MAP_MS;
 
 /// The filter between two stages (refine, reweight, sample, steer), ms.
 const STAGE_MS: f64 = 1.2;

@@ -108,7 +108,7 @@ fn due_segmentation(state: &mut MapState) -> Option<(std::sync::Arc<Segmentation
     }
     let first = state.grid.gaze.is_empty();
     let now = state.clock.now();
-    if let Some(early) = state.pano.early.take().filter(|_| first) {
+    if let Some(early) = state.pano.early.take().filter(|_| first && ready > now) {
         wait_for(state, early);
         let seg = state.pano.segmentation.as_ref()?;
         let at = state.pano.frame.as_ref()?.exposure_start;

@@ -2,7 +2,10 @@
 //! background of the search (DESIGN §2). The segmentation is computed when
 //! the panorama is taken (so the recording holds it beside its panorama)
 //! and takes effect when the host would be done with it, which
-//! [`super::map::map_panorama`] waits for.
+//! [`super::map::map_panorama`] waits for. With `--first-map regions` the
+//! first panorama's label map takes effect sooner, on its own: the
+//! segmenter's first part, so the search can start on the regions while
+//! the objects are made (`docs/timing.md`, "The first map").
 
 use bevy_ecs::prelude::*;
 use saccade_components::search::*;
@@ -11,7 +14,9 @@ use saccade_components::{HostCharge, HostCost, HostTimeMode};
 /// Segments a fresh panorama and checks what the segmenter gave; the map
 /// takes effect when the host would be done with it (`Panorama::pending`):
 /// at once on a free host, else the end of the panorama's exposure plus the
-/// segmenter's cost. A segmenter that fails ends the run with its reason.
+/// segmenter's cost; and, for the first map with `--first-map regions`,
+/// when its label map alone does (`Panorama::early`). A segmenter that
+/// fails ends the run with its reason.
 pub fn segment_panorama(
     mut pano: ResMut<Panorama>,
     mut segmenter: ResMut<ActiveSegmenter>,
@@ -76,7 +81,8 @@ impl FirstMapOf<'_> {
         label_map: Option<saccade_components::RigDuration>,
         ready: saccade_components::RigTime,
     ) -> Option<saccade_components::RigTime> {
-        if self.cfg.first_map != FirstMap::Regions || !self.grid.gaze.is_empty() {
+        let objects = self.cfg.method.uses_objects();
+        if self.cfg.first_map != FirstMap::Regions || !objects || !self.grid.gaze.is_empty() {
             return None;
         }
         let at = frame.exposure_start + frame.exposure + label_map?;
@@ -175,6 +181,18 @@ mod tests {
         pano.fresh = true;
         world.run_system_once(segment_panorama).unwrap();
         assert_eq!(world.resource::<Panorama>().early, None);
+    }
+
+    #[test]
+    fn a_method_without_panorama_objects_has_no_early_map() {
+        let mut world = charged_world();
+        let mut cfg = world.resource_mut::<SearchConfig>();
+        cfg.first_map = FirstMap::Regions;
+        cfg.method = Method::Rpm;
+        world.run_system_once(segment_panorama).unwrap();
+        assert_eq!(world.resource::<Panorama>().early, None);
+        world.run_system_once(map_panorama).unwrap();
+        assert_eq!(world.resource::<RigClock>().now(), RigTime(105_000_000));
     }
 
     #[test]
