@@ -80,17 +80,10 @@ fn both(bytes: &[u8], layout: Layout) -> [Box<dyn Session>; 2] {
 /// RGB planes in [0, 1], and their shape.
 fn panorama_input(pano: &Frame) -> ([usize; 4], Vec<f32>) {
     let (w, h) = (pano.width as usize / 4 * 4, pano.height as usize / 4 * 4);
-    let plane = w * h;
-    let mut data = vec![0f32; 3 * plane];
-    for y in 0..h {
-        for x in 0..w {
-            for c in 0..3 {
-                let v = pano.rgb[3 * (y * pano.width as usize + x) + c];
-                data[c * plane + y * w + x] = v as f32 / 255.0;
-            }
-        }
-    }
-    ([1, 3, h, w], data)
+    (
+        [1, 3, h, w],
+        saccade::models::onnx::panorama::planes(pano, w, h),
+    )
 }
 
 /// A detector input of `frames` search frames, letterboxed to 224×224.

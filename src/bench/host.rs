@@ -172,12 +172,12 @@ pub fn label_map_ms(seeds: u64) -> Result<f64, String> {
 }
 
 impl MeasuredCosts {
-    /// The means over `reports`, and the label map timed on `seeds`
-    /// scenes' panoramas.
-    pub fn of(reports: &[&RunReport], seeds: u64) -> Result<MeasuredCosts, String> {
+    /// The means over `reports`, beside the label map's figure (the same
+    /// pixel rules whatever the detector: [`label_map_ms`], timed once).
+    pub fn of(reports: &[&RunReport], label_map_ms: f64) -> MeasuredCosts {
         let n = reports.len().max(1) as f64;
         let mut c = MeasuredCosts {
-            label_map_ms_per_panorama: label_map_ms(seeds)?,
+            label_map_ms_per_panorama: label_map_ms,
             ..Default::default()
         };
         for r in reports {
@@ -190,7 +190,7 @@ impl MeasuredCosts {
                 .sum();
             c.stage_ms += planning * 1e3 / rows.len().max(1) as f64 / n;
         }
-        Ok(c)
+        c
     }
 
     /// The figures as a rig file's `[host_time]` table.
@@ -276,7 +276,7 @@ mod tests {
 
     #[test]
     fn the_measured_label_map_goes_into_a_rig_files_table() {
-        let costs = MeasuredCosts::of(&[], 1).unwrap();
+        let costs = MeasuredCosts::of(&[], label_map_ms(1).unwrap());
         let ms = costs.label_map_ms_per_panorama;
         assert!(ms > 0.0 && ms < 10_000.0, "{ms}");
         let rig: crate::devices::rig_file::RigFile = toml::from_str(&costs.rig_table()).unwrap();

@@ -269,15 +269,14 @@ pub fn run_speed(
         }
         stage_costs.push(stage_cost(m, &reports));
     }
-    let mut through = Vec::new();
-    let (mut host, mut measured_costs) = (Vec::new(), Vec::new());
+    let (mut through, mut host, mut measured_costs) = (Vec::new(), Vec::new(), Vec::new());
+    let label_map = super::host::label_map_ms(seeds)?;
     let free_ctx = super::run::BenchContext {
         host_time: saccade_components::HostTimeMode::None,
         ..ctx.clone()
     };
     for d in detectors {
-        let (mut reports, mut free) = (Vec::new(), Vec::new());
-        let mut error = None;
+        let (mut reports, mut free, mut error) = (Vec::new(), Vec::new(), None);
         for seed in 0..seeds {
             tick(&format!("{d} seed {seed}"));
             let pair = run(Method::PpmPs, seed, d, ctx).and_then(|r| {
@@ -299,7 +298,8 @@ pub fn run_speed(
             (reports.iter().collect(), free.iter().collect());
         if !charged.is_empty() {
             host.push(super::host::HostRow::of(d, &charged, &free));
-            measured_costs.push((d.clone(), super::host::MeasuredCosts::of(&charged, seeds)?));
+            let costs = super::host::MeasuredCosts::of(&charged, label_map);
+            measured_costs.push((d.clone(), costs));
         }
         through.push(throughput(d, &reports, error));
     }

@@ -153,8 +153,9 @@ impl LearnedSegmenter {
     }
 }
 
-/// The panorama's top-left `w`×`h` pixels as RGB planes in [0, 1].
-fn planes(pano: &Frame, w: usize, h: usize) -> Vec<f32> {
+/// The panorama's top-left `w`×`h` pixels as RGB planes in [0, 1]: the
+/// panorama model's input.
+pub fn planes(pano: &Frame, w: usize, h: usize) -> Vec<f32> {
     let plane = w * h;
     let mut data = vec![0f32; 3 * plane];
     let stride = pano.width as usize * 3;
