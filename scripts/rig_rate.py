@@ -4,14 +4,24 @@ and the median rig time to recall 0.5 and 0.9
 of `saccade run --budget 400` on paper-outdoor scene seeds FIRST..FIRST+N-1,
 two runs at a time: the figures of docs/timing.md.
 
-Usage: python3 scripts/rig_rate.py BIN FIRST N [RUN FLAGS...]
+Usage: python3 scripts/rig_rate.py BIN FIRST N [--search-seeds K] [RUN FLAGS...]
 e.g.   python3 scripts/rig_rate.py target/release/saccade 0 11 --travel-aware
+
+With --search-seeds K every scene runs K times, with `--seed 0..K-1`, and
+the figures are over all K·N runs: a difference between two searches of
+less than the spread between search seeds (about ±0.003 recall @400 on
+the tuning scenes) is noise.
 """
 import json, subprocess, sys, concurrent.futures as cf
 bin_, first, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 extra = sys.argv[4:]
-def one(seed):
-    out = subprocess.run([bin_, 'run', '--quiet', '--json', '--scene-seed', str(seed), '--budget', '400'] + extra,
+search_seeds = 1
+if extra[:1] == ['--search-seeds']:
+    search_seeds, extra = int(extra[1]), extra[2:]
+def one(job):
+    seed, search = job
+    flags = ['--seed', str(search)] if search_seeds > 1 else []
+    out = subprocess.run([bin_, 'run', '--quiet', '--json', '--scene-seed', str(seed), '--budget', '400'] + flags + extra,
                          capture_output=True, text=True)
     r = json.loads(out.stdout)
     def at(b):
@@ -33,8 +43,8 @@ def one(seed):
                 gps_search=r['particles_used']/(r['rig_time_s']-wait), rig=r['rig_time_s'], ap=r['ap'],
                 found=r['targets_found'], total=r['targets_total'], t50=time_to(0.5), t90=time_to(0.9))
 with cf.ThreadPoolExecutor(2) as ex:
-    rows = list(ex.map(one, range(first, first+n)))
+    rows = list(ex.map(one, [(s, k) for k in range(search_seeds) for s in range(first, first+n)]))
 m = lambda k: sum(r[k] for r in rows)/len(rows)
 med = lambda k: sorted(r[k] for r in rows)[len(rows)//2]
-print('seeds %d..%d: recall@200 %.3f  recall@400 %.3f (%d/%d)  AP %.3f  rig gazes/s %.0f  after first map %.0f  rig %.3f s  median s to recall 0.5 %.3f, 0.9 %.3f' % (
-    first, first+n-1, m('r200'), m('r400'), sum(r['found'] for r in rows), sum(r['total'] for r in rows), m('ap'), m('gps'), m('gps_search'), m('rig'), med('t50'), med('t90')))
+print('seeds %d..%d%s: recall@200 %.3f  recall@400 %.3f (%d/%d)  AP %.3f  rig gazes/s %.0f  after first map %.0f  rig %.3f s  median s to recall 0.5 %.3f, 0.9 %.3f' % (
+    first, first+n-1, ' x %d search seeds' % search_seeds if search_seeds > 1 else '', m('r200'), m('r400'), sum(r['found'] for r in rows), sum(r['total'] for r in rows), m('ap'), m('gps'), m('gps_search'), m('rig'), med('t50'), med('t90')))

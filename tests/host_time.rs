@@ -358,3 +358,47 @@ fn first_map_regions_starts_on_the_label_map_and_replays() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--first-map regions needs"), "{err}");
 }
+
+/// `scripts/gaze_census.py` (docs/timing.md's census of where the gazes
+/// and the slew go) counts each gaze of a recording once, under its
+/// origin, route gazes under their own.
+#[test]
+fn the_gaze_census_counts_every_gaze_of_a_recording_once() {
+    let path = common::scratch("host", "census.mcap");
+    let p = path.to_str().unwrap();
+    let report = run_json(&["--travel-aware", "--record", p, "--record-images", "none"]);
+    let used = report["particles_used"].as_u64().unwrap();
+    assert_eq!(used, 120);
+    let o = std::process::Command::new("python3")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/scripts/gaze_census.py"
+        ))
+        .arg(p)
+        .output()
+        .expect("python3 runs");
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{}\n{text}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.starts_with("1 runs, 120 gazes"), "{text}");
+    let by_origin: Vec<(&str, u64)> = text
+        .lines()
+        .filter(|l| l.contains(" gazes ("))
+        .map(|l| {
+            let mut w = l.split_whitespace();
+            (w.next().unwrap(), w.next().unwrap().parse().unwrap())
+        })
+        .collect();
+    assert_eq!(
+        by_origin.iter().map(|(_, n)| n).sum::<u64>(),
+        used,
+        "{text}"
+    );
+    assert!(
+        by_origin.iter().any(|(o, n)| *o == "Route" && *n > 0),
+        "{text}"
+    );
+}
