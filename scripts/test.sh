@@ -25,10 +25,15 @@ if ! pkg-config --exists aravis-0.8 2>/dev/null; then
 fi
 # A real viewer for the viewer test (tests/viewer/): Chromium, and Node
 # for Playwright and Foxglove Studio 1.48.0's web bundle (npm, pinned by
-# tests/viewer/package-lock.json).
-if ! command -v chromium >/dev/null || ! command -v npm >/dev/null; then
+# tests/viewer/package-lock.json). Only what is missing: a machine whose
+# Node.js comes from NodeSource has npm inside it, and Debian's npm
+# package conflicts with that nodejs.
+viewer_pkgs=()
+command -v chromium >/dev/null || viewer_pkgs+=(chromium fonts-liberation)
+command -v npm >/dev/null || viewer_pkgs+=(nodejs npm)
+if [ ${#viewer_pkgs[@]} -gt 0 ]; then
   $sudo apt-get update -qq
-  $sudo apt-get install -y -qq --no-install-recommends chromium fonts-liberation nodejs npm >/dev/null
+  $sudo apt-get install -y -qq --no-install-recommends "${viewer_pkgs[@]}" >/dev/null
 fi
 npm ci --prefix tests/viewer --no-audit --no-fund --silent
 if ! grep -q "127.0.0.2/" <<<"$(ip -4 addr show dev lo)"; then
