@@ -284,3 +284,29 @@ fn frames_detected_one_at_a_time_give_the_batchs_detections_bit_for_bit() {
         );
     }
 }
+
+/// tract runs without its AVX-512 kernels, which sum in another order than
+/// the AVX2/FMA ones every x86_64 machine has: the shipped detector scores
+/// a few ulp apart on an AVX-512 CPU, and a recording made elsewhere would
+/// not verify from its frames (on such a CPU `the_shipped_replays_verify`
+/// in tests/replay.rs fails without this). A `TRACT_CPU_ISA` in the
+/// environment is the user's to set.
+#[test]
+fn tract_keeps_to_the_kernels_every_x86_64_machine_has() {
+    engine::open(
+        Backend::Tract,
+        SHIPPED_MODEL,
+        1,
+        Layout::ChannelsLastIfDepthwise,
+        None,
+    )
+    .unwrap();
+    let isa = tract_linalg::knobs::TRACT_CPU_ISA.get();
+    match std::env::var("TRACT_CPU_ISA") {
+        Ok(own) => assert_eq!(isa, Some(own)),
+        Err(_) => assert_eq!(
+            isa.as_deref(),
+            Some(saccade::models::engine::tract::PORTABLE_ISA)
+        ),
+    }
+}

@@ -20,6 +20,27 @@ use tract_onnx::prelude::*;
 /// Input shapes whose optimised plans are kept.
 pub const PLANS_KEPT: usize = 8;
 
+/// The edit of tract's detected instruction set that every model runs
+/// under (tract's `TRACT_CPU_ISA` knob): no AVX-512 kernels. tract picks
+/// its kernels by the CPU, and its AVX-512 ones sum in another order than
+/// its AVX2/FMA ones, so the same model on the same frame scores a few ulp
+/// apart (6e-8 on the shipped detector), and a recording made on one
+/// machine would not verify from its frames on another (DESIGN §7). With
+/// the kernels every x86_64 CPU since 2013 has, they agree bit for bit.
+/// A `TRACT_CPU_ISA` in the environment is left to say otherwise.
+pub const PORTABLE_ISA: &str = "-avx512f";
+
+/// Keeps tract to [`PORTABLE_ISA`], once a process, before its first
+/// kernel is chosen.
+fn portable_kernels() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("TRACT_CPU_ISA").is_none() {
+            tract_linalg::knobs::TRACT_CPU_ISA.set(Some(PORTABLE_ISA.to_string()));
+        }
+    });
+}
+
 type Plan = Arc<TypedRunnableModel>;
 
 /// A model loaded into tract.
@@ -37,6 +58,7 @@ pub struct TractSession {
 impl TractSession {
     /// `bytes` decoded and checked: every operator one tract implements.
     pub fn load(bytes: &[u8], threads: usize, layout: Layout) -> Result<TractSession, String> {
+        portable_kernels();
         let onnx = tract_onnx::onnx();
         let proto = onnx
             .proto_model_for_read(&mut &bytes[..])
