@@ -47,7 +47,13 @@ def main(paths):
     long_hops, excess_ns = collections.Counter(), collections.Counter()
     total = {"gazes": 0, "ns": 0, "long": 0, "long_ns": 0}
     for path in paths:
-        rec = stages(path)
+        try:
+            rec = stages(path)
+        except Exception as e:  # not MCAP, cut short, unreadable
+            sys.exit(f"{path}: cannot read it as a recording: {e}")
+        if not rec["mirror"] or not rec["particles"]:
+            sys.exit(f"{path}: no /saccade/mirror and /saccade/particles stages; "
+                     "give it a recording of `saccade run --record`")
         for stage, items in rec["mirror"].items():
             origin = {p["index"]: origin_name(p["origin"]) for p in rec["particles"][stage]}
             with_detection = {d["index"] for d in rec["detections"].get(stage, [])}
