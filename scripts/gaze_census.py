@@ -1,10 +1,13 @@
 """Where a search's gazes and rig time go, from its recordings: gazes by
 origin (stage 0's objects and regions, later stages' proposal children,
 exploration draws and travel-aware route gazes) with the share of each
-whose frame gave a detection, and the mirror hops longer than the free
-reach (2.0° on the paper's rig) with the rig time they take beyond a
-frame period, by the origin of the gaze they go to. The figures of
-docs/timing.md's "Rate against recall at a budget".
+whose frame gave a detection; then the rig time from the first gaze on
+beyond one frame period a gaze, split without remainder into the stage
+boundaries (the host's planning, the detector's tail and the stage's
+first hop), the hops within the free reach (2.0° on the paper's rig) and
+the longer hops, by the origin of the gaze they go to; and what a rate of
+393 gazes a rig second (90 % of the camera's 437 fps) would leave for it.
+The figures of docs/timing.md's "Rate against recall at a budget".
 
 Usage: python3 scripts/gaze_census.py REC.mcap [REC.mcap ...]
 e.g.   for s in $(seq 100 107); do
@@ -22,6 +25,8 @@ from mcap.reader import make_reader
 FREE_REACH_DEG = 2.0
 # The search camera's frame period at 437 fps.
 PERIOD_NS = 1e9 / 437
+# 90 % of the camera's rate: issue 28's target, the budget line's rate.
+TARGET_RATE = 393
 
 
 def stages(path):
@@ -45,7 +50,8 @@ def origin_name(origin):
 def main(paths):
     gazes, detected = collections.Counter(), collections.Counter()
     long_hops, excess_ns = collections.Counter(), collections.Counter()
-    total = {"gazes": 0, "ns": 0, "long": 0, "long_ns": 0}
+    total = {"gazes": 0, "ns": 0, "long": 0, "long_ns": 0, "span_ns": 0,
+             "boundary_ns": 0, "boundaries": 0, "short_ns": 0}
     for path in paths:
         try:
             rec = stages(path)
@@ -54,37 +60,67 @@ def main(paths):
         if not rec["mirror"] or not rec["particles"]:
             sys.exit(f"{path}: no /saccade/mirror and /saccade/particles stages; "
                      "give it a recording of `saccade run --record`")
-        for stage, items in rec["mirror"].items():
+        last_trigger = None
+        for stage in sorted(rec["mirror"]):
+            items = rec["mirror"][stage]
             origin = {p["index"]: origin_name(p["origin"]) for p in rec["particles"][stage]}
             with_detection = {d["index"] for d in rec["detections"].get(stage, [])}
             visits = sorted(items, key=lambda x: x["order"])
             for i, visit in enumerate(visits):
-                at = visit["gaze"]
-                came = visit["moved"]["from"] if visit.get("moved") else at
-                hop = max(abs(at[0] - came[0]), abs(at[1] - came[1]))
-                # A stage's last gaze: one frame period (the stage boundary
-                # is host time, not the tour's).
-                took = visits[i + 1]["trigger_ns"] - visit["trigger_ns"] if i + 1 < len(visits) else PERIOD_NS
                 o = origin[visit["index"]]
                 gazes[o] += 1
                 detected[o] += visit["index"] in with_detection
                 total["gazes"] += 1
+                if last_trigger is None:
+                    # The run's first gaze: what came before it is the
+                    # wait for the first map, not the search's.
+                    last_trigger = visit["trigger_ns"]
+                    continue
+                # From the previous trigger to this one: the previous
+                # exposure, the hop to this gaze and any wait.
+                took = visit["trigger_ns"] - last_trigger
+                last_trigger = visit["trigger_ns"]
                 total["ns"] += took
+                beyond = max(took - PERIOD_NS, 0)
+                if i == 0:
+                    # Across a stage boundary: the host's planning and the
+                    # detector's tail, then the stage's first hop.
+                    total["boundaries"] += 1
+                    total["boundary_ns"] += beyond
+                    continue
+                at = visit["gaze"]
+                came = visit["moved"]["from"] if visit.get("moved") else at
+                hop = max(abs(at[0] - came[0]), abs(at[1] - came[1]))
                 if hop > FREE_REACH_DEG:
                     key = ("stage 0" if stage == 0 else "later", o)
                     long_hops[key] += 1
-                    excess_ns[key] += max(took - PERIOD_NS, 0)
+                    excess_ns[key] += beyond
                     total["long"] += 1
                     total["long_ns"] += took
+                else:
+                    total["short_ns"] += beyond
+        total["span_ns"] += PERIOD_NS
     runs = len(paths)
-    print(f"{runs} runs, {total['gazes']} gazes, {total['ns'] / total['gazes'] * 1e-6:.2f} ms a gaze")
-    print(f"hops longer than {FREE_REACH_DEG}°: {total['long'] / total['gazes']:.0%} of the gazes, "
+    steps = total["gazes"] - runs
+    span = total["ns"] + total["span_ns"]
+    print(f"{runs} runs, {total['gazes']} gazes, {span / total['gazes'] * 1e-6:.2f} ms a gaze from the first on")
+    print(f"hops longer than {FREE_REACH_DEG}°: {total['long'] / steps:.0%} of the gazes, "
           f"{total['long_ns'] / total['ns']:.0%} of the rig time between triggers")
     for o, n in gazes.most_common():
         print(f"  {o:<9} {n:>6} gazes ({n / total['gazes']:.0%}), {detected[o] / n:.0%} with a detection")
-    print("long hops by where they go: count, ms a run beyond a frame period")
+    print("rig time beyond a frame period, ms a run:")
+    beyond = span - total["gazes"] * PERIOD_NS
+    print(f"  all               {beyond / runs * 1e-6:>7.1f}")
+    print(f"  stage boundaries  {total['boundary_ns'] / runs * 1e-6:>7.1f}  "
+          f"({total['boundaries']} boundaries: planning, the detector's tail, the first hop)")
+    print(f"  short hops        {total['short_ns'] / runs * 1e-6:>7.1f}")
+    print("  long hops by where they go: count, ms a run")
     for key, n in sorted(long_hops.items(), key=lambda kv: -excess_ns[kv[0]]):
-        print(f"  {key[0]:<7} {key[1]:<9} {n:>6} {excess_ns[key] / runs * 1e-6:>7.1f}")
+        print(f"    {key[0]:<7} {key[1]:<9} {n:>6} {excess_ns[key] / runs * 1e-6:>7.1f}")
+    allowed = total["gazes"] * (1e9 / TARGET_RATE - PERIOD_NS)
+    print(f"at {TARGET_RATE} gazes a rig second these gazes may take {allowed / runs * 1e-6:.1f} ms a run "
+          f"beyond frame periods; they took {beyond / runs * 1e-6:.1f} "
+          f"({total['gazes'] / (span * 1e-9):.0f} gazes a rig second from the first gaze)")
 
 
 if __name__ == "__main__":

@@ -401,4 +401,41 @@ fn the_gaze_census_counts_every_gaze_of_a_recording_once() {
         by_origin.iter().any(|(o, n)| *o == "Route" && *n > 0),
         "{text}"
     );
+    // The rig time beyond frame periods is split without remainder: the
+    // stage boundaries, the short hops and each kind of long hop add up
+    // to the whole (to the rounding of the printed figures).
+    let ms = |l: &str| -> f64 { l.split_whitespace().last().unwrap().parse().unwrap() };
+    let lines: Vec<&str> = text.lines().collect();
+    let row = |name: &str| {
+        let l = lines.iter().find(|l| l.trim_start().starts_with(name));
+        l.unwrap_or_else(|| panic!("no {name} row: {text}"))
+    };
+    let all = ms(row("all "));
+    let first = |l: &&str| l.trim_start().starts_with("long hops by where");
+    let long: Vec<f64> = lines
+        .iter()
+        .skip_while(|l| !first(l))
+        .skip(1)
+        .take_while(|l| !l.starts_with("at "))
+        .map(|l| ms(l))
+        .collect();
+    let boundaries = row("stage boundaries")
+        .split_whitespace()
+        .nth(2)
+        .unwrap()
+        .parse::<f64>()
+        .unwrap();
+    let parts = boundaries + ms(row("short hops")) + long.iter().sum::<f64>();
+    let rounding = 0.05 * (long.len() + 2) as f64 + 1e-9;
+    assert!(
+        all > 0.0 && (parts - all).abs() <= rounding,
+        "{parts} against {all}: {text}"
+    );
+    // And the whole is the run's own rig time from its first gaze, less
+    // its frame periods, to within the run's last exposure and tail.
+    let wait = report["host_charged"]["map_wait_s"].as_f64().unwrap();
+    let searched_ms = (report["rig_time_s"].as_f64().unwrap() - wait) * 1e3;
+    let periods_ms = used as f64 * 1e3 / 437.0;
+    let off = searched_ms - periods_ms - all;
+    assert!((0.0..5.0).contains(&off), "{off} ms off: {text}");
 }
