@@ -51,7 +51,7 @@ def main(paths):
     gazes, detected = collections.Counter(), collections.Counter()
     long_hops, excess_ns = collections.Counter(), collections.Counter()
     total = {"gazes": 0, "ns": 0, "long": 0, "long_ns": 0, "span_ns": 0,
-             "boundary_ns": 0, "boundaries": 0, "short_ns": 0}
+             "boundary_ns": 0, "boundaries": 0, "short_ns": 0, "within": 0, "within_ns": 0}
     for path in paths:
         try:
             rec = stages(path)
@@ -99,13 +99,15 @@ def main(paths):
                     total["long_ns"] += took
                 else:
                     total["short_ns"] += beyond
+                total["within"] += 1
+                total["within_ns"] += took
         total["span_ns"] += PERIOD_NS
     runs = len(paths)
-    steps = total["gazes"] - runs
     span = total["ns"] + total["span_ns"]
     print(f"{runs} runs, {total['gazes']} gazes, {span / total['gazes'] * 1e-6:.2f} ms a gaze from the first on")
-    print(f"hops longer than {FREE_REACH_DEG}°: {total['long'] / steps:.0%} of the gazes, "
-          f"{total['long_ns'] / total['ns']:.0%} of the rig time between triggers")
+    within = max(total["within"], 1)
+    print(f"hops within a stage longer than {FREE_REACH_DEG}°: {total['long'] / within:.0%} of them, "
+          f"{total['long_ns'] / max(total['within_ns'], 1):.0%} of the rig time between their triggers")
     for o, n in gazes.most_common():
         print(f"  {o:<9} {n:>6} gazes ({n / total['gazes']:.0%}), {detected[o] / n:.0%} with a detection")
     print("rig time beyond a frame period, ms a run:")
