@@ -81,7 +81,9 @@ def main(paths):
                 took = visit["trigger_ns"] - last_trigger
                 last_trigger = visit["trigger_ns"]
                 total["ns"] += took
-                beyond = max(took - PERIOD_NS, 0)
+                # Signed: a gaze whose command was refused is triggered
+                # at once, less than a period after the one before.
+                beyond = took - PERIOD_NS
                 if i == 0:
                     # Across a stage boundary: the host's planning and the
                     # detector's tail, then the stage's first hop.
@@ -89,6 +91,7 @@ def main(paths):
                     total["boundary_ns"] += beyond
                     continue
                 at = visit["gaze"]
+                # No move (a refused command): counted as a short hop.
                 came = visit["moved"]["from"] if visit.get("moved") else at
                 hop = max(abs(at[0] - came[0]), abs(at[1] - came[1]))
                 if hop > FREE_REACH_DEG:
@@ -101,8 +104,13 @@ def main(paths):
                     total["short_ns"] += beyond
                 total["within"] += 1
                 total["within_ns"] += took
-        total["span_ns"] += PERIOD_NS
+        if last_trigger is not None:
+            # The run's last gaze: one frame period.
+            total["span_ns"] += PERIOD_NS
     runs = len(paths)
+    if total["gazes"] == 0:
+        sys.exit("no gazes in these recordings: give it recordings of `saccade run --record` "
+                 "with a budget of at least one gaze")
     span = total["ns"] + total["span_ns"]
     print(f"{runs} runs, {total['gazes']} gazes, {span / total['gazes'] * 1e-6:.2f} ms a gaze from the first on")
     within = max(total["within"], 1)
@@ -114,7 +122,8 @@ def main(paths):
     beyond = span - total["gazes"] * PERIOD_NS
     print(f"  all               {beyond / runs * 1e-6:>7.1f}")
     print(f"  stage boundaries  {total['boundary_ns'] / runs * 1e-6:>7.1f}  "
-          f"({total['boundaries']} boundaries: planning, the detector's tail, the first hop)")
+          f"({total['boundaries']} {'boundary' if total['boundaries'] == 1 else 'boundaries'}: "
+          "planning, the detector's tail, the first hop)")
     print(f"  short hops        {total['short_ns'] / runs * 1e-6:>7.1f}")
     print("  long hops by where they go: count, ms a run")
     for key, n in sorted(long_hops.items(), key=lambda kv: -excess_ns[kv[0]]):

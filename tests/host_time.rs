@@ -419,23 +419,29 @@ fn the_gaze_census_counts_every_gaze_of_a_recording_once() {
         .take_while(|l| !l.starts_with("at "))
         .map(|l| ms(l))
         .collect();
-    let boundaries = row("stage boundaries")
-        .split_whitespace()
-        .nth(2)
-        .unwrap()
-        .parse::<f64>()
-        .unwrap();
+    let words: Vec<&str> = row("stage boundaries").split_whitespace().collect();
+    let boundaries: f64 = words[2].parse().unwrap();
+    // One boundary before each stage after the first, each counted.
+    let stages = report["stages"].as_u64().unwrap();
+    assert!(stages >= 2, "{report}");
+    assert_eq!(words[3], format!("({}", stages - 1), "{text}");
+    assert!(boundaries > 0.0, "{text}");
     let parts = boundaries + ms(row("short hops")) + long.iter().sum::<f64>();
-    let rounding = 0.05 * (long.len() + 2) as f64 + 1e-9;
+    // Each printed part and the whole are rounded to 0.05 ms.
+    let rounding = 0.05 * (long.len() + 3) as f64 + 1e-9;
     assert!(
         all > 0.0 && (parts - all).abs() <= rounding,
         "{parts} against {all}: {text}"
     );
     // And the whole is the run's own rig time from its first gaze, less
-    // its frame periods, to within the run's last exposure and tail.
+    // its frame periods, to within what lies outside the census: the
+    // first gaze's move after the map wait and the run's end (the last
+    // exposure, the detector's tail), against the one period it counts:
+    // 3.3 ms on this run. (A census without its one boundary, 2.3 ms,
+    // would be 5.6 ms off.)
     let wait = report["host_charged"]["map_wait_s"].as_f64().unwrap();
     let searched_ms = (report["rig_time_s"].as_f64().unwrap() - wait) * 1e3;
     let periods_ms = used as f64 * 1e3 / 437.0;
     let off = searched_ms - periods_ms - all;
-    assert!((0.0..5.0).contains(&off), "{off} ms off: {text}");
+    assert!((0.0..4.0).contains(&off), "{off} ms off: {text}");
 }
