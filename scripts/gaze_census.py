@@ -47,6 +47,56 @@ def origin_name(origin):
     return origin if isinstance(origin, str) else next(iter(origin))
 
 
+def tally(rec, gazes, detected, long_hops, excess_ns, total):
+    """Adds one recording's gazes and hops to the counts; returns its last
+    trigger (None if it has no gazes)."""
+    last_trigger = None
+    for stage in sorted(rec["mirror"]):
+        items = rec["mirror"][stage]
+        origin = {p["index"]: origin_name(p["origin"]) for p in rec["particles"][stage]}
+        with_detection = {d["index"] for d in rec["detections"].get(stage, [])}
+        visits = sorted(items, key=lambda x: x["order"])
+        for i, visit in enumerate(visits):
+            o = origin[visit["index"]]
+            gazes[o] += 1
+            detected[o] += visit["index"] in with_detection
+            total["gazes"] += 1
+            if last_trigger is None:
+                # The run's first gaze: what came before it is the
+                # wait for the first map, not the search's.
+                last_trigger = visit["trigger_ns"]
+                continue
+            # From the previous trigger to this one: the previous
+            # exposure, the hop to this gaze and any wait.
+            took = visit["trigger_ns"] - last_trigger
+            last_trigger = visit["trigger_ns"]
+            total["ns"] += took
+            # Signed: a gaze whose command was refused is triggered
+            # at once, less than a period after the one before.
+            beyond = took - PERIOD_NS
+            if i == 0:
+                # Across a stage boundary: the host's planning and the
+                # detector's tail, then the stage's first hop.
+                total["boundaries"] += 1
+                total["boundary_ns"] += beyond
+                continue
+            at = visit["gaze"]
+            # No move (a refused command): counted as a short hop.
+            came = visit["moved"]["from"] if visit.get("moved") else at
+            hop = max(abs(at[0] - came[0]), abs(at[1] - came[1]))
+            if hop > FREE_REACH_DEG:
+                key = ("stage 0" if stage == 0 else "later", o)
+                long_hops[key] += 1
+                excess_ns[key] += beyond
+                total["long"] += 1
+                total["long_ns"] += took
+            else:
+                total["short_ns"] += beyond
+            total["within"] += 1
+            total["within_ns"] += took
+    return last_trigger
+
+
 def main(paths):
     gazes, detected = collections.Counter(), collections.Counter()
     long_hops, excess_ns = collections.Counter(), collections.Counter()
@@ -60,50 +110,11 @@ def main(paths):
         if not rec["mirror"] or not rec["particles"]:
             sys.exit(f"{path}: no /saccade/mirror and /saccade/particles stages; "
                      "give it a recording of `saccade run --record`")
-        last_trigger = None
-        for stage in sorted(rec["mirror"]):
-            items = rec["mirror"][stage]
-            origin = {p["index"]: origin_name(p["origin"]) for p in rec["particles"][stage]}
-            with_detection = {d["index"] for d in rec["detections"].get(stage, [])}
-            visits = sorted(items, key=lambda x: x["order"])
-            for i, visit in enumerate(visits):
-                o = origin[visit["index"]]
-                gazes[o] += 1
-                detected[o] += visit["index"] in with_detection
-                total["gazes"] += 1
-                if last_trigger is None:
-                    # The run's first gaze: what came before it is the
-                    # wait for the first map, not the search's.
-                    last_trigger = visit["trigger_ns"]
-                    continue
-                # From the previous trigger to this one: the previous
-                # exposure, the hop to this gaze and any wait.
-                took = visit["trigger_ns"] - last_trigger
-                last_trigger = visit["trigger_ns"]
-                total["ns"] += took
-                # Signed: a gaze whose command was refused is triggered
-                # at once, less than a period after the one before.
-                beyond = took - PERIOD_NS
-                if i == 0:
-                    # Across a stage boundary: the host's planning and the
-                    # detector's tail, then the stage's first hop.
-                    total["boundaries"] += 1
-                    total["boundary_ns"] += beyond
-                    continue
-                at = visit["gaze"]
-                # No move (a refused command): counted as a short hop.
-                came = visit["moved"]["from"] if visit.get("moved") else at
-                hop = max(abs(at[0] - came[0]), abs(at[1] - came[1]))
-                if hop > FREE_REACH_DEG:
-                    key = ("stage 0" if stage == 0 else "later", o)
-                    long_hops[key] += 1
-                    excess_ns[key] += beyond
-                    total["long"] += 1
-                    total["long_ns"] += took
-                else:
-                    total["short_ns"] += beyond
-                total["within"] += 1
-                total["within_ns"] += took
+        try:
+            last_trigger = tally(rec, gazes, detected, long_hops, excess_ns, total)
+        except (KeyError, TypeError, IndexError) as e:  # a field missing or of another kind
+            sys.exit(f"{path}: not a recording this census can read (no {e} where it looks); "
+                     "give it a recording of `saccade run --record`")
         if last_trigger is not None:
             # The run's last gaze: one frame period.
             total["span_ns"] += PERIOD_NS

@@ -17,6 +17,8 @@ bin_, first, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 extra = sys.argv[4:]
 search_seeds = 1
 if extra[:1] == ['--search-seeds']:
+    if len(extra) < 2 or not extra[1].isdigit() or int(extra[1]) < 1:
+        sys.exit('--search-seeds needs a count of at least 1\n' + __doc__)
     search_seeds, extra = int(extra[1]), extra[2:]
 def one(job):
     seed, search = job
