@@ -11,6 +11,9 @@ what it saw, per topic.
 
     python3 scripts/live_client.py ws://127.0.0.1:8765 /search/image /saccade/targets
 
+`first_message_s` in what it prints is how long the first subscribed
+message took to come, from the moment it began to connect.
+
 Exit status 0 when every topic named gave at least --count messages that
 decoded, 1 otherwise (with the reason on stderr).
 """
@@ -68,11 +71,12 @@ def main():
     ap.add_argument("--patience", type=float, default=60.0, help="seconds to wait for the server and the messages")
     args = ap.parse_args()
 
+    began = time.monotonic()
     with connect_when_up(args.uri, args.patience) as ws:
-        watch(ws, args)
+        watch(ws, args, began)
 
 
-def watch(ws, args):
+def watch(ws, args, began):
     if ws.subprotocol not in SUBPROTOCOLS:
         sys.exit(f"the server answered subprotocol {ws.subprotocol!r}, not one of {SUBPROTOCOLS}")
     info = json.loads(ws.recv(timeout=10))
@@ -108,6 +112,7 @@ def watch(ws, args):
 
     seen = {t: {"messages": 0, "first_log_time_ns": None} for t in args.topics}
     times = 0
+    first = None
     end = time.monotonic() + args.patience
     received = 0
     # A server that offers its time is heard from at least once.
@@ -147,11 +152,13 @@ def watch(ws, args):
             decoder.validate(value)
             s["items"] = len(value) if isinstance(value, list) else 1
         s["messages"] += 1
+        if first is None:
+            first = time.monotonic() - began
         if s["first_log_time_ns"] is None:
             s["first_log_time_ns"] = log_time
     ws.close()
     print(json.dumps({"server": info.get("name"), "subprotocol": ws.subprotocol, "bytes": received, "capabilities": info.get("capabilities"),
-                      "channels": len(channels), "time_messages": times, "topics": seen}))
+                      "channels": len(channels), "time_messages": times, "first_message_s": first, "topics": seen}))
 
 
 if __name__ == "__main__":

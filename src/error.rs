@@ -25,6 +25,10 @@ pub enum Error {
     /// decisions compared apart.
     #[error("replay of {}: {message}", .path.display())]
     Drift { path: PathBuf, message: String },
+    /// A recording whose checksums say its bytes changed after they were
+    /// written.
+    #[error("recording {}: {message}", .path.display())]
+    Corrupt { path: PathBuf, message: String },
     #[error("device: {0}")]
     Device(#[from] DeviceError),
 }
@@ -32,7 +36,8 @@ pub enum Error {
 impl Error {
     /// 2 for bad input (flags, files), 1 for failures of the rig and for
     /// a replay that does not reproduce its recording, 3 for a replay whose
-    /// models drifted (`saccade replay --help` states them).
+    /// models drifted, 4 for a corrupt recording (`saccade replay --help`
+    /// states them).
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Usage(_)
@@ -41,6 +46,7 @@ impl Error {
             | Error::Recording { .. } => 2,
             Error::Device(_) | Error::Replay { .. } => 1,
             Error::Drift { .. } => 3,
+            Error::Corrupt { .. } => 4,
         }
     }
 }

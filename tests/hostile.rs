@@ -88,7 +88,8 @@ fn refused(args: &[&str]) -> String {
     let o = capped(args);
     let lines: Vec<&str> = o.stderr.lines().collect();
     assert!(
-        matches!(o.code, Some(1 | 2)),
+        // 4: a recording whose changed bytes its checksums catch first.
+        matches!(o.code, Some(1 | 2 | 4)),
         "saccade {args:?}: exit {:?} after {:.1} s (a signal if None); stderr:\n{}",
         o.code,
         o.secs,
@@ -178,10 +179,59 @@ fn lengths_of_2_to_the_32_and_40_are_refused_without_allocating() {
             let p = scratch("hostile", &format!("len-{what}-{len}.mcap"));
             std::fs::write(&p, &b).unwrap();
             let e = refused(&["inspect", path(&p)]);
+            if what == "inner" {
+                // The chunk's CRC catches it before its records are read.
+                assert!(e.contains("corrupt"), "{what} {len}: {e}");
+                refused(&["replay", path(&p), "--verify", "--quiet"]);
+                // Without its CRC (zero: not computed), the length itself
+                // is refused, as damage.
+                b[chunk + 9 + 24..chunk + 9 + 28].fill(0);
+                std::fs::write(&p, &b).unwrap();
+            }
+            let e = refused(&["inspect", path(&p)]);
             assert!(e.contains("damaged"), "{what} {len}: {e}");
             refused(&["replay", path(&p), "--verify", "--quiet"]);
         }
     }
+}
+
+#[test]
+fn an_output_that_cannot_be_written_is_named_and_hostile_values_are_echoed_short() {
+    let rec = recording();
+    let folder = scratch("hostile", "a-folder");
+    std::fs::create_dir_all(&folder).unwrap();
+    let rec = path(&rec);
+    for out in [path(&folder), "/dev/full"] {
+        // A what-if's own recording, and a run's.
+        let what_if = ["replay", rec, "--set", "r=40", "--record", out, "--quiet"];
+        let run = ["run", "--budget", "80", "--record", out, "--quiet"];
+        for args in [&what_if[..], &run[..]] {
+            let e = refused(args);
+            assert!(
+                e.starts_with(&format!("error: cannot write {out}: ")),
+                "{e}"
+            );
+            assert!(!e.contains(rec), "{e}");
+        }
+    }
+    // A 100 KB value and a 301-digit number, each echoed in about 100
+    // characters with its length.
+    let long = format!("r={}", "7".repeat(100_000));
+    for set in [
+        long.as_str(),
+        "r=1e300",
+        "stage_size=99999999999999999999999999999",
+    ] {
+        let e = refused(&["replay", rec, "--set", set, "--quiet"]);
+        assert!(
+            e.len() < 600,
+            "{} bytes: {}",
+            e.len(),
+            e.chars().take(600).collect::<String>()
+        );
+    }
+    let e = refused(&["replay", rec, "--set", &long, "--quiet"]);
+    assert!(e.contains("(100002 bytes)"), "{e}");
 }
 
 /// The recording with its run metadata's `key` changed by `edit`.

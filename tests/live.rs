@@ -2,7 +2,8 @@
 //! google.protobuf and jsonschema, in scripts/live_client.py) watches a
 //! continuous run and decodes what it is served; a viewer that never
 //! reads changes nothing in the run's recording and loses what it cannot
-//! take; bad addresses are one clear error.
+//! take; slow and idle connections from many addresses keep no viewer
+//! out; bad addresses are one clear error.
 
 mod common;
 
@@ -62,6 +63,18 @@ fn wait(mut child: Child, patience: Duration) -> (std::process::ExitStatus, Stri
     (status, out, err)
 }
 
+/// What the test viewer printed, once it succeeded; `run_err` is the
+/// run's stderr, for the failure's message.
+fn viewer_report(viewer: &std::process::Output, run_err: &str) -> serde_json::Value {
+    let seen = String::from_utf8_lossy(&viewer.stdout);
+    assert!(
+        viewer.status.success(),
+        "the viewer failed: {}\n{seen}\nthe run: {run_err}",
+        String::from_utf8_lossy(&viewer.stderr)
+    );
+    serde_json::from_str(&seen).unwrap()
+}
+
 fn interrupt(child: &Child) {
     // SAFETY: sends SIGINT to our own child process.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
@@ -102,13 +115,7 @@ fn an_independent_viewer_decodes_a_search_frame_and_the_targets_of_a_continuous_
         .expect("python3 runs");
     interrupt(&run);
     let (status, out, err) = wait(run, Duration::from_secs(120));
-    let seen = String::from_utf8_lossy(&viewer.stdout);
-    assert!(
-        viewer.status.success(),
-        "the viewer failed: {}\n{seen}\nthe run: {err}",
-        String::from_utf8_lossy(&viewer.stderr)
-    );
-    let seen: serde_json::Value = serde_json::from_str(&seen).unwrap();
+    let seen = viewer_report(&viewer, &err);
     assert_eq!(seen["server"], "saccade");
     // The protocol's newer name, which the test viewer offers first.
     assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
@@ -311,4 +318,165 @@ fn a_replay_is_served_paced_against_rig_time_and_still_verifies() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("give 1x, Nx"));
     let alone = saccade(&["replay", replay, "--pace", "2x"]);
     assert_eq!(alone.status.code(), Some(2), "--pace needs --live");
+}
+
+/// A TCP connection to `port` on loopback from the source address
+/// `from` (any of 127.0.0.0/8 is this host's on Linux), so the server
+/// sees many peers.
+fn connect_from(from: std::net::Ipv4Addr, port: u16) -> std::io::Result<std::net::TcpStream> {
+    use std::os::fd::FromRawFd;
+    let sockaddr = |ip: std::net::Ipv4Addr, port: u16| libc::sockaddr_in {
+        sin_family: libc::AF_INET as libc::sa_family_t,
+        sin_port: port.to_be(),
+        sin_addr: libc::in_addr {
+            s_addr: u32::from(ip).to_be(),
+        },
+        sin_zero: [0; 8],
+    };
+    let len = std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t;
+    // SAFETY: a new socket, owned by the TcpStream made from it (or
+    // closed here when bind or connect fails); the addresses live across
+    // the calls that read them.
+    unsafe {
+        let fd = libc::socket(libc::AF_INET, libc::SOCK_STREAM | libc::SOCK_CLOEXEC, 0);
+        if fd < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        let local = sockaddr(from, 0);
+        let remote = sockaddr(std::net::Ipv4Addr::LOCALHOST, port);
+        if libc::bind(fd, (&raw const local).cast(), len) != 0
+            || libc::connect(fd, (&raw const remote).cast(), len) != 0
+        {
+            let e = std::io::Error::last_os_error();
+            libc::close(fd);
+            return Err(e);
+        }
+        Ok(std::net::TcpStream::from_raw_fd(fd))
+    }
+}
+
+/// One hostile peer: from its own address, a connection that trickles a
+/// handshake one byte each 100 ms (`slow`) or sends nothing, opened again
+/// each time the server cuts it, until `stop`. Counts its cuts.
+fn hostile_peer(
+    from: std::net::Ipv4Addr,
+    port: u16,
+    slow: bool,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    open: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+) -> std::thread::JoinHandle<u32> {
+    use std::io::Write;
+    use std::sync::atomic::Ordering;
+    std::thread::spawn(move || {
+        let mut cuts = 0;
+        while !stop.load(Ordering::Relaxed) {
+            let Ok(mut s) = connect_from(from, port) else {
+                std::thread::sleep(Duration::from_millis(50));
+                continue;
+            };
+            open.fetch_add(1, Ordering::Relaxed);
+            s.set_read_timeout(Some(Duration::from_millis(100)))
+                .unwrap();
+            let mut request = b"GET / HTTP/1.1\r\nHost: rig\r\nX-Slow: ".iter().copied();
+            let mut byte = [0u8; 1];
+            let cut = loop {
+                if stop.load(Ordering::Relaxed) {
+                    break false;
+                }
+                if slow {
+                    let b = request.next().unwrap_or(b'a');
+                    if s.write_all(&[b]).is_err() {
+                        break true;
+                    }
+                }
+                match s.read(&mut byte) {
+                    Ok(0) => break true,
+                    Ok(_) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                    Err(_) => break true,
+                }
+            };
+            open.fetch_sub(1, Ordering::Relaxed);
+            cuts += u32::from(cut);
+        }
+        cuts
+    })
+}
+
+#[test]
+fn slow_and_idle_connections_from_a_hundred_addresses_keep_no_viewer_out() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let port = free_port();
+    let port_s = port.to_string();
+    let run = spawn(&[
+        "run",
+        "--continuous",
+        "--live",
+        &port_s,
+        "--quiet",
+        "--json",
+    ]);
+    // The server is up once a connection is taken.
+    let up = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            up.elapsed() < Duration::from_secs(60),
+            "the live view never came up"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let open = Arc::new(AtomicUsize::new(0));
+    let peers: Vec<_> = (0..100u8)
+        .map(|i| {
+            let from = std::net::Ipv4Addr::new(127, 0, 1, i + 1);
+            hostile_peer(from, port, i < 50, stop.clone(), open.clone())
+        })
+        .collect();
+    let held = Instant::now();
+    while open.load(Ordering::Relaxed) < 100 {
+        assert!(
+            held.elapsed() < Duration::from_secs(10),
+            "the hostile connections did not open"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let before = open.load(Ordering::Relaxed);
+    let viewer = Command::new("python3")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/scripts/live_client.py"
+        ))
+        .arg(format!("ws://127.0.0.1:{port}"))
+        .args(["/saccade/stage", "--patience", "10"])
+        .output()
+        .expect("python3 runs");
+    let after = open.load(Ordering::Relaxed);
+    // Held past the handshake deadline, every slow peer has been cut.
+    std::thread::sleep(Duration::from_secs(4));
+    stop.store(true, Ordering::Relaxed);
+    let cuts: Vec<u32> = peers.into_iter().map(|p| p.join().unwrap()).collect();
+    interrupt(&run);
+    let (status, out, err) = wait(run, Duration::from_secs(120));
+    let seen = viewer_report(&viewer, &err);
+    let first = seen["first_message_s"].as_f64().unwrap();
+    eprintln!(
+        "the viewer's first message after {first:.3} s; {before} and {after} hostile connections open"
+    );
+    assert!(first < 1.0, "the viewer's first message took {first} s");
+    // The hostile connections were there all along (each cut one opens
+    // again at once), and the slow ones were cut at their deadline.
+    assert!(before >= 95 && after >= 95, "{before} and {after} held");
+    assert!(cuts[..50].iter().all(|&c| c >= 1), "{cuts:?}");
+    assert!(status.success(), "{err}");
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(report["live"]["clients"], 1, "{}", report["live"]);
+    assert!(
+        report["live"]["refused"].as_u64().unwrap() >= 100,
+        "{}",
+        report["live"]
+    );
 }

@@ -210,8 +210,8 @@ fn a_run_killed_at_any_moment_keeps_every_finished_stage() {
 
 #[test]
 fn a_replay_from_detections_reads_the_decisions_and_leaves_the_image_chunks_out() {
+    use saccade::recording::lean::without_chunks_of;
     use saccade::recording::load::Recording;
-    use saccade::recording::read::without_chunks_of;
     use saccade::recording::records::topic;
     let path = temp("lean.mcap");
     record(&path, &[]);
@@ -264,4 +264,67 @@ fn a_replay_from_detections_reads_the_decisions_and_leaves_the_image_chunks_out(
     // A cut file still reads without its pixels, as far as it goes.
     let cut = Recording::read_with(&bytes[..bytes.len() * 2 / 3], false).unwrap();
     assert!(!cut.complete && cut.complete_stages() <= whole.complete_stages());
+}
+
+/// `saccade` with `args`, its files limited to `bytes` (RLIMIT_FSIZE, as a
+/// disk that fills there: a write past it fails with EFBIG, SIGXFSZ
+/// ignored so the write returns the error).
+fn with_file_limit(args: &[&str], bytes: u64) -> std::process::Output {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_saccade"));
+    cmd.args(args);
+    // SAFETY: between fork and exec, only async-signal-safe calls.
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let limit = libc::rlimit {
+                rlim_cur: bytes,
+                rlim_max: bytes,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &limit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd.output().expect("the saccade binary runs")
+}
+
+#[test]
+fn a_continuous_run_whose_disk_fills_ends_naming_the_file_and_its_stages_replay() {
+    let path = temp("full-disk.mcap");
+    let file = path.to_str().unwrap();
+    // A continuous run ends only on a signal, or when its recording fails.
+    let out = with_file_limit(
+        &["run", "--continuous", "--quiet", "--record", file],
+        24 << 20,
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(
+        lines[0].starts_with(&format!("error: cannot write {file}: ")),
+        "{err}"
+    );
+    assert!(lines[0].contains("File too large"), "{err}");
+    assert!(
+        lines[0].contains("the file replays every stage before it"),
+        "{err}"
+    );
+    // The file is cut where the disk filled, and every stage before that
+    // replays and verifies.
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(bytes.len() as u64 <= 24 << 20);
+    let inv = inspect(&bytes).unwrap();
+    assert!(
+        !inv.complete && !inv.damaged && !inv.is_corrupt(),
+        "{inv:?}"
+    );
+    let verify = saccade(&["replay", file, "--from", "detect", "--verify", "--quiet"]);
+    let said = String::from_utf8_lossy(&verify.stderr);
+    assert!(verify.status.success(), "{said}");
+    let report = String::from_utf8_lossy(&verify.stdout);
+    assert!(report.contains("the file is cut"), "{report}");
+    assert!(report.contains("match the recording bit for bit"), "{report}");
 }

@@ -76,9 +76,9 @@ impl MirrorModel {
                 "mirror step_deg must be 0.0001 to {}°, step_ms > 0 and settle_ms ≥ 0, both at \
                  most {MIRROR_MS_MAX} ms; found {}, {}, {}",
                 2.0 * FIELD_MAX_DEG,
-                self.step_deg,
-                self.step_ms,
-                self.settle_ms
+                crate::limits::Shown(self.step_deg),
+                crate::limits::Shown(self.step_ms),
+                crate::limits::Shown(self.settle_ms)
             ));
         }
         self.limits.validate()
@@ -121,8 +121,8 @@ impl CameraTiming {
             return Err(format!(
                 "camera needs 0 < fps ≤ {} and 1 µs ≤ exposure ≤ frame period, found {} fps, {} ms",
                 crate::limits::FPS_MAX,
-                self.fps,
-                self.exposure_ms
+                crate::limits::Shown(self.fps),
+                crate::limits::Shown(self.exposure_ms)
             ));
         }
         Ok(())

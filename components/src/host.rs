@@ -95,7 +95,8 @@ impl HostCosts {
         ] {
             if !(0.0..=HOST_COST_MS_MAX).contains(&v) {
                 return Err(format!(
-                    "host_time.{name} must be 0 to {HOST_COST_MS_MAX} ms, found {v}"
+                    "host_time.{name} must be 0 to {HOST_COST_MS_MAX} ms, found {}",
+                    crate::limits::Shown(v)
                 ));
             }
         }

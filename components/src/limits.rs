@@ -52,13 +52,45 @@ pub const STAGE_PARTICLES_MAX: u32 = 100_000;
 /// Inference threads of one model [1].
 pub const THREADS_MAX: usize = 64;
 
+/// The most characters of hostile input an error repeats.
+pub const ECHO_MAX: usize = 100;
+
+/// Input repeated in an error, cut to [`ECHO_MAX`] characters with its
+/// length stated where it is longer: a 100 kB value named in full buries
+/// the message, and a terminal may take its bytes for commands.
+pub fn echo(input: &str) -> String {
+    match input.char_indices().nth(ECHO_MAX) {
+        None => input.to_string(),
+        Some((at, _)) => format!("{}… ({} bytes)", &input[..at], input.len()),
+    }
+}
+
+/// A number as an error shows it: as Rust writes it where that is short,
+/// in exponent form where not (`1e300`, not its 301 digits).
+#[derive(Clone, Copy, Debug)]
+pub struct Shown(pub f64);
+
+impl std::fmt::Display for Shown {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let plain = self.0.to_string();
+        if plain.len() <= 24 {
+            f.write_str(&plain)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
 /// Checks `x` is a finite number of at most `max` in magnitude; `what`
 /// names the field in the error.
 pub fn bounded(what: &str, x: f64, max: f64) -> Result<(), String> {
     if x.is_finite() && x.abs() <= max {
         Ok(())
     } else {
-        Err(format!("{what} must be a number within ±{max}, found {x}"))
+        Err(format!(
+            "{what} must be a number within ±{max}, found {}",
+            Shown(x)
+        ))
     }
 }
 
@@ -67,7 +99,10 @@ pub fn positive(what: &str, x: f64, max: f64) -> Result<(), String> {
     if x.is_finite() && x > 0.0 && x <= max {
         Ok(())
     } else {
-        Err(format!("{what} must be > 0 and at most {max}, found {x}"))
+        Err(format!(
+            "{what} must be > 0 and at most {max}, found {}",
+            Shown(x)
+        ))
     }
 }
 
@@ -119,6 +154,30 @@ pub fn image_size(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hostile_input_is_echoed_short() {
+        assert_eq!(echo("r=40"), "r=40");
+        let long = "x".repeat(100_000);
+        let e = echo(&long);
+        assert_eq!(e, format!("{}… (100000 bytes)", "x".repeat(100)));
+        // Cut on a character, not inside one.
+        let e = echo(&"é".repeat(150));
+        assert!(
+            e.starts_with(&"é".repeat(100)) && e.ends_with("(300 bytes)"),
+            "{e}"
+        );
+        assert_eq!(Shown(1e300).to_string(), "1e300");
+        assert_eq!(Shown(-2.5e-300).to_string(), "-2.5e-300");
+        assert_eq!(Shown(0.25).to_string(), "0.25");
+        assert_eq!(Shown(123456.0).to_string(), "123456");
+        assert_eq!(Shown(f64::NAN).to_string(), "NaN");
+        assert!(
+            positive("r", 1e300, 1e4)
+                .unwrap_err()
+                .ends_with("found 1e300")
+        );
+    }
 
     #[test]
     fn checks_refuse_what_is_not_finite_or_out_of_range() {

@@ -58,8 +58,9 @@ impl Priors {
         for (label, p) in &self.0 {
             if !(0.0..=1.0).contains(p) {
                 return Err(format!(
-                    "priors.{}: P(T|S) must be in [0, 1], found {p}",
-                    label.name()
+                    "priors.{}: P(T|S) must be in [0, 1], found {}",
+                    label.name(),
+                    crate::limits::Shown(*p)
                 ));
             }
         }
@@ -162,7 +163,10 @@ impl SearchConfig {
             ("min_score", self.min_score),
         ] {
             if !(0.0..=1.0).contains(&x) {
-                return Err(format!("{what} must be in [0, 1], found {x}"));
+                return Err(format!(
+                    "{what} must be in [0, 1], found {}",
+                    crate::limits::Shown(x)
+                ));
             }
         }
         crate::limits::positive("r", self.r, 1.0e4)?;
@@ -170,7 +174,7 @@ impl SearchConfig {
         if !(1e-3..=1e6).contains(&self.panorama_period_s) {
             return Err(format!(
                 "panorama_period_s must be 0.001 to 1000000 s, found {}",
-                self.panorama_period_s
+                crate::limits::Shown(self.panorama_period_s)
             ));
         }
         self.host_time.validate()?;

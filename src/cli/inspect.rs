@@ -20,23 +20,30 @@ pub fn inspect_command(args: InspectArgs) -> Result<()> {
         message,
     };
     let buf = crate::files::read(&args.file, crate::files::FileKind::Recording).map_err(fail)?;
-    let inv = crate::recording::inspect(&buf).map_err(fail)?;
-    // A saccade recording: which replays it supports.
-    let modes = inv
+    let mut inv = crate::recording::inspect(&buf).map_err(fail)?;
+    // A saccade recording: which replays it supports, and the stages its
+    // corrupt chunks held.
+    let recording = inv
         .is_saccade_recording()
         .then(|| crate::recording::load::Recording::read_with(&buf, false))
-        .and_then(Result::ok)
-        .map(|r| {
-            let kept = inv
-                .channels
-                .iter()
-                .filter(|c| c.topic == crate::recording::records::topic::SEARCH_IMAGE)
-                .map(|c| c.messages as usize)
-                .sum();
-            crate::recording::modes::replay_modes(&r, kept)
-        });
+        .and_then(Result::ok);
+    if let Some(r) = &recording
+        && r.corrupt.len() == inv.corrupt.len()
+    {
+        inv.corrupt = r.corrupt.clone();
+    }
+    let modes = recording.map(|r| {
+        let kept = inv
+            .channels
+            .iter()
+            .filter(|c| c.topic == crate::recording::records::topic::SEARCH_IMAGE)
+            .map(|c| c.messages as usize)
+            .sum();
+        crate::recording::modes::replay_modes(&r, kept)
+    });
     if args.json {
         let mut v = serde_json::to_value(&inv).expect("an inventory serialises");
+        v["intact"] = serde_json::Value::Bool(!inv.is_corrupt());
         if let Some(m) = &modes {
             v["replay"] = serde_json::to_value(m).expect("modes serialise");
         }
@@ -45,14 +52,54 @@ pub fn inspect_command(args: InspectArgs) -> Result<()> {
         print!("{}", inv.report(&args.file.display().to_string()));
         if let Some(m) = &modes {
             print!("{}", m.report());
+            if inv.is_corrupt() {
+                println!(
+                    "  corrupt         every replay refuses it (exit 4): {}",
+                    skip_hint(&inv)
+                );
+            }
         }
     }
-    // A cut file is reported as such (a crash leaves one); a damaged one
-    // is an error once what survived is shown.
+    // A cut file is reported as such (a crash leaves one); a damaged or
+    // corrupt one is an error once what survived is shown.
+    if inv.is_corrupt() {
+        let what = match inv.corrupt.len() {
+            0 => "a section differs from its CRC".to_string(),
+            1 => "1 chunk differs from its CRC".to_string(),
+            n => format!("{n} chunks differ from their CRCs"),
+        };
+        return Err(Error::Corrupt {
+            path: args.file.clone(),
+            message: format!(
+                "corrupt: {what} (listed above): the bytes changed after they were written; \
+                 copy the file again from where it was recorded ({})",
+                skip_hint(&inv)
+            ),
+        });
+    }
     match &inv.stopped {
         Some(why) if inv.damaged => Err(fail(format!(
             "damaged: {why}; what comes before the damage is reported above"
         ))),
         _ => Ok(()),
+    }
+}
+
+/// What `replay --skip-corrupt` can do with a corrupt file: replay the
+/// stages before its first corrupt one.
+fn skip_hint(inv: &crate::recording::inspect::Inventory) -> String {
+    match inv.corrupt.iter().filter_map(|c| c.stage).min() {
+        Some(0) => "stage 0 is corrupt, and every stage is computed from it: no stage can be \
+                    replayed"
+            .into(),
+        Some(1) => "`saccade replay --skip-corrupt` replays stage 0, the one before it".into(),
+        Some(s) => format!(
+            "`saccade replay --skip-corrupt` replays stages 0 to {}, the ones before it",
+            s - 1
+        ),
+        None if inv.is_saccade_recording() => {
+            "`saccade replay --skip-corrupt` replays it all the same, unverified".into()
+        }
+        None => "it is not a saccade recording, so no replay reads it".into(),
     }
 }

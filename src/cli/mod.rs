@@ -1,6 +1,7 @@
 //! The command line: one module per subcommand, this one only parses and
 //! dispatches. Exit codes: 0 done, 1 the rig or a replay failed, 2 bad
-//! input, 101 a bug (a panic, printed as one line).
+//! input, 3 a replay whose models drifted, 4 a corrupt recording, 101 a
+//! bug (a panic, printed as one line).
 
 use crate::error::Result;
 use crate::schedule::SearchPlugins;

@@ -31,7 +31,8 @@ pub struct ReplayArgs {
     /// recomputed detector or segmenter outputs differ from the recorded
     /// ones (drift: another processor, engine or thread count), with how
     /// far they moved and the first search decision that changed because
-    /// of it.
+    /// of it; 4 the file's checksums say part of it changed after it was
+    /// written (corrupt: no stage of it is called verified or drift).
     #[arg(long)]
     pub verify: bool,
     /// With --verify, treat the models' outputs as decisions: the first
@@ -89,11 +90,25 @@ pub struct ReplayArgs {
     #[arg(long, default_value = "hits", value_parser = crate::live::LiveImages::parse,
           requires = "live", value_name = "MODE")]
     pub live_images: crate::live::LiveImages,
+    /// How many viewers the live view serves at once (1 to 64); more are
+    /// turned away until one leaves. Connections still in their handshake
+    /// do not take a viewer's place.
+    #[arg(long, default_value_t = crate::live::MAX_CLIENTS, value_parser = crate::live::parse_viewers,
+          requires = "live", value_name = "N")]
+    pub live_viewers: usize,
     /// How fast a served replay goes against rig time: 1x (as the rig
     /// ran; the default with --live), Nx (N times as fast, e.g. 0.25x or
     /// 4x) or max (as fast as it computes).
     #[arg(long, value_parser = parse_pace, requires = "live", value_name = "PACE")]
     pub pace: Option<Pace>,
+    /// Replay a corrupt recording (one whose checksums say its bytes
+    /// changed after they were written; exit 4 without this flag) up to
+    /// its first corrupt stage, saying which stages are skipped: every
+    /// stage is computed from the ones before it, so none after a lost one
+    /// can be replayed. With --verify it still exits 4, having verified
+    /// the stages before the corruption.
+    #[arg(long)]
+    pub skip_corrupt: bool,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -121,12 +136,16 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
             recording.complete_stages()
         );
     }
+    let skipped = corrupt_stages(&args, &recording)?;
     let options = ReplayOptions {
         from: args.from,
         verify: args.verify,
         start: args.start,
         exact: args.exact,
-        until: args.until,
+        until: match (args.until, &skipped) {
+            (u, None) => u,
+            (u, Some(s)) => Some(u.map_or(s.before, |u| u.min(s.before))),
+        },
         without_scene: args.without_scene,
         onnxruntime: args.onnxruntime.clone(),
         plugins,
@@ -139,7 +158,13 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
     }
     let mut options = options;
     if let Some(addr) = args.live {
-        options.live = serve(addr, &recording, args.live_images, args.quiet)?;
+        options.live = serve(
+            addr,
+            &recording,
+            args.live_images,
+            args.live_viewers,
+            args.quiet,
+        )?;
     }
     let quiet = args.quiet;
     // --pace needs --live; a served replay goes at the rig's pace unless told.
@@ -148,6 +173,8 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         None => Pace::Max,
     };
     let begun = std::time::Instant::now();
+    let recording_corrupt = recording.is_corrupt();
+    let corruption = recording.describe_corruption();
     let damage = recording
         .damaged
         .then(|| recording.stopped.clone().unwrap_or_default());
@@ -193,7 +220,89 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
             report.stages
         )));
     }
+    if args.verify && recording_corrupt {
+        let n = report.verified_stages;
+        let message = match skipped {
+            Some(_) => format!(
+                "corrupt: {corruption}; the {n} stages before it verified, and no stage from it \
+                 on is verified"
+            ),
+            None => {
+                format!("corrupt: {corruption}; {n} stages matched, and the file is not verified")
+            }
+        };
+        return Err(Error::Corrupt {
+            path: args.file.clone(),
+            message,
+        });
+    }
     Ok(())
+}
+
+/// Where a corrupt recording's replay stops: before `before + 1`, the
+/// first corrupt stage.
+struct Skipped {
+    before: u32,
+}
+
+/// Refuses a corrupt recording unless `--skip-corrupt`, and then says
+/// which stages the replay skips; none where the file is not corrupt or
+/// no corrupt chunk can be placed in a stage.
+fn corrupt_stages(args: &ReplayArgs, recording: &Recording) -> Result<Option<Skipped>> {
+    if !recording.is_corrupt() {
+        return Ok(None);
+    }
+    let corrupt = |message: String| Error::Corrupt {
+        path: args.file.clone(),
+        message,
+    };
+    let what = recording.describe_corruption();
+    let first = recording.first_corrupt_stage();
+    if !args.skip_corrupt {
+        let verb = if args.verify { "verified" } else { "replayed" };
+        let hint = match first {
+            Some(0) => "no stage comes before it".to_string(),
+            Some(s) => format!("--skip-corrupt replays the {s} stages before it"),
+            None => "--skip-corrupt replays it all the same, unverified".to_string(),
+        };
+        return Err(corrupt(format!(
+            "corrupt: {what}: its bytes changed after they were written, so it is not {verb} \
+             (copy it again from where it was recorded; {hint})"
+        )));
+    }
+    let Some(first) = first else {
+        if !args.quiet {
+            eprintln!("note: the file is corrupt ({what}); replaying every stage");
+        }
+        return Ok(None);
+    };
+    if let Some(start) = args.start.filter(|&s| s >= first) {
+        return Err(corrupt(format!(
+            "corrupt: {what}: --start {start} is at or past the first corrupt stage, {first}, \
+             and every stage is computed from the ones before it"
+        )));
+    }
+    if first == 0 {
+        return Err(corrupt(format!(
+            "corrupt: {what}: stage 0 is corrupt, and every stage is computed from it: \
+             nothing can be replayed"
+        )));
+    }
+    if !args.quiet {
+        let last = recording
+            .stages
+            .keys()
+            .copied()
+            .chain(recording.corrupt.iter().filter_map(|c| c.stage))
+            .max()
+            .unwrap_or(first);
+        eprintln!(
+            "note: the file is corrupt ({what}); replaying stages 0 to {}, skipping stages \
+             {first} to {last} (each stage is computed from the ones before it)",
+            first - 1
+        );
+    }
+    Ok(Some(Skipped { before: first - 1 }))
 }
 
 /// How fast a served replay goes (`--pace`).
@@ -237,12 +346,13 @@ fn serve(
     addr: std::net::SocketAddr,
     recording: &Recording,
     images: crate::live::LiveImages,
+    viewers: usize,
     quiet: bool,
 ) -> Result<crate::run::replay::LiveSlot> {
     let run = &recording.run;
     let mut metadata = crate::cli::run::live_metadata(&run.config, &run.detector, &run.segmenter);
     metadata.push(("replay".into(), "true".into()));
-    let view = crate::cli::run::start_live(addr, &metadata, images, quiet)?;
+    let view = crate::cli::run::start_live(addr, &metadata, images, viewers, quiet)?;
     Ok(crate::run::replay::LiveSlot::of(view))
 }
 
@@ -259,9 +369,12 @@ fn what_if_command(
     if args.record.is_none() {
         std::fs::remove_file(&out).ok();
     }
-    let w = result.map_err(|message| Error::Recording {
-        path: args.file.clone(),
-        message,
+    let w = result.map_err(|e| match e {
+        whatif::WhatIfError::Input(message) => Error::Recording {
+            path: args.file.clone(),
+            message,
+        },
+        whatif::WhatIfError::Output(message) => Error::Write { path: out, message },
     })?;
     if args.json {
         println!(

@@ -76,6 +76,12 @@ pub struct RunArgs {
     #[arg(long, default_value = "hits", value_parser = crate::live::LiveImages::parse,
           requires = "live", value_name = "MODE")]
     pub live_images: crate::live::LiveImages,
+    /// How many viewers the live view serves at once (1 to 64); more are
+    /// turned away until one leaves. Connections still in their handshake
+    /// do not take a viewer's place.
+    #[arg(long, default_value_t = crate::live::MAX_CLIENTS, value_parser = crate::live::parse_viewers,
+          requires = "live", value_name = "N")]
+    pub live_viewers: usize,
     /// Drive a mirror controller instead of the simulated mirror:
     /// `serial:/dev/ttyUSB0[@921600]` or `tcp:HOST:PORT` (what
     /// `saccade emulate mirror` prints). The cameras stay simulated.
@@ -225,7 +231,13 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
     // The server first: a port in use ends the run before a file is made.
     if let Some(addr) = args.live {
         let metadata = live_metadata(&setup.config, &setup.detector, &setup.segmenter);
-        setup.live = Some(start_live(addr, &metadata, args.live_images, args.quiet)?);
+        setup.live = Some(start_live(
+            addr,
+            &metadata,
+            args.live_images,
+            args.live_viewers,
+            args.quiet,
+        )?);
     }
     if let Some(path) = &args.record {
         let recorder =
@@ -255,6 +267,14 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
             "stopped by a signal after {} stages, {} gazes",
             report.stages, report.particles_used
         ),
+        // A disk that filled: the error names the file, and what it kept.
+        Some(err) if let Some(why) = err.strip_prefix(crate::run::RECORDING_FAILED) => {
+            return Err(Error::Usage(format!(
+                "{why}; the run stopped after the stage it could not write (stage {}), and the \
+                 file replays every stage before it",
+                report.stages.saturating_sub(1)
+            )));
+        }
         Some(err) => return Err(Error::Usage(format!("the run stopped early: {err}"))),
         None => {}
     }
@@ -301,13 +321,14 @@ pub(super) fn live_metadata(
     .collect()
 }
 
-/// Starts the live view's server on `addr`, warning when it is reachable
+/// Starts the live view's server on `addr` for `viewers` viewers, warning when it is reachable
 /// from the network; `metadata` (the run's method, seed and models) goes
 /// to each viewer in `serverInfo`.
 pub(super) fn start_live(
     addr: std::net::SocketAddr,
     metadata: &[(String, String)],
     images: crate::live::LiveImages,
+    viewers: usize,
     quiet: bool,
 ) -> Result<crate::live::LiveView> {
     if !addr.ip().is_loopback() {
@@ -322,6 +343,7 @@ pub(super) fn start_live(
         addr,
         &crate::recording::channels::live_channels(),
         &metadata,
+        viewers,
     )
     .map_err(Error::Usage)?;
     if !quiet {

@@ -60,7 +60,7 @@ pub fn scene_command(args: SceneArgs) -> Result<()> {
     if !(args.time.is_finite() && args.time >= 0.0) {
         return Err(Error::Usage(format!(
             "--time must be ≥ 0 seconds, found {}",
-            args.time
+            saccade_components::limits::Shown(args.time)
         )));
     }
     let scene = args.source.load()?;

@@ -30,7 +30,7 @@ pub struct Target {
 }
 
 /// Every target, in the order a campaign runs them.
-pub const TARGETS: [Target; 8] = [
+pub const TARGETS: [Target; 9] = [
     Target {
         name: "mcap",
         run: targets::mcap_file,
@@ -62,6 +62,10 @@ pub const TARGETS: [Target; 8] = [
     Target {
         name: "live-viewer",
         run: targets::live_viewer,
+    },
+    Target {
+        name: "mcap-crc",
+        run: targets::mcap_crc,
     },
 ];
 

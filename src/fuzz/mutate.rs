@@ -118,6 +118,46 @@ pub fn mcap_records(buf: &[u8]) -> Vec<(usize, u8, u64)> {
     out
 }
 
+/// Where each top-level chunk's compressed records lie in an MCAP file:
+/// (the chunk's place among the chunks, its first byte, its end).
+pub fn chunk_data(buf: &[u8]) -> Vec<(usize, usize, usize)> {
+    let u = |at: usize, n: usize| -> Option<u64> {
+        let b = buf.get(at..at + n)?;
+        let mut v = [0u8; 8];
+        v[..n].copy_from_slice(b);
+        Some(u64::from_le_bytes(v))
+    };
+    mcap_records(buf)
+        .into_iter()
+        .filter(|(_, op, _)| *op == 0x06)
+        .enumerate()
+        .filter_map(|(i, (at, _, _))| {
+            // Start and end times, uncompressed size and CRC, then the
+            // compression string and the compressed size.
+            let clen = u(at + 9 + 28, 4)? as usize;
+            let size_at = at + 9 + 32 + clen;
+            let size = usize::try_from(u(size_at, 8)?).ok()?;
+            let from = size_at + 8;
+            (size > 0 && from.checked_add(size)? <= buf.len()).then_some((i, from, from + size))
+        })
+        .collect()
+}
+
+/// Flips one to three bits inside one chunk's compressed records and
+/// leaves every CRC as it was: what a disk or a copy does to a file. The
+/// chunk's place among the chunks, or none where the file has no chunk.
+pub fn chunk_bits(rng: &mut ChaCha8Rng, buf: &mut [u8]) -> Option<usize> {
+    let chunks = chunk_data(buf);
+    if chunks.is_empty() {
+        return None;
+    }
+    let (chunk, from, to) = chunks[rng.random_range(0..chunks.len())];
+    for _ in 0..rng.random_range(1..=3) {
+        buf[rng.random_range(from..to)] ^= 1 << rng.random_range(0..8);
+    }
+    Some(chunk)
+}
+
 /// A record-aware MCAP mutation: a record's length set to an extreme, a
 /// length or size field inside a record (strings, a chunk's sizes) set to
 /// one, a record dropped, repeated or cut; then maybe byte mutations.

@@ -150,6 +150,29 @@ pub fn mcap_file(rng: &mut ChaCha8Rng, c: &Corpus, input: &mut Vec<u8>) {
     }
 }
 
+/// The recording with bits flipped inside a chunk's compressed records,
+/// every CRC kept: `inspect` and the loader, lean or whole, must find it
+/// corrupt, or the case fails.
+pub fn mcap_crc(rng: &mut ChaCha8Rng, c: &Corpus, input: &mut Vec<u8>) {
+    *input = c.recording.clone();
+    let Some(chunk) = mutate::chunk_bits(rng, input) else {
+        return;
+    };
+    let inv = crate::recording::inspect(input).expect("the magic is untouched");
+    assert!(
+        inv.is_corrupt(),
+        "chunk {chunk} flipped, and inspect finds it whole"
+    );
+    for pixels in [false, true] {
+        if let Ok(r) = Recording::read_with(input, pixels) {
+            assert!(
+                r.is_corrupt(),
+                "chunk {chunk} flipped, and the loader finds it whole"
+            );
+        }
+    }
+}
+
 /// The recording with one metadata value mutated (the recorded config,
 /// rig, scene or models), loaded and replayed.
 pub fn replay_metadata(rng: &mut ChaCha8Rng, c: &Corpus, input: &mut Vec<u8>) {

@@ -6,12 +6,14 @@
 
 use super::protocol::{self, ClientOp};
 use std::collections::{BTreeMap, VecDeque};
-use std::io::ErrorKind;
-use std::net::{Shutdown, TcpStream};
+use std::io::{ErrorKind, Write};
+use std::net::{IpAddr, Shutdown, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+use tungstenite::HandshakeError;
+use tungstenite::error::ProtocolError;
 use tungstenite::handshake::server::{ErrorResponse, Request, Response};
 use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{Error as WsError, Message, WebSocket};
@@ -32,8 +34,10 @@ pub const MAX_SUBSCRIPTIONS: usize = 64;
 /// The largest message a viewer may send (its ops are a few hundred
 /// bytes).
 pub const MAX_CLIENT_MESSAGE: usize = 64 << 10;
-/// How long a viewer has to complete its handshake.
-const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(3);
+/// How long a viewer has to complete its handshake, all of it, by the
+/// wall clock: the server cuts a connection still in its handshake then
+/// ([`Client::handshake_overdue`]), however steadily it trickles bytes.
+pub const HANDSHAKE_DEADLINE: Duration = Duration::from_secs(3);
 /// How long the viewer's thread waits on a read before it looks at its
 /// queue again, and on a write before it reads again.
 const READ_POLL: Duration = Duration::from_millis(5);
@@ -69,6 +73,12 @@ pub enum Event {
     Sent(u64),
 }
 
+/// What the server does with a connection whose handshake is done: takes
+/// it as a viewer (true) or turns it away (no viewer slot free). It sets
+/// the flag it is given while it holds the server's list, so two viewers
+/// cannot take the last slot.
+pub type Admit = Box<dyn Fn(&AtomicBool) -> bool + Send>;
+
 #[derive(Default)]
 struct State {
     /// Subscription id → channel id.
@@ -77,11 +87,16 @@ struct State {
     queued_bytes: usize,
 }
 
-/// A viewer as the server holds it.
+/// A connection as the server holds it: in its handshake, then a viewer.
 pub struct Client {
     state: Arc<Mutex<State>>,
     closed: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
+    /// Its handshake is done and it holds a viewer slot.
+    admitted: Arc<AtomicBool>,
+    /// Where it comes from, and when it connected.
+    pub peer: IpAddr,
+    pub connected: Instant,
     stream: TcpStream,
     thread: Option<JoinHandle<()>>,
 }
@@ -92,20 +107,31 @@ impl Client {
     /// queue.
     pub fn serve(
         stream: TcpStream,
+        peer: IpAddr,
         hello: [String; 2],
+        admit: Admit,
         report: impl Fn(Event) + Send + 'static,
     ) -> std::io::Result<Client> {
         stream.set_nonblocking(false)?;
         let state = Arc::new(Mutex::new(State::default()));
         let closed = Arc::new(AtomicBool::new(false));
         let stop = Arc::new(AtomicBool::new(false));
+        let admitted = Arc::new(AtomicBool::new(false));
         let own = stream.try_clone()?;
         let thread = {
             let (state, closed, stop) = (state.clone(), closed.clone(), stop.clone());
+            let admitted = admitted.clone();
             std::thread::Builder::new()
                 .name("live-client".into())
                 .spawn(move || {
-                    session(own, &hello, &state, &stop, &report);
+                    let ends = Ends {
+                        state: &state,
+                        stop: &stop,
+                        admitted: &admitted,
+                        admit,
+                        report: &report,
+                    };
+                    session(own, &hello, ends);
                     closed.store(true, Ordering::Relaxed);
                 })?
         };
@@ -113,6 +139,9 @@ impl Client {
             state,
             closed,
             stop,
+            admitted,
+            peer,
+            connected: Instant::now(),
             stream,
             thread: Some(thread),
         })
@@ -120,6 +149,27 @@ impl Client {
 
     pub fn is_closed(&self) -> bool {
         self.closed.load(Ordering::Relaxed)
+    }
+
+    /// Whether it holds a viewer slot (its handshake done, admitted).
+    pub fn is_viewer(&self) -> bool {
+        self.admitted.load(Ordering::Relaxed) && !self.is_closed()
+    }
+
+    /// Whether it is still in its handshake.
+    pub fn in_handshake(&self) -> bool {
+        !self.admitted.load(Ordering::Relaxed) && !self.is_closed()
+    }
+
+    /// Whether it is in its handshake past [`HANDSHAKE_DEADLINE`].
+    pub fn handshake_overdue(&self, now: Instant) -> bool {
+        self.in_handshake() && now.duration_since(self.connected) > HANDSHAKE_DEADLINE
+    }
+
+    /// Cuts the connection: a read or write of its thread fails at once,
+    /// so its handshake ends however the peer sends.
+    pub fn cut(&self) {
+        let _ = self.stream.shutdown(Shutdown::Both);
     }
 
     pub fn subscribed(&self, channel: u32) -> bool {
@@ -249,34 +299,82 @@ fn would_block(e: &WsError) -> bool {
     matches!(e, WsError::Io(io) if matches!(io.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut))
 }
 
-/// One viewer's session, until it leaves, fails or is told to stop.
-fn session(
-    stream: TcpStream,
-    hello: &[String; 2],
-    state: &Mutex<State>,
-    stop: &AtomicBool,
-    report: &impl Fn(Event),
-) {
+/// What a session works on: its viewer's state, the server's word to
+/// stop, its slot, and where it reports.
+struct Ends<'a, R> {
+    state: &'a Mutex<State>,
+    stop: &'a AtomicBool,
+    admitted: &'a AtomicBool,
+    admit: Admit,
+    report: &'a R,
+}
+
+/// The handshake: a Foxglove WebSocket upgrade, or an answer to what it
+/// is instead. An HTTP request that is not such an upgrade gets a 400 and
+/// one line saying what this port is; bytes that are not HTTP are closed.
+fn handshake(stream: TcpStream) -> Option<WebSocket<TcpStream>> {
     let timeouts = stream
-        .set_read_timeout(Some(HANDSHAKE_TIMEOUT))
-        .and_then(|_| stream.set_write_timeout(Some(HANDSHAKE_TIMEOUT)));
-    if timeouts.is_err() {
-        report(Event::Refused);
-        return;
-    }
+        .set_read_timeout(Some(HANDSHAKE_DEADLINE))
+        .and_then(|_| stream.set_write_timeout(Some(HANDSHAKE_DEADLINE)));
+    let mut raw = stream.try_clone().ok()?;
+    timeouts.ok()?;
     let config = WebSocketConfig::default()
         .max_message_size(Some(MAX_CLIENT_MESSAGE))
         .max_frame_size(Some(MAX_CLIENT_MESSAGE))
         .write_buffer_size(128 << 10)
         .max_write_buffer_size(BATCH_BYTES + QUEUE_BYTES);
-    let mut ws = match tungstenite::accept_hdr_with_config(stream, accept_subprotocol, Some(config))
-    {
-        Ok(ws) => ws,
-        Err(_) => {
-            report(Event::Refused);
-            return;
+    match tungstenite::accept_hdr_with_config(stream, accept_subprotocol, Some(config)) {
+        Ok(ws) => Some(ws),
+        // Bytes that are not HTTP: closed, nothing said.
+        Err(HandshakeError::Failure(WsError::Protocol(ProtocolError::HttparseError(_)))) => None,
+        // It parsed as an HTTP request, and not as an upgrade.
+        Err(HandshakeError::Failure(WsError::Protocol(why))) => {
+            let _ = raw.write_all(&not_an_upgrade(&why));
+            let _ = raw.shutdown(Shutdown::Both);
+            None
         }
+        Err(_) => None,
+    }
+}
+
+/// The 400 for an HTTP request that is not a WebSocket upgrade.
+pub fn not_an_upgrade(why: &dyn std::fmt::Display) -> Vec<u8> {
+    let line = format!(
+        "this is saccade's live view, a Foxglove WebSocket server: open it in Foxglove (Open \
+         connection, Foxglove WebSocket, ws://this-address); the request was not a WebSocket \
+         upgrade ({why})\n"
+    );
+    format!(
+        "HTTP/1.1 400 Bad Request\r\nContent-Type: text/plain; charset=utf-8\r\nContent-Length: \
+         {}\r\nConnection: close\r\n\r\n{line}",
+        line.len()
+    )
+    .into_bytes()
+}
+
+/// One viewer's session, until it leaves, fails or is told to stop.
+fn session<R: Fn(Event)>(stream: TcpStream, hello: &[String; 2], ends: Ends<'_, R>) {
+    let Ends {
+        state,
+        stop,
+        admitted,
+        admit,
+        report,
+    } = ends;
+    let Some(mut ws) = handshake(stream) else {
+        report(Event::Refused);
+        return;
     };
+    if !admit(admitted) {
+        let frame = tungstenite::protocol::CloseFrame {
+            code: tungstenite::protocol::frame::coding::CloseCode::Again,
+            reason: "every viewer slot of this live view is taken; try again later".into(),
+        };
+        let _ = ws.close(Some(frame));
+        let _ = ws.flush();
+        report(Event::Refused);
+        return;
+    }
     report(Event::Connected);
     let polls = ws
         .get_ref()

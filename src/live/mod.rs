@@ -10,6 +10,11 @@
 //! is dropped there and counted, and each client's own thread does the
 //! writing. The run's decisions never see the server: a recording made
 //! with viewers attached is the same, byte for byte, as one made without.
+//!
+//! And no one may lock the view: a connection takes a viewer's place only
+//! once its handshake is done, handshakes have a cap of their own and a
+//! wall-clock deadline, and one address a limit, so slow or idle
+//! connections, however many, cannot keep a viewer out (docs/live.md).
 
 mod client;
 pub mod protocol;
@@ -30,8 +35,28 @@ use std::time::Duration;
 
 /// Where `--live` serves when no address is named.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
-/// Viewers served at once; more are refused (and counted).
+/// Viewers served at once unless `--live-viewers` says; more are refused
+/// (and counted).
 pub const MAX_CLIENTS: usize = 8;
+/// The most `--live-viewers` may ask for (each viewer has a queue of up to
+/// 64 MiB and a thread).
+pub const MAX_VIEWERS_CAP: usize = 64;
+/// Connections in their handshake at once, apart from the viewers' slots:
+/// past this, the one that connected first is cut.
+pub const MAX_HANDSHAKES: usize = 128;
+/// Connections from one address at once, in their handshake or viewing.
+pub const MAX_PER_ADDRESS: usize = 16;
+
+/// Reads `--live-viewers`: a count from 1 to [`MAX_VIEWERS_CAP`].
+pub fn parse_viewers(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if (1..=MAX_VIEWERS_CAP).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "{}: give a number of viewers from 1 to {MAX_VIEWERS_CAP}",
+            saccade_components::limits::echo(s)
+        )),
+    }
+}
 
 /// Reads `--live`'s address: `IP:PORT`, or a port alone (on loopback).
 pub fn parse_addr(s: &str) -> Result<SocketAddr, String> {
@@ -54,8 +79,9 @@ pub struct LiveStats {
     pub address: String,
     /// Viewers that connected (and completed the handshake).
     pub clients: u64,
-    /// Connections refused: over [`MAX_CLIENTS`], or not a Foxglove
-    /// WebSocket handshake.
+    /// Connections refused: no viewer slot free, too many from one
+    /// address or in their handshake, a handshake not done in time, or
+    /// not a Foxglove WebSocket handshake.
     pub refused: u64,
     /// Messages handed to a viewer's socket.
     pub sent: u64,
@@ -79,6 +105,8 @@ struct Shared {
     /// `serverInfo` and `advertise`, sent to each viewer as it connects.
     hello: [String; 2],
     counts: Counts,
+    /// Viewers served at once.
+    max_viewers: usize,
 }
 
 /// A running live-view server.
@@ -89,12 +117,13 @@ pub struct LiveServer {
 }
 
 impl LiveServer {
-    /// Binds `addr` and starts serving `channels`; `metadata` goes into
-    /// the `serverInfo` a viewer gets first.
+    /// Binds `addr` and starts serving `channels` to `max_viewers` viewers
+    /// at once; `metadata` goes into the `serverInfo` a viewer gets first.
     pub fn start(
         addr: SocketAddr,
         channels: &[ChannelInfo],
         metadata: &[(String, String)],
+        max_viewers: usize,
     ) -> Result<LiveServer, String> {
         let listener = TcpListener::bind(addr).map_err(|e| {
             format!(
@@ -113,6 +142,7 @@ impl LiveServer {
                 protocol::advertise(channels),
             ],
             counts: Counts::default(),
+            max_viewers,
         });
         let accept = {
             let shared = shared.clone();
@@ -157,7 +187,7 @@ impl LiveServer {
     /// Tells every viewer the rig clock's time.
     pub fn time(&self, time_ns: u64) {
         let clients = self.shared.clients.lock().expect("live clients");
-        for c in clients.iter() {
+        for c in clients.iter().filter(|c| c.is_viewer()) {
             c.offer(Item::Time(time_ns));
         }
     }
@@ -198,44 +228,86 @@ impl Drop for LiveServer {
     }
 }
 
-/// Accepts viewers until told to stop, and lets go of those that left.
+/// Accepts connections until told to stop, lets go of those that left,
+/// and cuts those whose handshake is overdue. A connection takes a viewer
+/// slot only once its handshake is done ([`client::Admit`]), so
+/// connections that never finish one (slow, idle or hostile) cannot lock
+/// viewers out: they have a cap of their own, and the oldest goes first.
 fn accept_loop(listener: TcpListener, shared: &Arc<Shared>) {
     while !shared.stop.load(Ordering::Relaxed) {
-        {
-            let mut clients = shared.clients.lock().expect("live clients");
-            let (gone, live): (Vec<_>, Vec<_>) = std::mem::take(&mut *clients)
-                .into_iter()
-                .partition(|c| c.is_closed());
-            *clients = live;
-            drop(clients);
-            for c in gone {
-                c.close();
-            }
-        }
+        tidy(shared);
         match listener.accept() {
-            Ok((stream, _peer)) => {
-                let mut clients = shared.clients.lock().expect("live clients");
-                if clients.len() >= MAX_CLIENTS {
-                    shared.counts.refused.fetch_add(1, Ordering::Relaxed);
-                    continue;
-                }
-                let counts = shared.clone();
-                let served = Client::serve(stream, shared.hello.clone(), move |event| {
-                    let c = &counts.counts;
-                    match event {
-                        client::Event::Connected => c.clients.fetch_add(1, Ordering::Relaxed),
-                        client::Event::Refused => c.refused.fetch_add(1, Ordering::Relaxed),
-                        client::Event::Sent(n) => c.sent.fetch_add(n, Ordering::Relaxed),
-                    };
-                });
-                match served {
-                    Ok(c) => clients.push(c),
-                    Err(_) => {
-                        shared.counts.refused.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-            }
+            Ok((stream, peer)) => admit_connection(shared, stream, peer.ip()),
             Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        }
+    }
+}
+
+/// Lets go of the connections that closed and cuts those whose handshake
+/// ran past its deadline.
+fn tidy(shared: &Shared) {
+    let now = std::time::Instant::now();
+    let mut clients = shared.clients.lock().expect("live clients");
+    let (gone, live): (Vec<_>, Vec<_>) = std::mem::take(&mut *clients)
+        .into_iter()
+        .partition(|c| c.is_closed());
+    *clients = live;
+    for c in clients.iter().filter(|c| c.handshake_overdue(now)) {
+        c.cut();
+    }
+    drop(clients);
+    for c in gone {
+        c.close();
+    }
+}
+
+/// Takes a new connection into its handshake, unless its address holds
+/// [`MAX_PER_ADDRESS`] already; at [`MAX_HANDSHAKES`], the oldest
+/// handshake is cut to make room.
+fn admit_connection(shared: &Arc<Shared>, stream: std::net::TcpStream, peer: std::net::IpAddr) {
+    let refuse = || shared.counts.refused.fetch_add(1, Ordering::Relaxed);
+    let mut clients = shared.clients.lock().expect("live clients");
+    let open = |c: &&Client| !c.is_closed();
+    if clients
+        .iter()
+        .filter(open)
+        .filter(|c| c.peer == peer)
+        .count()
+        >= MAX_PER_ADDRESS
+    {
+        refuse();
+        return;
+    }
+    let handshakes: Vec<&Client> = clients.iter().filter(|c| c.in_handshake()).collect();
+    if handshakes.len() >= MAX_HANDSHAKES
+        && let Some(oldest) = handshakes.iter().min_by_key(|c| c.connected)
+    {
+        oldest.cut();
+    }
+    let admit: client::Admit = {
+        let shared = shared.clone();
+        Box::new(move |admitted| {
+            let clients = shared.clients.lock().expect("live clients");
+            let free = clients.iter().filter(|c| c.is_viewer()).count() < shared.max_viewers;
+            if free {
+                admitted.store(true, Ordering::Relaxed);
+            }
+            free
+        })
+    };
+    let counts = shared.clone();
+    let served = Client::serve(stream, peer, shared.hello.clone(), admit, move |event| {
+        let c = &counts.counts;
+        match event {
+            client::Event::Connected => c.clients.fetch_add(1, Ordering::Relaxed),
+            client::Event::Refused => c.refused.fetch_add(1, Ordering::Relaxed),
+            client::Event::Sent(n) => c.sent.fetch_add(n, Ordering::Relaxed),
+        };
+    });
+    match served {
+        Ok(c) => clients.push(c),
+        Err(_) => {
+            refuse();
         }
     }
 }
@@ -339,7 +411,8 @@ mod tests {
         for bad in ["every:0", "every:", "some", "every:x"] {
             assert!(LiveImages::parse(bad).is_err(), "{bad}");
         }
-        let server = LiveServer::start("127.0.0.1:0".parse().unwrap(), &[], &[]).unwrap();
+        let server =
+            LiveServer::start("127.0.0.1:0".parse().unwrap(), &[], &[], MAX_CLIENTS).unwrap();
         let view = LiveView::new(server, LiveImages::Every(3));
         let taken: Vec<bool> = (0..7).map(|_| view.takes_frame(false)).collect();
         assert_eq!(taken, [true, false, false, true, false, false, true]);
@@ -352,8 +425,9 @@ mod tests {
 
     #[test]
     fn a_port_in_use_is_one_clear_error() {
-        let first = LiveServer::start("127.0.0.1:0".parse().unwrap(), &[], &[]).unwrap();
-        let e = LiveServer::start(first.addr(), &[], &[])
+        let first =
+            LiveServer::start("127.0.0.1:0".parse().unwrap(), &[], &[], MAX_CLIENTS).unwrap();
+        let e = LiveServer::start(first.addr(), &[], &[], MAX_CLIENTS)
             .err()
             .expect("the port is taken");
         assert!(

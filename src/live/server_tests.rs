@@ -2,6 +2,7 @@
 //! handshake, the advertisement, a subscription and its messages, and a
 //! client that is not a Foxglove viewer.
 
+use super::client::HANDSHAKE_DEADLINE;
 use super::*;
 use std::net::TcpStream;
 use tungstenite::client::IntoClientRequest;
@@ -47,6 +48,11 @@ fn text(ws: &mut Ws) -> serde_json::Value {
     }
 }
 
+/// A server of [`channels`] on a free loopback port, for `viewers`.
+fn server(viewers: usize) -> LiveServer {
+    LiveServer::start("127.0.0.1:0".parse().unwrap(), &channels(), &[], viewers).unwrap()
+}
+
 /// Waits until `done` holds (the server's threads work beside the test).
 fn until(done: impl Fn() -> bool) {
     for _ in 0..400 {
@@ -64,6 +70,7 @@ fn a_viewer_gets_the_channels_and_the_messages_it_subscribed_to() {
         "127.0.0.1:0".parse().unwrap(),
         &channels(),
         &[("seed".into(), "3".into())],
+        MAX_CLIENTS,
     )
     .unwrap();
     let mut ws = viewer(&server, Some("foxglove.websocket.v1")).unwrap();
@@ -110,7 +117,7 @@ fn a_viewer_gets_the_channels_and_the_messages_it_subscribed_to() {
 
 #[test]
 fn a_client_that_is_not_a_foxglove_viewer_is_refused_and_counted() {
-    let server = LiveServer::start("127.0.0.1:0".parse().unwrap(), &channels(), &[]).unwrap();
+    let server = server(MAX_CLIENTS);
     match viewer(&server, None) {
         Err(tungstenite::Error::Http(response)) => assert_eq!(response.status(), 400),
         other => panic!("not refused: {:?}", other.map(|_| ())),
@@ -127,7 +134,7 @@ fn a_client_that_is_not_a_foxglove_viewer_is_refused_and_counted() {
 
 #[test]
 fn a_viewer_that_does_not_read_loses_messages_and_the_publisher_never_waits() {
-    let server = LiveServer::start("127.0.0.1:0".parse().unwrap(), &channels(), &[]).unwrap();
+    let server = server(MAX_CLIENTS);
     let mut ws = viewer(&server, Some("foxglove.sdk.v1")).unwrap();
     let _ = (text(&mut ws), text(&mut ws));
     ws.send(Message::text(
@@ -155,4 +162,108 @@ fn a_viewer_that_does_not_read_loses_messages_and_the_publisher_never_waits() {
     assert!(stopped.elapsed() < Duration::from_secs(30));
     assert_eq!(stats.clients, 1);
     drop(ws);
+}
+
+/// Reads what the server sends until it closes the connection (or 10 s).
+fn read_to_close(raw: &mut TcpStream) -> Vec<u8> {
+    raw.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut got = Vec::new();
+    let _ = std::io::Read::read_to_end(raw, &mut got);
+    got
+}
+
+#[test]
+fn a_request_that_is_not_an_upgrade_gets_a_400_and_bytes_that_are_not_http_are_closed() {
+    let server = server(MAX_CLIENTS);
+    let mut raw = TcpStream::connect(server.addr()).unwrap();
+    std::io::Write::write_all(&mut raw, b"GET / HTTP/1.1\r\nHost: rig\r\n\r\n").unwrap();
+    let reply = String::from_utf8(read_to_close(&mut raw)).unwrap();
+    assert!(reply.starts_with("HTTP/1.1 400 Bad Request\r\n"), "{reply}");
+    let body = reply.split("\r\n\r\n").nth(1).unwrap();
+    assert_eq!(body.lines().count(), 1, "{body}");
+    assert!(body.contains("Foxglove WebSocket"), "{body}");
+    let mut raw = TcpStream::connect(server.addr()).unwrap();
+    std::io::Write::write_all(&mut raw, b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\r\n\r\n").unwrap();
+    assert_eq!(read_to_close(&mut raw), b"");
+    until(|| server.stats().refused == 2);
+    assert_eq!(server.stop().clients, 0);
+}
+
+#[test]
+fn a_handshake_that_trickles_is_cut_at_its_deadline() {
+    let server = server(MAX_CLIENTS);
+    let mut raw = TcpStream::connect(server.addr()).unwrap();
+    let start = std::time::Instant::now();
+    // One byte every 100 ms of a request that never ends: each read of
+    // the server's gets a byte well inside any per-read timeout.
+    let mut writer = raw.try_clone().unwrap();
+    let trickle = std::thread::spawn(move || {
+        let head = b"GET / HTTP/1.1\r\nHost: rig\r\nX-Slow: ".iter().copied();
+        for b in head.chain(std::iter::repeat(b'a')) {
+            if std::io::Write::write_all(&mut writer, &[b]).is_err() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    });
+    let got = read_to_close(&mut raw);
+    let took = start.elapsed();
+    assert!(got.is_empty(), "{got:?}");
+    assert!(took >= HANDSHAKE_DEADLINE, "cut after {took:?}");
+    assert!(
+        took < HANDSHAKE_DEADLINE + Duration::from_secs(2),
+        "cut after {took:?}"
+    );
+    trickle.join().unwrap();
+    until(|| server.stats().refused == 1);
+    server.stop();
+}
+
+#[test]
+fn connections_in_their_handshake_take_no_viewer_slot_and_one_address_has_a_limit() {
+    let server = server(2);
+    let idle: Vec<TcpStream> = (0..MAX_PER_ADDRESS - 3)
+        .map(|_| TcpStream::connect(server.addr()).unwrap())
+        .collect();
+    until(|| server.shared.clients.lock().unwrap().len() == idle.len());
+    // Both viewer slots are free to viewers.
+    let mut a = viewer(&server, Some("foxglove.websocket.v1")).unwrap();
+    let mut b = viewer(&server, Some("foxglove.websocket.v1")).unwrap();
+    assert_eq!(text(&mut a)["op"], "serverInfo");
+    assert_eq!(text(&mut b)["op"], "serverInfo");
+    // A third viewer finds them taken: its handshake completes, and the
+    // server closes it saying why.
+    let mut c = viewer(&server, Some("foxglove.websocket.v1")).unwrap();
+    match c.read() {
+        Ok(Message::Close(Some(frame))) => {
+            assert_eq!(
+                frame.code,
+                tungstenite::protocol::frame::coding::CloseCode::Again
+            );
+            assert!(frame.reason.contains("viewer slot"), "{}", frame.reason);
+        }
+        other => panic!("not closed: {other:?}"),
+    }
+    until(|| server.stats().refused == 1);
+    drop(c);
+    until(|| {
+        server
+            .shared
+            .clients
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|c| !c.is_closed())
+            .count()
+            == idle.len() + 2
+    });
+    // This address now holds its limit (the idle ones and two viewers,
+    // with the one just closed): the next connection is closed at once.
+    let _last = TcpStream::connect(server.addr()).unwrap();
+    let mut over = TcpStream::connect(server.addr()).unwrap();
+    assert_eq!(read_to_close(&mut over), b"");
+    assert!(server.stats().refused >= 2);
+    drop(idle);
+    let stats = server.stop();
+    assert_eq!(stats.clients, 2);
 }

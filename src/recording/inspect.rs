@@ -5,7 +5,14 @@
 //! crash: every record before the cut is counted, every complete chunk's
 //! messages with them, and the cut is reported instead of failing. Where the
 //! file is whole, its statistics record (if any) is checked against the count.
+//!
+//! A cut and corruption are told apart: a cut loses the end of a file (a
+//! crash), and what precedes it is sound; corruption changes bytes in
+//! place (a disk, a copy), and only the checksums show it. So every CRC
+//! the file has is checked ([`super::integrity`]) and reported on a line
+//! of its own, each corrupt chunk listed with the stage it held.
 
+use super::integrity::{CorruptChunk, Crc, Sections};
 use super::read::Records;
 use mcap::records::Record;
 use serde::Serialize;
@@ -45,6 +52,11 @@ pub struct Inventory {
     pub log_time_ns: Option<(u64, u64)>,
     /// The statistics record's message count, where the file has one.
     pub stated_messages: Option<u64>,
+    /// The chunks whose CRC differs from their records (none of their
+    /// messages is counted), in file order.
+    pub corrupt: Vec<CorruptChunk>,
+    /// What the data and summary sections' CRCs say.
+    pub crc: Sections,
 }
 
 /// Reads `buf` as MCAP. Fails only if it is not MCAP at all (no magic).
@@ -56,12 +68,12 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
         bytes: buf.len() as u64,
         ..Default::default()
     };
-    let reader = Records::new(buf, false);
+    let mut reader = Records::new(buf);
     let mut channels: BTreeMap<u16, ChannelCount> = BTreeMap::new();
     let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
     let mut channel_schema: BTreeMap<u16, u16> = BTreeMap::new();
     let mut footer = false;
-    for record in reader {
+    for record in reader.by_ref() {
         let record = match record {
             Ok(r) => r,
             Err(e) => {
@@ -109,7 +121,9 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
             _ => {}
         }
     }
-    inv.chunks = count_chunks(buf);
+    inv.chunks = reader.chunks;
+    inv.corrupt = std::mem::take(&mut reader.corrupt);
+    inv.crc = super::integrity::sections(buf);
     for (id, c) in channels.iter_mut() {
         if let Some(name) = channel_schema.get(id).and_then(|s| schemas.get(s)) {
             c.schema = name.clone();
@@ -118,7 +132,10 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
     inv.schemas = schemas.len();
     inv.channels = channels.into_values().collect();
     inv.complete = inv.stopped.is_none() && footer && buf.ends_with(mcap::MAGIC);
+    // A corrupt chunk's messages are not counted: the statistics cannot
+    // agree, and the corruption says why.
     if inv.complete
+        && inv.corrupt.is_empty()
         && let Some(n) = inv.stated_messages.filter(|&n| n != inv.messages)
     {
         inv.stopped = Some(format!(
@@ -133,15 +150,35 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
     Ok(inv)
 }
 
-/// Chunk records in the data section (the flattened read does not show them).
-fn count_chunks(buf: &[u8]) -> usize {
-    Records::new(buf, true)
-        .take_while(|r| r.is_ok())
-        .filter(|r| matches!(r, Ok(Record::Chunk { .. })))
-        .count()
-}
-
 impl Inventory {
+    /// Whether a checksum says the bytes changed after they were written:
+    /// a chunk's, or the data section's or the summary's where the read
+    /// did not stop at damage (which changes them too, and is reported as
+    /// itself, with where it is).
+    pub fn is_corrupt(&self) -> bool {
+        !self.corrupt.is_empty()
+            || (!self.damaged
+                && (self.crc.data == Crc::Differs || self.crc.summary == Crc::Differs))
+    }
+
+    /// What the checksums say, in one line for the report.
+    pub fn integrity_line(&self) -> String {
+        let sections = |what: &str, c: Crc| match c {
+            Crc::Matches => format!("{what} matches"),
+            Crc::Absent => format!("no {what}"),
+            Crc::Differs => format!("{what} DIFFERS"),
+        };
+        let chunks = match self.corrupt.len() {
+            0 => format!("{} chunks' CRCs match", self.chunks - self.corrupt.len()),
+            n => format!("{n} of {} chunks CORRUPT", self.chunks),
+        };
+        format!(
+            "{chunks}; {}; {}",
+            sections("data-section CRC", self.crc.data),
+            sections("summary CRC", self.crc.summary)
+        )
+    }
+
     /// Whether a saccade run wrote this file.
     pub fn is_saccade_recording(&self) -> bool {
         self.profile == super::PROFILE && self.metadata.contains_key(super::RUN_METADATA)
@@ -150,7 +187,9 @@ impl Inventory {
     /// The human-readable report.
     pub fn report(&self, name: &str) -> String {
         let mut out = String::new();
-        let state = if self.complete {
+        let state = if self.complete && self.is_corrupt() {
+            "complete, CORRUPT (its checksums differ: see integrity)".to_string()
+        } else if self.complete {
             "complete".to_string()
         } else {
             format!(
@@ -199,6 +238,16 @@ impl Inventory {
                 "  {:<28} {:>7}  {} ({})\n",
                 c.topic, c.messages, schema, c.message_encoding
             );
+        }
+        out += &format!("integrity   {}\n", self.integrity_line());
+        for c in &self.corrupt {
+            out += &format!("  corrupt   {}\n", c.describe());
+        }
+        if self.corrupt.is_empty() && self.crc.data == Crc::Differs {
+            out += "  corrupt   the data section differs from its CRC outside every chunk's records (a chunk's header or a message index)\n";
+        }
+        if self.crc.summary == Crc::Differs {
+            out += "  corrupt   the summary differs from its CRC: its indexes and statistics are not used\n";
         }
         for (name, kv) in &self.metadata {
             out += &format!("metadata    {name}\n");

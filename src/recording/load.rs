@@ -5,6 +5,7 @@
 //! the recorded config, rig and scene pass the same checks as files named
 //! on the command line.
 
+use super::integrity::{CorruptChunk, Crc, Sections};
 use super::read::Records;
 use super::records::{FrameRecord, MirrorRecord, SegmentationRecord, Stamped, topic};
 use super::{MODELS_METADATA, PROFILE, RUN_METADATA, RigDescription, label_set_named};
@@ -84,6 +85,10 @@ pub struct Recording {
     pub stopped: Option<String>,
     /// It stopped at a malformed record, not at a cut.
     pub damaged: bool,
+    /// The chunks skipped as corrupt, placed in their stages.
+    pub corrupt: Vec<CorruptChunk>,
+    /// What the data and summary sections' CRCs say.
+    pub crc: Sections,
 }
 
 /// Why a file cannot be replayed: it is not MCAP, or not ours.
@@ -120,14 +125,20 @@ impl Recording {
     /// from recorded detections needs none, and its panoramas are their
     /// headers.
     pub fn read_with(buf: &[u8], pixels: bool) -> Result<Recording, String> {
-        let lean = (!pixels)
-            .then(|| super::read::without_chunks_of(buf, &topic::IMAGES))
+        // The image chunks are left unread only where the data section's
+        // CRC vouches for them and the summary's for the index that finds
+        // them; otherwise every chunk is read, so a corrupt one is found
+        // and placed.
+        let crc = super::integrity::sections(buf);
+        let lean = (!pixels && crc.data != Crc::Differs && crc.summary != Crc::Differs)
+            .then(|| super::lean::without_chunks_of(buf, &topic::IMAGES))
             .flatten();
         let buf = lean.as_deref().unwrap_or(buf);
         if !buf.starts_with(mcap::MAGIC) {
             return Err("not an MCAP file: it does not start with the MCAP magic bytes".into());
         }
-        let reader = Records::new(buf, false);
+        let mut reader = Records::new(buf);
+        let mut ends: BTreeMap<u32, u64> = BTreeMap::new();
         let mut profile = String::new();
         let mut meta: Option<BTreeMap<String, String>> = None;
         let mut topics: BTreeMap<u16, String> = BTreeMap::new();
@@ -139,7 +150,7 @@ impl Recording {
         let mut segmentations = BTreeMap::new();
         let mut models = None;
         let (mut stopped, mut footer) = (None, false);
-        for record in reader {
+        for record in reader.by_ref() {
             let record = match record {
                 Ok(r) => r,
                 Err(e) => {
@@ -162,19 +173,23 @@ impl Recording {
                         continue;
                     };
                     let at = header.log_time;
-                    let decision = |s: &mut BTreeMap<u32, RecordedStage>| -> Result<(), String> {
-                        let stage = parse::<StageOf>(&data, t)?.stage;
-                        let slot = s.entry(stage).or_default();
-                        let field = match t.as_str() {
-                            topic::PARTICLES => &mut slot.particles,
-                            topic::MIRROR => &mut slot.mirror,
-                            topic::DETECTIONS => &mut slot.detections,
-                            topic::TARGETS => &mut slot.targets,
-                            _ => &mut slot.stage,
+                    let mut decision =
+                        |s: &mut BTreeMap<u32, RecordedStage>| -> Result<(), String> {
+                            let stage = parse::<StageOf>(&data, t)?.stage;
+                            if t == topic::STAGE {
+                                ends.insert(stage, at);
+                            }
+                            let slot = s.entry(stage).or_default();
+                            let field = match t.as_str() {
+                                topic::PARTICLES => &mut slot.particles,
+                                topic::MIRROR => &mut slot.mirror,
+                                topic::DETECTIONS => &mut slot.detections,
+                                topic::TARGETS => &mut slot.targets,
+                                _ => &mut slot.stage,
+                            };
+                            *field = Some(data.to_vec());
+                            Ok(())
                         };
-                        *field = Some(data.to_vec());
-                        Ok(())
-                    };
                     match t.as_str() {
                         topic::PARTICLES | topic::DETECTIONS | topic::TARGETS | topic::STAGE => {
                             decision(&mut stages)?
@@ -214,6 +229,12 @@ impl Recording {
             return Err(not_ours(&profile));
         };
         let run = run_meta(&meta)?;
+        let mut corrupt = std::mem::take(&mut reader.corrupt);
+        let stage_channel = topics
+            .iter()
+            .find(|(_, t)| t.as_str() == topic::STAGE)
+            .map(|(id, _)| *id);
+        super::integrity::place(&mut corrupt, &ends, stage_channel);
         let mut panoramas = BTreeMap::new();
         let wide = (run.rig.wide.width, run.rig.wide.height);
         for (at, head) in frame_heads {
@@ -257,6 +278,8 @@ impl Recording {
             complete: stopped.is_none() && footer && buf.ends_with(mcap::MAGIC),
             damaged: stopped.as_ref().is_some_and(super::read::Stop::is_damage),
             stopped: stopped.map(|s| s.message().to_owned()),
+            corrupt,
+            crc,
         })
     }
 
@@ -265,6 +288,39 @@ impl Recording {
         (0..)
             .take_while(|s| self.stages.get(s).is_some_and(RecordedStage::complete))
             .count() as u32
+    }
+
+    /// Whether a checksum says the file changed after it was written (as
+    /// [`super::Inventory::is_corrupt`] says).
+    pub fn is_corrupt(&self) -> bool {
+        !self.corrupt.is_empty()
+            || (!self.damaged
+                && (self.crc.data == Crc::Differs || self.crc.summary == Crc::Differs))
+    }
+
+    /// The first stage a corrupt chunk belongs to; none where no chunk is
+    /// corrupt or none can be placed.
+    pub fn first_corrupt_stage(&self) -> Option<u32> {
+        self.corrupt.iter().filter_map(|c| c.stage).min()
+    }
+
+    /// The corruption in words: each corrupt chunk with its stage, or
+    /// where the data section's or the summary's CRC differs with no chunk
+    /// to blame, that.
+    pub fn describe_corruption(&self) -> String {
+        let mut parts: Vec<String> = self.corrupt.iter().map(CorruptChunk::describe).collect();
+        if self.corrupt.is_empty() && self.crc.data == Crc::Differs {
+            parts.push(
+                "the data section differs from its CRC outside every chunk's records (the run's \
+                 metadata, a chunk's header or a message index): which stage it touches cannot \
+                 be told"
+                    .into(),
+            );
+        }
+        if self.crc.summary == Crc::Differs {
+            parts.push("the summary section differs from its CRC".into());
+        }
+        parts.join("; ")
     }
 
     /// ` (the file is cut: …)` where it is, for messages.

@@ -19,6 +19,8 @@
 //! by a crash is expected and replays up to the cut; a damaged one is an
 //! error once what it holds has been used.
 
+use super::integrity::CorruptChunk;
+use super::lengths::check_lengths;
 use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
@@ -53,38 +55,185 @@ impl Stop {
     }
 }
 
-/// The records of an MCAP file in `buf`, front to back; chunks are
-/// flattened into their records unless `emit_chunks`. The closing magic
-/// may be missing (a cut file).
+/// The records of an MCAP file in `buf`, front to back, chunks flattened
+/// into their records. The closing magic may be missing (a cut file).
+///
+/// Each chunk is read by a reader of its own, which decompresses it whole
+/// and checks its CRC (where the writer stored one) before it yields a
+/// record of it. A chunk that fails is skipped, none of its records read,
+/// and listed in [`Records::corrupt`]; the read goes on with the next
+/// record, since a chunk's length frames it whatever its content. So a bit
+/// flipped inside a chunk loses that chunk, not the file.
 pub struct Records<'a> {
     buf: &'a [u8],
     len: usize,
-    /// Where a chunk the writer never finished begins, if the file ends
-    /// in one (see [`unfinished_chunk`]).
+    /// Where the file's top-level chunk records begin, in order, and where
+    /// a chunk the writer never finished begins, if the file ends in one
+    /// (see [`chunk_offsets`]).
+    offsets: Vec<u64>,
     unfinished: Option<usize>,
     reader: LinearReader,
+    /// The chunk being read.
+    chunk: Option<OpenChunk>,
     /// Bytes of records still allowed, of `limit`.
     left: u64,
     limit: u64,
     done: bool,
+    /// Chunk records read, whole or corrupt.
+    pub chunks: usize,
+    /// The chunks skipped as corrupt, in file order.
+    pub corrupt: Vec<CorruptChunk>,
 }
 
+/// The largest chunk read, bytes uncompressed: it is held whole while its
+/// CRC is checked.
+pub const CHUNK_LIMIT: usize = 256 << 20;
+
 impl<'a> Records<'a> {
-    pub fn new(buf: &'a [u8], emit_chunks: bool) -> Records<'a> {
+    pub fn new(buf: &'a [u8]) -> Records<'a> {
         let options = LinearReaderOptions::default()
             .with_record_length_limit(RECORD_LIMIT)
             .with_skip_end_magic(true)
-            .with_emit_chunks(emit_chunks);
+            .with_emit_chunks(true);
+        let (offsets, unfinished) = chunk_offsets(buf);
         Records {
             buf,
             len: buf.len(),
-            unfinished: unfinished_chunk(buf),
+            offsets,
+            unfinished,
             reader: LinearReader::new_with_options(options),
+            chunk: None,
             left: decompressed_limit(buf.len()),
             limit: decompressed_limit(buf.len()),
             done: false,
+            chunks: 0,
+            corrupt: Vec::new(),
         }
     }
+
+    /// Starts reading the chunk whose record body is `data`: its own
+    /// reader, given the whole record, checks its CRC before it yields.
+    fn open_chunk(&mut self, data: &[u8]) -> Result<(), Stop> {
+        let index = self.chunks;
+        self.chunks += 1;
+        // Its compression's name is read by the length the record gives:
+        // checked first, as for every record.
+        check_lengths(op::CHUNK, data).map_err(|e| Stop::Damaged(format!("chunk {index}: {e}")))?;
+        let header = match mcap::parse_record(op::CHUNK, data) {
+            Ok(Record::Chunk { header, .. }) => header,
+            Ok(_) => unreachable!("a chunk's opcode parses as a chunk"),
+            Err(e) => return Err(Stop::Damaged(format!("chunk {index}: {e}"))),
+        };
+        let size = header.uncompressed_size;
+        if size > CHUNK_LIMIT as u64 {
+            return Err(Stop::Damaged(format!(
+                "chunk {index} says it holds {size} bytes, more than the {CHUNK_LIMIT} a chunk may"
+            )));
+        }
+        spend(&mut self.left, self.limit, size)?;
+        let options = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(CHUNK_LIMIT);
+        let mut reader = LinearReader::new_with_options(options);
+        let n = 9 + data.len();
+        let into = reader.insert(n);
+        into[0] = op::CHUNK;
+        into[1..9].copy_from_slice(&(data.len() as u64).to_le_bytes());
+        into[9..].copy_from_slice(data);
+        reader.notify_read(n);
+        self.chunk = Some(OpenChunk {
+            reader,
+            checked: header.uncompressed_crc != 0,
+            yielded: false,
+            info: CorruptChunk {
+                chunk: index,
+                offset: self.offsets.get(index).copied().unwrap_or(0),
+                log_time_ns: (header.message_start_time, header.message_end_time),
+                channels: Vec::new(),
+                why: String::new(),
+                stage: None,
+            },
+        });
+        Ok(())
+    }
+
+    /// The next record of the chunk being read, or none once it is done.
+    /// A chunk with a CRC that fails before its first record (the CRC
+    /// differs, or it does not decompress) is corrupt and skipped; past
+    /// that, or in a chunk without a CRC, a malformed record is damage, as
+    /// outside a chunk.
+    fn chunk_record(&mut self) -> Option<Result<Record<'static>, Stop>> {
+        let open = self.chunk.as_mut()?;
+        let error = match open.reader.next_event() {
+            None => None,
+            Some(Ok(LinearReadEvent::ReadRequest(_))) => {
+                // It was given the whole record: nothing more comes.
+                open.reader.notify_read(0);
+                return self.chunk_record();
+            }
+            Some(Ok(LinearReadEvent::Record { opcode, data })) => {
+                open.yielded = true;
+                if data.len() > RECORD_LIMIT {
+                    return Some(Err(Stop::Damaged(format!(
+                        "a record (opcode {opcode:#04x}) in chunk {} is {} bytes, more than the \
+                         {RECORD_LIMIT} a record may be",
+                        open.info.chunk,
+                        data.len()
+                    ))));
+                }
+                let parsed = check_lengths(opcode, data).and_then(|()| {
+                    mcap::parse_record(opcode, data)
+                        .map(Record::into_owned)
+                        .map_err(|e| e.to_string())
+                });
+                return Some(parsed.map_err(Stop::Damaged));
+            }
+            Some(Err(e)) => Some(e),
+        };
+        let OpenChunk {
+            mut info,
+            checked,
+            yielded,
+            ..
+        } = self.chunk.take().expect("a chunk being read");
+        let e = error?;
+        if !checked || yielded {
+            return Some(Err(Stop::Damaged(format!("chunk {}: {e}", info.chunk))));
+        }
+        info.why = match e {
+            mcap::McapError::BadChunkCrc { saved, calculated } => {
+                format!("its records' CRC is {calculated:#010x}, and it says {saved:#010x}")
+            }
+            e => format!("it does not decompress into the records its CRC covers ({e})"),
+        };
+        self.corrupt.push(info);
+        None
+    }
+}
+
+/// Takes `n` bytes of records from what is `left` of the allowance
+/// `limit`, or refuses them.
+fn spend(left: &mut u64, limit: u64, n: u64) -> Result<(), Stop> {
+    if n > *left {
+        return Err(Stop::Damaged(format!(
+            "its records add up to more than {limit} bytes, 64 times the file and one record: \
+             refused as a decompression bomb"
+        )));
+    }
+    *left -= n;
+    Ok(())
+}
+
+/// A chunk being read: its reader and what the file says of it.
+struct OpenChunk {
+    reader: LinearReader,
+    /// It has a CRC, which its reader checks before its first record.
+    checked: bool,
+    /// A record of it has been yielded.
+    yielded: bool,
+    info: CorruptChunk,
 }
 
 impl Iterator for Records<'_> {
@@ -95,6 +244,12 @@ impl Iterator for Records<'_> {
             return None;
         }
         let out = loop {
+            if self.chunk.is_some() {
+                match self.chunk_record() {
+                    Some(r) => break r,
+                    None => continue,
+                }
+            }
             match self.reader.next_event()? {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
                     let n = need.min(self.buf.len());
@@ -102,23 +257,30 @@ impl Iterator for Records<'_> {
                     self.reader.notify_read(n);
                     self.buf = &self.buf[n..];
                 }
-                Ok(LinearReadEvent::Record { opcode, data }) => {
-                    let len = data.len() as u64;
-                    if len > self.left {
-                        break Err(Stop::Damaged(format!(
-                            "its records add up to more than {} bytes, 64 times the file and \
-                             one record: refused as a decompression bomb",
-                            self.limit
-                        )));
+                Ok(LinearReadEvent::Record { opcode, data }) if opcode == op::CHUNK => {
+                    let data = data.to_vec();
+                    if let Err(e) = self.open_chunk(&data) {
+                        break Err(e);
                     }
-                    self.left -= len;
-                    break check_lengths(opcode, data)
-                        .and_then(|()| {
-                            mcap::parse_record(opcode, data)
-                                .map(Record::into_owned)
-                                .map_err(|e| e.to_string())
-                        })
-                        .map_err(Stop::Damaged);
+                }
+                Ok(LinearReadEvent::Record { opcode, data }) => {
+                    if let Err(e) = spend(&mut self.left, self.limit, data.len() as u64) {
+                        break Err(e);
+                    }
+                    let parsed = check_lengths(opcode, data).and_then(|()| {
+                        mcap::parse_record(opcode, data)
+                            .map(Record::into_owned)
+                            .map_err(|e| e.to_string())
+                    });
+                    // A lost chunk's message indexes follow it: they say
+                    // which channels it held.
+                    if let (Ok(Record::MessageIndex(index)), Some(last)) =
+                        (&parsed, self.corrupt.last_mut())
+                        && last.chunk + 1 == self.chunks
+                    {
+                        last.channels.push(index.channel_id);
+                    }
+                    break parsed.map_err(Stop::Damaged);
                 }
                 Err(mcap::McapError::UnexpectedEof) => {
                     break Err(Stop::Cut("the file ends inside a record".into()));
@@ -140,214 +302,32 @@ impl Iterator for Records<'_> {
     }
 }
 
-/// A copy of a complete file without the chunks that hold messages of
-/// `topics` only (and their message indexes), or `None` where there is
-/// nothing to leave out or the file cannot say: no summary (a cut file), a
-/// summary that does not add up, no such chunk.
-///
-/// A replay from recorded detections needs no image; decompressing the
-/// chunks that hold them is most of reading a recording. The summary's
-/// channel records say which channel ids are those topics, its chunk
-/// indexes which channels each chunk holds and where it lies; every
-/// offset is checked against the file, and the copy is read as any file
-/// is ([`Records`]), so a summary that lies can only make the read keep
-/// more, or find less, never read outside the file.
-pub fn without_chunks_of(buf: &[u8], topics: &[&str]) -> Option<Vec<u8>> {
-    let len = buf.len();
-    if len < 8 + 9 + 20 + 8 || !buf.ends_with(mcap::MAGIC) {
-        return None;
-    }
-    let footer = len - 8 - 20;
-    if buf[footer - 9] != op::FOOTER {
-        return None;
-    }
-    let summary = u64::from_le_bytes(buf[footer..footer + 8].try_into().ok()?) as usize;
-    if summary < 8 || summary > footer - 9 {
-        return None;
-    }
-    let (mut skipped_ids, mut ranges) = (Vec::new(), Vec::new());
-    let mut at = summary;
-    // Channels first: the writer puts them before the chunk indexes.
-    let mut indexes = Vec::new();
-    while at + 9 <= footer - 9 {
-        let opcode = buf[at];
-        let n = usize::try_from(u64::from_le_bytes(buf[at + 1..at + 9].try_into().ok()?)).ok()?;
-        let body = buf.get(at + 9..(at + 9).checked_add(n)?)?;
-        let mut c = Cursor { body, at: 0 };
-        match opcode {
-            op::CHANNEL => {
-                let id = c.u16()?;
-                c.skip(2)?;
-                let topic = c.string()?;
-                if topics.contains(&topic) {
-                    skipped_ids.push(id);
-                }
-            }
-            op::CHUNK_INDEX => indexes.push(body),
-            _ => {}
-        }
-        at += 9 + n;
-    }
-    for body in indexes {
-        let mut c = Cursor { body, at: 0 };
-        c.skip(16)?;
-        let (start, length) = (c.u64()? as usize, c.u64()? as usize);
-        let map_len = c.u32()?;
-        let (mut ids, end) = (Vec::new(), c.at.checked_add(map_len)?);
-        while c.at < end {
-            ids.push(c.u16()?);
-            c.skip(8)?;
-        }
-        let index_len = c.u64()? as usize;
-        let stop = start.checked_add(length)?.checked_add(index_len)?;
-        if start < 8 || stop > summary {
-            return None;
-        }
-        if !ids.is_empty() && ids.iter().all(|id| skipped_ids.contains(id)) {
-            ranges.push((start, stop));
-        }
-    }
-    if ranges.is_empty() {
-        return None;
-    }
-    ranges.sort_unstable();
-    let left_out: usize = ranges.iter().map(|(a, b)| b - a).sum();
-    let mut out = Vec::with_capacity(len.saturating_sub(left_out));
-    let mut from = 0;
-    for (start, stop) in ranges {
-        if start < from {
-            return None;
-        }
-        out.extend_from_slice(&buf[from..start]);
-        from = stop;
-    }
-    out.extend_from_slice(&buf[from..]);
-    Some(out)
-}
-
-/// Where the file's last top-level record begins if it is a chunk the
-/// writer never finished: the mcap writer starts a chunk with a length of
-/// 2⁶⁴ − 1 and patches it when the chunk is done, so a process killed
-/// while writing one leaves exactly that at the end of its file. Reading
-/// into it is a cut (the process died), not damage.
-fn unfinished_chunk(buf: &[u8]) -> Option<usize> {
+/// Where the file's top-level chunk records begin, in order, walked by
+/// the records' lengths as far as they go; and where the last one begins
+/// if it is a chunk the writer never finished: the mcap writer starts a
+/// chunk with a length of 2⁶⁴ − 1 and patches it when the chunk is done,
+/// so a process killed while writing one leaves exactly that at the end of
+/// its file. Reading into it is a cut (the process died), not damage.
+fn chunk_offsets(buf: &[u8]) -> (Vec<u64>, Option<usize>) {
+    let mut offsets = Vec::new();
     let mut at = 8usize;
-    while let Some(head) = buf.get(at..at.checked_add(9)?) {
-        let len = u64::from_le_bytes(head[1..].try_into().ok()?);
-        if head[0] == op::CHUNK && len == u64::MAX {
-            return Some(at);
+    while let Some(head) = at.checked_add(9).and_then(|end| buf.get(at..end)) {
+        let len = u64::from_le_bytes(head[1..].try_into().expect("eight bytes"));
+        if head[0] == op::CHUNK {
+            if len == u64::MAX {
+                return (offsets, Some(at));
+            }
+            offsets.push(at as u64);
         }
-        at = at.checked_add(9)?.checked_add(usize::try_from(len).ok()?)?;
+        let Some(next) = usize::try_from(len)
+            .ok()
+            .and_then(|n| at.checked_add(9)?.checked_add(n))
+        else {
+            break;
+        };
+        at = next;
     }
-    None
-}
-
-/// Checks every length-prefixed string, map and blob of a record lies
-/// inside the record, before the mcap crate reserves memory by it.
-fn check_lengths(opcode: u8, body: &[u8]) -> Result<(), String> {
-    let mut c = Cursor { body, at: 0 };
-    let ok = match opcode {
-        op::HEADER => c.strings(2),
-        op::SCHEMA => c.skip(2).and_then(|_| c.strings(2)),
-        op::CHANNEL => c
-            .skip(4)
-            .and_then(|_| c.strings(2))
-            .and_then(|_| c.string_map()),
-        op::CHUNK => c.skip(28).and_then(|_| c.strings(1)),
-        op::CHUNK_INDEX => c
-            .skip(32)
-            .and_then(|_| c.blob())
-            .and_then(|_| c.skip(8))
-            .and_then(|_| c.strings(1)),
-        op::ATTACHMENT => c
-            .skip(16)
-            .and_then(|_| c.strings(2))
-            .and_then(|_| c.blob64())
-            .and_then(|_| c.skip(4)),
-        op::ATTACHMENT_INDEX => c.skip(40).and_then(|_| c.strings(2)),
-        op::METADATA => c.strings(1).and_then(|_| c.string_map()),
-        op::METADATA_INDEX => c.skip(16).and_then(|_| c.strings(1)),
-        _ => Some(()),
-    };
-    ok.ok_or_else(|| {
-        format!(
-            "a record (opcode {opcode:#04x}, {} bytes) declares a field longer than itself",
-            body.len()
-        )
-    })
-}
-
-/// A read position in a record's body; every step fails past its end.
-struct Cursor<'a> {
-    body: &'a [u8],
-    at: usize,
-}
-
-impl Cursor<'_> {
-    fn skip(&mut self, n: usize) -> Option<()> {
-        let end = self.at.checked_add(n)?;
-        (end <= self.body.len()).then(|| self.at = end)
-    }
-
-    fn u16(&mut self) -> Option<u16> {
-        let b = self.body.get(self.at..self.at.checked_add(2)?)?;
-        self.at += 2;
-        Some(u16::from_le_bytes(b.try_into().ok()?))
-    }
-
-    /// A u32 length and that many bytes of UTF-8.
-    fn string(&mut self) -> Option<&str> {
-        let n = self.u32()?;
-        let b = self.body.get(self.at..self.at.checked_add(n)?)?;
-        self.at += n;
-        std::str::from_utf8(b).ok()
-    }
-
-    fn u32(&mut self) -> Option<usize> {
-        let b = self.body.get(self.at..self.at.checked_add(4)?)?;
-        self.at += 4;
-        Some(u32::from_le_bytes(b.try_into().ok()?) as usize)
-    }
-
-    fn u64(&mut self) -> Option<u64> {
-        let b = self.body.get(self.at..self.at.checked_add(8)?)?;
-        self.at += 8;
-        Some(u64::from_le_bytes(b.try_into().ok()?))
-    }
-
-    /// `n` strings, each a u32 length and its bytes.
-    fn strings(&mut self, n: usize) -> Option<()> {
-        (0..n).try_for_each(|_| {
-            let len = self.u32()?;
-            self.skip(len)
-        })
-    }
-
-    /// A u32 byte length and that many bytes.
-    fn blob(&mut self) -> Option<()> {
-        let len = self.u32()?;
-        self.skip(len)
-    }
-
-    /// A u64 byte length and that many bytes.
-    fn blob64(&mut self) -> Option<()> {
-        let len = usize::try_from(self.u64()?).ok()?;
-        self.skip(len)
-    }
-
-    /// A map of strings: a u32 byte length, then key and value strings
-    /// until that many bytes are read (as the mcap crate reads it).
-    fn string_map(&mut self) -> Option<()> {
-        let len = self.u32()?;
-        let end = self.at.checked_add(len)?;
-        if end > self.body.len() {
-            return None;
-        }
-        while self.at < end {
-            self.strings(2)?;
-        }
-        Some(())
-    }
+    (offsets, None)
 }
 
 #[cfg(test)]
@@ -379,7 +359,7 @@ mod tests {
         buf.extend(u64::MAX.to_le_bytes());
         buf.extend([0; 8]);
         assert_eq!(buf.len(), 25);
-        let got: Vec<_> = Records::new(&buf, false).collect();
+        let got: Vec<_> = Records::new(&buf).collect();
         assert_eq!(got.len(), 1);
         let e = got[0].as_ref().unwrap_err();
         assert!(e.is_damage() && e.message().contains("length"), "{e:?}");
@@ -392,7 +372,7 @@ mod tests {
             buf.push(op::METADATA);
             buf.extend(len.to_le_bytes());
             buf.extend([0; 64]);
-            let got: Vec<_> = Records::new(&buf, false).collect();
+            let got: Vec<_> = Records::new(&buf).collect();
             assert!(got[0].is_err(), "a {len}-byte record");
         }
     }
@@ -404,7 +384,7 @@ mod tests {
         let mut body = u32::MAX.to_le_bytes().to_vec();
         body.extend(string("lib"));
         let buf = file(&[(op::HEADER, body)]);
-        let got: Vec<_> = Records::new(&buf, false).collect();
+        let got: Vec<_> = Records::new(&buf).collect();
         let e = got[0].as_ref().unwrap_err();
         assert!(
             e.message().contains("declares a field longer than itself"),
@@ -422,7 +402,7 @@ mod tests {
         body.extend(0u64.to_le_bytes());
         body.extend([0; 2]);
         let buf = file(&[(op::ATTACHMENT, body)]);
-        let got: Vec<_> = Records::new(&buf, false).collect();
+        let got: Vec<_> = Records::new(&buf).collect();
         assert!(got[0].is_err());
     }
 
@@ -436,7 +416,7 @@ mod tests {
         meta.extend((map.len() as u32).to_le_bytes());
         meta.extend(map);
         let buf = file(&[(op::HEADER, header), (op::METADATA, meta)]);
-        let got: Vec<Record> = Records::new(&buf, false).map(Result::unwrap).collect();
+        let got: Vec<Record> = Records::new(&buf).map(Result::unwrap).collect();
         assert!(matches!(&got[0], Record::Header(h) if h.profile == "saccade"));
         assert!(matches!(&got[1], Record::Metadata(m) if m.metadata["k"] == "v"));
     }
@@ -446,7 +426,7 @@ mod tests {
         let mut header = string("saccade");
         header.extend(string("test"));
         let buf = file(&[(op::HEADER, header)]);
-        let got: Vec<_> = Records::new(&buf[..buf.len() - 3], false).collect();
+        let got: Vec<_> = Records::new(&buf[..buf.len() - 3]).collect();
         assert!(matches!(&got[0], Err(Stop::Cut(_))), "{got:?}");
     }
 
@@ -465,13 +445,105 @@ mod tests {
         buf.extend(string(""));
         buf.extend(u64::MAX.to_le_bytes());
         buf.extend([0x05, 40, 0, 0, 0, 0, 0, 0, 0, 1, 2]);
-        let got: Vec<_> = Records::new(&buf, false).collect();
+        let got: Vec<_> = Records::new(&buf).collect();
         assert!(matches!(got.last(), Some(Err(Stop::Cut(_)))), "{got:?}");
         // The same chunk with a finished length is damage.
         let at = buf.len() - 11 - 8 - 4 - 4 - 8 - 16 - 8;
         buf[at..at + 8].copy_from_slice(&40u64.to_le_bytes());
-        let got: Vec<_> = Records::new(&buf, false).collect();
+        let got: Vec<_> = Records::new(&buf).collect();
         assert!(matches!(got.last(), Some(Err(Stop::Damaged(_)))), "{got:?}");
+    }
+
+    #[test]
+    fn a_chunk_whose_compression_name_is_longer_than_it_is_damage() {
+        // Times, uncompressed size and CRC, then the name's length.
+        let mut body = vec![0u8; 28];
+        body.extend(u32::MAX.to_le_bytes());
+        body.extend(b"zstd");
+        let buf = file(&[(op::CHUNK, body)]);
+        let got: Vec<_> = Records::new(&buf).collect();
+        let e = got[0].as_ref().unwrap_err();
+        assert!(
+            e.is_damage() && e.message().contains("longer than itself"),
+            "{e:?}"
+        );
+    }
+
+    /// Three messages on one channel, a chunk each, zstd or not.
+    fn three_chunks(compress: bool) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        let mut w = mcap::WriteOptions::new()
+            .compression(compress.then_some(mcap::Compression::Zstd))
+            .create(&mut out)
+            .unwrap();
+        let none = std::collections::BTreeMap::new();
+        let ch = w.add_channel(0, "/t", "json", &none).unwrap();
+        for i in 0..3u64 {
+            let h = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i as u32,
+                log_time: 10 * (i + 1),
+                publish_time: 10 * (i + 1),
+            };
+            w.write_to_known_channel(&h, format!("{{\"n\":{i}}}").repeat(20).as_bytes())
+                .unwrap();
+            w.flush().unwrap();
+        }
+        w.finish().unwrap();
+        drop(w);
+        out.into_inner()
+    }
+
+    fn messages(buf: &[u8]) -> (Vec<u64>, Vec<CorruptChunk>) {
+        let mut r = Records::new(buf);
+        let times = r
+            .by_ref()
+            .filter_map(|x| match x.unwrap() {
+                Record::Message { header, .. } => Some(header.log_time),
+                _ => None,
+            })
+            .collect();
+        (times, r.corrupt)
+    }
+
+    #[test]
+    fn a_chunk_whose_crc_differs_is_skipped_and_the_next_read() {
+        for compress in [false, true] {
+            let clean = three_chunks(compress);
+            let (times, corrupt) = messages(&clean);
+            assert_eq!((times, corrupt.len()), (vec![10, 20, 30], 0));
+            let chunks = crate::fuzz::mutate::chunk_data(&clean);
+            assert_eq!(chunks.len(), 3);
+            // A bit flipped in the middle chunk's records, its CRC kept.
+            let (_, from, to) = chunks[1];
+            let mut bad = clean.clone();
+            bad[(from + to) / 2] ^= 0x10;
+            let (times, corrupt) = messages(&bad);
+            assert_eq!(times, [10, 30], "compressed: {compress}");
+            assert_eq!(corrupt.len(), 1);
+            let c = &corrupt[0];
+            assert_eq!((c.chunk, c.log_time_ns, c.channels.len()), (1, (20, 20), 1));
+            assert_eq!(c.offset as usize, chunks_at(&clean)[1]);
+            assert!(
+                c.why.contains("CRC") || c.why.contains("decompress"),
+                "{}",
+                c.why
+            );
+            // The data section's CRC says so too; the summary's does not.
+            let crc = super::super::integrity::sections(&bad);
+            assert_eq!(crc.data, super::super::integrity::Crc::Differs);
+            assert_eq!(crc.summary, super::super::integrity::Crc::Matches);
+            let crc = super::super::integrity::sections(&clean);
+            assert_eq!(crc.data, super::super::integrity::Crc::Matches);
+        }
+    }
+
+    fn chunks_at(buf: &[u8]) -> Vec<usize> {
+        chunk_offsets(buf)
+            .0
+            .into_iter()
+            .map(|a| a as usize)
+            .collect()
     }
 
     #[test]

@@ -74,8 +74,11 @@ struct Open {
 pub struct Recorder {
     open: Mutex<Option<Open>>,
     images: ImageMode,
+    /// The file, named in its write errors.
+    path: std::path::PathBuf,
     /// The first write error; recording stops there, the run goes on.
-    pub error: Mutex<Option<String>>,
+    /// [`Recorder::finish`] names the file with it.
+    pub error: Arc<Mutex<Option<String>>>,
     /// Where the time spent recording is booked.
     pub times: Arc<HostTimes>,
 }
@@ -90,13 +93,13 @@ impl Recorder {
             .profile(PROFILE)
             .library(concat!("saccade ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| with_cause(&e))?;
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: RUN_METADATA.into(),
                 metadata: run_metadata(run),
             })
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| with_cause(&e))?;
         Ok(Recorder {
             open: Mutex::new(Some(Open {
                 writer,
@@ -105,7 +108,8 @@ impl Recorder {
                 sequence: 0,
             })),
             images: run.images,
-            error: Mutex::new(None),
+            path: path.to_path_buf(),
+            error: Arc::default(),
             times: Arc::default(),
         })
     }
@@ -132,18 +136,18 @@ impl Recorder {
             metadata,
         });
         drop(guard);
-        self.fail_on(written.map_err(|e| e.to_string()));
+        self.fail_on(written.map_err(|e| with_cause(&e)));
     }
 
     /// Writes the summary and closes the file; the first error, if any.
     pub fn finish(&self) -> Result<(), String> {
         if let Some(mut open) = self.open.lock().expect("recorder lock").take() {
             let done = HostTimes::time(&self.times.recording_ns, || open.writer.finish())
-                .map_err(|e| e.to_string());
+                .map_err(|e| with_cause(&e));
             self.fail_on(done);
         }
         match self.error.lock().expect("recorder lock").clone() {
-            Some(e) => Err(e),
+            Some(e) => Err(format!("cannot write {}: {e}", self.path.display())),
             None => Ok(()),
         }
     }
@@ -284,7 +288,7 @@ struct Msg {
 /// panorama's header and segmentation, particles, mirror commands,
 /// detections, targets, the stage row). The file writes each kind as a
 /// chunk: a replay from recorded detections skips the first kind unread
-/// ([`super::read::without_chunks_of`]), and a cut file keeps every stage
+/// ([`super::lean::without_chunks_of`]), and a cut file keeps every stage
 /// whose decisions it holds with its images, which come first.
 #[derive(Default)]
 struct StageMessages {
@@ -451,6 +455,13 @@ fn publish(live: &LiveView, msgs: StageMessages, now: RigTime) {
 }
 
 impl Recorder {
+    /// The first write error, once one came (a full disk, a file past its
+    /// size limit): the file keeps every stage written before it.
+    pub fn failed(&self) -> Option<String> {
+        let e = self.error.lock().expect("recorder lock").clone()?;
+        Some(format!("cannot write {}: {e}", self.path.display()))
+    }
+
     /// Whether it still writes (a write error closes it).
     fn is_open(&self) -> bool {
         self.open.lock().expect("recorder lock").is_some()
@@ -466,7 +477,7 @@ impl Recorder {
         let written =
             write_chunk(open, &msgs.images).and_then(|_| write_chunk(open, &msgs.decisions));
         drop(guard);
-        if self.fail_on(written.map_err(|e| e.to_string())).is_none()
+        if self.fail_on(written.map_err(|e| with_cause(&e))).is_none()
             && let Some(mut open) = self.open.lock().expect("recorder lock").take()
         {
             let _ = open.writer.finish();
@@ -510,5 +521,15 @@ fn header(open: &mut Open, channel_id: u16, at: RigTime) -> MessageHeader {
         sequence: open.sequence,
         log_time: at.0,
         publish_time: at.0,
+    }
+}
+
+/// An error in words with what caused it (the mcap crate's I/O error says
+/// "I/O error from writing" and keeps the reason, e.g. a full disk, as its
+/// source).
+fn with_cause(e: &dyn std::error::Error) -> String {
+    match e.source() {
+        Some(cause) => format!("{e}: {cause}"),
+        None => e.to_string(),
     }
 }

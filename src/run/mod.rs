@@ -310,8 +310,10 @@ pub fn run_search(
     Ok((report, search))
 }
 
-/// Runs stages until the run is over or `interrupt` is set, calling
-/// `on_stage` after each.
+/// Runs stages until the run is over, `interrupt` is set or the recording
+/// fails, calling `on_stage` after each. A recording that fails (a disk
+/// that fills) ends the run as a signal does, after the stage in
+/// progress: a run that goes on unrecorded would lose what it sees.
 pub fn drive(
     search: &mut Search,
     interrupt: Option<&AtomicBool>,
@@ -326,10 +328,18 @@ pub fn drive(
         }
         next = rows.last().map_or(next, |r| r.stage + 1);
         let interrupted = interrupt.is_some_and(|f| f.load(Ordering::Relaxed));
-        if interrupted {
-            search.app.world_mut().resource_mut::<Progress>().error = Some(INTERRUPTED.into());
+        let failed = search
+            .app
+            .world()
+            .get_resource::<Recorder>()
+            .and_then(Recorder::failed);
+        let mut progress = search.app.world_mut().resource_mut::<Progress>();
+        if let Some(e) = &failed {
+            progress.error = Some(format!("{RECORDING_FAILED}{e}"));
+        } else if interrupted {
+            progress.error = Some(INTERRUPTED.into());
         }
-        if !more || interrupted {
+        if !more || interrupted || failed.is_some() {
             break;
         }
     }
@@ -355,6 +365,9 @@ fn keep_latest<T>(rows: &mut Vec<T>) {
     }
 }
 
+/// How the error of a run whose recording failed begins.
+pub const RECORDING_FAILED: &str = "the recording failed: ";
+
 /// The error of a run ended by SIGINT or SIGTERM.
 pub const INTERRUPTED: &str = "interrupted by a signal";
 
@@ -365,7 +378,7 @@ pub fn finish_recording(search: &mut Search) {
     {
         let mut progress = search.app.world_mut().resource_mut::<Progress>();
         if progress.error.is_none() {
-            progress.error = Some(format!("the recording failed: {e}"));
+            progress.error = Some(format!("{RECORDING_FAILED}{e}"));
         }
     }
 }

@@ -19,6 +19,7 @@ use crate::recording::load::Recording;
 use crate::recording::records::{ImageMode, MirrorRecord, Stamped};
 use crate::recording::{Recorder, RunDescription};
 use crate::sim::{SceneRenderer, SimFaults, SimMirror, SimSearchCamera, SimWideCamera};
+use saccade_components::limits::echo;
 use saccade_components::search::{SearchConfig, StageRow};
 use serde_json::Value;
 use std::path::Path;
@@ -32,9 +33,12 @@ use std::sync::Arc;
 pub fn changed_config(config: &SearchConfig, sets: &[String]) -> Result<SearchConfig, String> {
     let mut v = serde_json::to_value(config).expect("a config serialises");
     for set in sets {
-        let (key, value) = set
-            .split_once('=')
-            .ok_or_else(|| format!("--set {set}: expected KEY=VALUE (e.g. --set stage_size=30)"))?;
+        let (key, value) = set.split_once('=').ok_or_else(|| {
+            format!(
+                "--set {}: expected KEY=VALUE (e.g. --set stage_size=30)",
+                echo(set)
+            )
+        })?;
         let value: Value = serde_json::from_str(value).unwrap_or(Value::String(value.into()));
         let mut slot = &mut v;
         for part in key.split('.') {
@@ -46,8 +50,9 @@ pub fn changed_config(config: &SearchConfig, sets: &[String]) -> Result<SearchCo
                 Some(s) => s,
                 None => {
                     return Err(format!(
-                        "--set {set}: the search configuration has no `{key}`; its fields here \
-                         are {}",
+                        "--set {}: the search configuration has no `{}`; its fields here are {}",
+                        echo(set),
+                        echo(key),
                         known.join(", ")
                     ));
                 }
@@ -55,11 +60,13 @@ pub fn changed_config(config: &SearchConfig, sets: &[String]) -> Result<SearchCo
         }
         *slot = value;
     }
+    // A value of the wrong kind is quoted by serde, in full.
+    let sets = echo(&sets.join(" "));
     let changed: SearchConfig =
-        serde_json::from_value(v).map_err(|e| format!("--set {}: {e}", sets.join(" ")))?;
+        serde_json::from_value(v).map_err(|e| format!("--set {sets}: {}", echo(&e.to_string())))?;
     changed
         .validate()
-        .map_err(|e| format!("--set {}: {e}", sets.join(" ")))?;
+        .map_err(|e| format!("--set {sets}: {e}"))?;
     Ok(changed)
 }
 
@@ -75,6 +82,20 @@ pub struct StageDiff {
     pub targets: [Option<u32>; 2],
     pub recall: [Option<f64>; 2],
     pub rig_time_s: [Option<f64>; 2],
+}
+
+/// Why a what-if failed: its input (the recording, the changes), or the
+/// recording it writes (`out`), which the error must name.
+#[derive(Debug)]
+pub enum WhatIfError {
+    Input(String),
+    Output(String),
+}
+
+impl From<String> for WhatIfError {
+    fn from(e: String) -> WhatIfError {
+        WhatIfError::Input(e)
+    }
 }
 
 /// What a what-if replay did.
@@ -95,7 +116,7 @@ pub fn what_if(
     options: &ReplayOptions,
     sets: &[String],
     out: &Path,
-) -> Result<WhatIf, String> {
+) -> Result<WhatIf, WhatIfError> {
     let run = &recording.run;
     let config = changed_config(&run.config, sets)?;
     let detector = replayed_model(&run.detector, options.detector.as_deref(), "detector")?;
@@ -104,6 +125,7 @@ pub fn what_if(
         true => None,
         false => recording.scene()?,
     };
+    let written;
     let (stopped, ap) = match scene {
         Some(scene) => {
             let rig = &run.rig;
@@ -124,7 +146,10 @@ pub fn what_if(
                 ))),
                 ..RunSetup::on(renderer, config)
             };
-            setup.recorder = Some(super::recorder_for(out, &setup, ImageMode::None)?);
+            let recorder =
+                super::recorder_for(out, &setup, ImageMode::None).map_err(WhatIfError::Output)?;
+            written = Some(recorder.error.clone());
+            setup.recorder = Some(recorder);
             let (report, _) = run_search(setup, |_| {})?;
             (report.error, Some(report.ap))
         }
@@ -138,7 +163,8 @@ pub fn what_if(
                 rig: &run.rig,
                 labels: run.labels,
             };
-            let recorder = Recorder::create(out, &description)?;
+            let recorder = Recorder::create(out, &description).map_err(WhatIfError::Output)?;
+            written = Some(recorder.error.clone());
             let options = ReplayOptions {
                 verify: false,
                 ..options.clone()
@@ -147,8 +173,13 @@ pub fn what_if(
             (r.diverged, None)
         }
     };
-    let bytes = crate::files::read(out, crate::files::FileKind::Recording)?;
-    let mine = Recording::read_with(&bytes, false)?;
+    // A write error (a full disk) is the output's, not the recording's.
+    if let Some(e) = written.and_then(|w| w.lock().expect("recorder lock").clone()) {
+        return Err(WhatIfError::Output(e));
+    }
+    let bytes =
+        crate::files::read(out, crate::files::FileKind::Recording).map_err(WhatIfError::Output)?;
+    let mine = Recording::read_with(&bytes, false).map_err(WhatIfError::Output)?;
     Ok(WhatIf {
         sets: sets.to_vec(),
         stages: compare(&recording, &mine)?,

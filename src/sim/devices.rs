@@ -32,7 +32,10 @@ impl SimFaults {
             ("search_drop_rate", self.search_drop_rate),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(format!("faults.{name} must be in [0, 1], found {p}"));
+                return Err(format!(
+                    "faults.{name} must be in [0, 1], found {}",
+                    saccade_components::limits::Shown(p)
+                ));
             }
         }
         Ok(())

@@ -87,14 +87,17 @@ impl Knobs {
         }
         for (flag, v) in [("--moving", k.moving), ("--occluded", k.occluded)] {
             if !(0.0..=1.0).contains(&v) {
-                return Err(format!("{flag} is a fraction in [0, 1], found {v}"));
+                return Err(format!(
+                    "{flag} is a fraction in [0, 1], found {}",
+                    saccade_components::limits::Shown(v)
+                ));
             }
         }
         if !(0.15..=0.75).contains(&k.high_prob) {
             return Err(format!(
                 "--high-prob is the share of the field covered by high-probability regions, \
                  0.15 to 0.75 (the paper uses 0.27 to 0.63), found {}",
-                k.high_prob
+                saccade_components::limits::Shown(k.high_prob)
             ));
         }
         Ok(k)
