@@ -326,5 +326,8 @@ fn a_continuous_run_whose_disk_fills_ends_naming_the_file_and_its_stages_replay(
     assert!(verify.status.success(), "{said}");
     let report = String::from_utf8_lossy(&verify.stdout);
     assert!(report.contains("the file is cut"), "{report}");
-    assert!(report.contains("match the recording bit for bit"), "{report}");
+    assert!(
+        report.contains("match the recording bit for bit"),
+        "{report}"
+    );
 }

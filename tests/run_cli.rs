@@ -197,3 +197,35 @@ fn a_long_search_revisits_targets_it_found_early() {
         .count();
     assert!(revisited >= 5, "{revisited} targets revisited");
 }
+
+#[test]
+fn a_recorded_run_says_its_data_rate_and_how_long_the_disk_lasts() {
+    let file = common::scratch("run", "rate.mcap");
+    // 4 400 gazes: past the 10 s of rig time the rate is measured over.
+    let out = saccade(&[
+        "run",
+        "--budget",
+        "4400",
+        "--detector",
+        "builtin",
+        "--segmenter",
+        "builtin",
+        "--record-images",
+        "none",
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let notes: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("note: recording"))
+        .collect();
+    assert_eq!(notes.len(), 1, "{err}");
+    assert!(
+        notes[0].contains(" MB a second of rig time; the disk has "),
+        "{}",
+        notes[0]
+    );
+    assert!(notes[0].ends_with(" minutes of it"), "{}", notes[0]);
+}

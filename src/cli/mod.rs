@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 pub mod args;
 pub mod calibrate;
 pub mod devices;
+pub mod disk;
 pub mod emulate;
 pub mod inspect;
 pub mod replay;

@@ -255,9 +255,17 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
         setup.interrupt = Some(interrupt_on_signal());
     }
     let quiet = args.quiet;
+    let mut rate = args
+        .record
+        .as_deref()
+        .filter(|_| !quiet)
+        .map(super::disk::RateNote::new);
     let (report, mut search) = run_search(setup, |row| {
         if !quiet {
             print_stage(row);
+        }
+        if let Some(note) = &mut rate {
+            note.after(row.rig_time_s);
         }
     })
     .map_err(Error::Usage)?;
