@@ -173,3 +173,59 @@ fn each_corrupt_chunk_is_placed_in_its_stage_and_skip_corrupt_replays_the_stages
         );
     }
 }
+
+#[test]
+fn bytes_changed_outside_every_chunk_are_corrupt_and_never_verified() {
+    let clean_path = temp("outside.mcap");
+    let mut bytes = record(&clean_path, "80");
+    // The recorded stage size, in the run's metadata (a record of its
+    // own, outside every chunk): one digit changed, the file still well
+    // formed, and every stage's decisions now differ from the replay's.
+    let field = br#""stage_size":40"#;
+    let at = bytes
+        .windows(field.len())
+        .position(|w| w == field)
+        .expect("the stage size is in the metadata");
+    bytes[at + field.len() - 1] = b'1';
+    let path = temp("outside-mutant.mcap");
+    std::fs::write(&path, &bytes).unwrap();
+    let file = path.to_str().unwrap();
+    let out = saccade(&["inspect", file]);
+    assert_eq!(out.status.code(), Some(4), "{}", text(&out));
+    assert!(
+        text(&out).contains("data-section CRC DIFFERS"),
+        "{}",
+        text(&out)
+    );
+    // No stage can be blamed: refused, and with --skip-corrupt replayed
+    // but never called verified.
+    for from in ["acquire", "detect"] {
+        let out = saccade(&["replay", file, "--from", from, "--verify", "--quiet"]);
+        assert_eq!(out.status.code(), Some(4), "{}", text(&out));
+        let out = saccade(&[
+            "replay",
+            file,
+            "--from",
+            from,
+            "--verify",
+            "--skip-corrupt",
+            "--quiet",
+        ]);
+        assert_eq!(out.status.code(), Some(4), "{}", text(&out));
+        assert!(
+            text(&out).contains("the file is not verified"),
+            "{}",
+            text(&out)
+        );
+        assert!(!text(&out).contains("drift"), "{}", text(&out));
+    }
+    let out = saccade(&[
+        "replay",
+        file,
+        "--from",
+        "detect",
+        "--skip-corrupt",
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+}

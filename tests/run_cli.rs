@@ -227,5 +227,5 @@ fn a_recorded_run_says_its_data_rate_and_how_long_the_disk_lasts() {
         "{}",
         notes[0]
     );
-    assert!(notes[0].ends_with(" minutes of it"), "{}", notes[0]);
+    assert!(notes[0].ends_with(" minutes of rig time"), "{}", notes[0]);
 }

@@ -56,13 +56,25 @@ pub const THREADS_MAX: usize = 64;
 pub const ECHO_MAX: usize = 100;
 
 /// Input repeated in an error, cut to [`ECHO_MAX`] characters with its
-/// length stated where it is longer: a 100 kB value named in full buries
-/// the message, and a terminal may take its bytes for commands.
+/// length stated where it is longer, its control characters escaped: a
+/// 100 kB value named in full buries the message, and a terminal may take
+/// an escape sequence in it for a command.
 pub fn echo(input: &str) -> String {
-    match input.char_indices().nth(ECHO_MAX) {
-        None => input.to_string(),
-        Some((at, _)) => format!("{}… ({} bytes)", &input[..at], input.len()),
+    let (kept, cut) = match input.char_indices().nth(ECHO_MAX) {
+        None => (input, false),
+        Some((at, _)) => (&input[..at], true),
+    };
+    let mut out: String = kept
+        .chars()
+        .map(|c| match c.is_control() {
+            true => c.escape_default().to_string(),
+            false => c.to_string(),
+        })
+        .collect();
+    if cut {
+        out += &format!("… ({} bytes)", input.len());
     }
+    out
 }
 
 /// A number as an error shows it: as Rust writes it where that is short,
@@ -167,6 +179,8 @@ mod tests {
             e.starts_with(&"é".repeat(100)) && e.ends_with("(300 bytes)"),
             "{e}"
         );
+        // An escape sequence is shown, not sent to the terminal.
+        assert_eq!(echo("a\u{1b}[2Jb\n"), "a\\u{1b}[2Jb\\n");
         assert_eq!(Shown(1e300).to_string(), "1e300");
         assert_eq!(Shown(-2.5e-300).to_string(), "-2.5e-300");
         assert_eq!(Shown(0.25).to_string(), "0.25");

@@ -49,7 +49,7 @@ pub fn describe(path: &Path, bytes_per_s: f64, free: Option<u64>) -> String {
     );
     match free {
         Some(free) if bytes_per_s > 0.0 => format!(
-            "{rate}; the disk has {:.1} GB free, about {:.0} minutes of it",
+            "{rate}; the disk has {:.1} GB free, about {:.0} minutes of rig time",
             free as f64 / 1e9,
             free as f64 / bytes_per_s / 60.0
         ),
@@ -82,7 +82,7 @@ mod tests {
         assert_eq!(
             line,
             "note: recording run.mcap at 34.0 MB a second of rig time; the disk has 122.4 GB \
-             free, about 60 minutes of it"
+             free, about 60 minutes of rig time"
         );
         assert!(!describe(p, 34e6, None).contains("free"));
     }

@@ -43,7 +43,7 @@ pub fn inspect_command(args: InspectArgs) -> Result<()> {
     });
     if args.json {
         let mut v = serde_json::to_value(&inv).expect("an inventory serialises");
-        v["intact"] = serde_json::Value::Bool(!inv.is_corrupt());
+        v["intact"] = serde_json::Value::Bool(!inv.is_corrupt() && !inv.damaged);
         if let Some(m) = &modes {
             v["replay"] = serde_json::to_value(m).expect("modes serialise");
         }

@@ -178,13 +178,16 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
     let damage = recording
         .damaged
         .then(|| recording.stopped.clone().unwrap_or_default());
-    let (report, mut search) = replay(recording, &options, |row| {
+    let (mut report, mut search) = replay(recording, &options, |row| {
         if !quiet {
             crate::cli::args::print_stage(row);
         }
         pace.wait(begun, row.rig_time_s);
     })
     .map_err(fail)?;
+    // Stages of a corrupt file that match are not called verified (the
+    // error line says what matched).
+    report.verified &= !recording_corrupt;
     if args.dump {
         print_dump(&mut search, args.json, &report);
     } else if args.json {
@@ -194,6 +197,18 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         );
     } else {
         print_summary(&report);
+    }
+    // A corrupt file's changed bytes may be what any difference comes
+    // from: it is never called drift or a divergence, nor verified.
+    let differed =
+        report.difference.is_some() || report.diverged.is_some() || report.drift.is_some();
+    if recording_corrupt && (args.verify || differed) {
+        return Err(corrupt_outcome(
+            &args.file,
+            &report,
+            &corruption,
+            skipped.is_some(),
+        ));
     }
     let failed = |message: String| Error::Replay {
         path: args.file.clone(),
@@ -220,23 +235,46 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
             report.stages
         )));
     }
-    if args.verify && recording_corrupt {
-        let n = report.verified_stages;
-        let message = match skipped {
-            Some(_) => format!(
-                "corrupt: {corruption}; the {n} stages before it verified, and no stage from it \
-                 on is verified"
-            ),
-            None => {
-                format!("corrupt: {corruption}; {n} stages matched, and the file is not verified")
-            }
-        };
-        return Err(Error::Corrupt {
-            path: args.file.clone(),
-            message,
-        });
-    }
     Ok(())
+}
+
+/// How a replay of a corrupt file (`--skip-corrupt`) ends: exit 4, saying
+/// what matched and what differed, and that neither tells anything of
+/// the models or the search. `placed`: the corruption lies in stages,
+/// and the replay stopped before the first of them.
+fn corrupt_outcome(
+    path: &std::path::Path,
+    report: &crate::run::replay::ReplayReport,
+    corruption: &str,
+    placed: bool,
+) -> Error {
+    let n = report.verified_stages;
+    let stages = if n == 1 { "stage" } else { "stages" };
+    let mut message = match placed {
+        true => format!(
+            "corrupt: {corruption}; the {n} {stages} before it verified, and no stage from it on \
+             is verified"
+        ),
+        false => {
+            format!("corrupt: {corruption}; {n} {stages} matched, and the file is not verified")
+        }
+    };
+    let differed = report
+        .difference
+        .as_ref()
+        .map(ToString::to_string)
+        .or_else(|| report.diverged.as_ref().map(ToString::to_string))
+        .or_else(|| report.drift.as_ref().map(|d| d.describe()));
+    if let Some(d) = differed {
+        message += &format!(
+            "; the replay differed from it ({d}), which the changed bytes may explain: it is \
+             neither drift nor a divergence"
+        );
+    }
+    Error::Corrupt {
+        path: path.to_path_buf(),
+        message,
+    }
 }
 
 /// Where a corrupt recording's replay stops: before `before + 1`, the
@@ -262,8 +300,12 @@ fn corrupt_stages(args: &ReplayArgs, recording: &Recording) -> Result<Option<Ski
         let verb = if args.verify { "verified" } else { "replayed" };
         let hint = match first {
             Some(0) => "no stage comes before it".to_string(),
+            Some(1) => "--skip-corrupt replays stage 0, the one before it".to_string(),
             Some(s) => format!("--skip-corrupt replays the {s} stages before it"),
-            None => "--skip-corrupt replays it all the same, unverified".to_string(),
+            None if args.verify => {
+                "--skip-corrupt replays it all the same, and still exits 4".to_string()
+            }
+            None => "--skip-corrupt replays it all the same".to_string(),
         };
         return Err(corrupt(format!(
             "corrupt: {what}: its bytes changed after they were written, so it is not {verb} \

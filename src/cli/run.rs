@@ -283,6 +283,12 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
                 report.stages.saturating_sub(1)
             )));
         }
+        Some(err) if let Some(why) = err.strip_prefix(crate::run::RECORDING_UNFINISHED) => {
+            return Err(Error::Usage(format!(
+                "{why}; the run ended, every stage is in the file and it replays, without the \
+                 summary that indexes it"
+            )));
+        }
         Some(err) => return Err(Error::Usage(format!("the run stopped early: {err}"))),
         None => {}
     }

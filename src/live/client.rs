@@ -94,6 +94,8 @@ pub struct Client {
     stop: Arc<AtomicBool>,
     /// Its handshake is done and it holds a viewer slot.
     admitted: Arc<AtomicBool>,
+    /// The server cut it ([`Client::cut`]).
+    cut: AtomicBool,
     /// Where it comes from, and when it connected.
     pub peer: IpAddr,
     pub connected: Instant,
@@ -140,6 +142,7 @@ impl Client {
             closed,
             stop,
             admitted,
+            cut: AtomicBool::new(false),
             peer,
             connected: Instant::now(),
             stream,
@@ -169,7 +172,13 @@ impl Client {
     /// Cuts the connection: a read or write of its thread fails at once,
     /// so its handshake ends however the peer sends.
     pub fn cut(&self) {
+        self.cut.store(true, Ordering::Relaxed);
         let _ = self.stream.shutdown(Shutdown::Both);
+    }
+
+    /// Whether it has been cut (its thread may not have seen it yet).
+    pub fn is_cut(&self) -> bool {
+        self.cut.load(Ordering::Relaxed)
     }
 
     pub fn subscribed(&self, channel: u32) -> bool {

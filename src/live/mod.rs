@@ -11,10 +11,11 @@
 //! writing. The run's decisions never see the server: a recording made
 //! with viewers attached is the same, byte for byte, as one made without.
 //!
-//! And no one may lock the view: a connection takes a viewer's place only
-//! once its handshake is done, handshakes have a cap of their own and a
-//! wall-clock deadline, and one address a limit, so slow or idle
-//! connections, however many, cannot keep a viewer out (docs/live.md).
+//! And connections that never finish a handshake cannot lock the view: a
+//! connection takes a viewer's place only once its handshake is done,
+//! handshakes have a cap of their own and a wall-clock deadline, and one
+//! address a limit, so slow or idle connections, however many, cannot keep
+//! a viewer out (docs/live.md says what this does not stop).
 
 mod client;
 pub mod protocol;
@@ -216,6 +217,11 @@ impl LiveServer {
             let _ = accept.join();
         }
         let clients = std::mem::take(&mut *self.shared.clients.lock().expect("live clients"));
+        // Connections still in their handshake never look at `stop`: cut
+        // them all first, so closing does not wait on each in turn.
+        for c in clients.iter().filter(|c| c.in_handshake()) {
+            c.cut();
+        }
         for c in clients {
             c.close();
         }
@@ -278,7 +284,11 @@ fn admit_connection(shared: &Arc<Shared>, stream: std::net::TcpStream, peer: std
         refuse();
         return;
     }
-    let handshakes: Vec<&Client> = clients.iter().filter(|c| c.in_handshake()).collect();
+    // Those cut already are on their way out: the cap counts the others.
+    let handshakes: Vec<&Client> = clients
+        .iter()
+        .filter(|c| c.in_handshake() && !c.is_cut())
+        .collect();
     if handshakes.len() >= MAX_HANDSHAKES
         && let Some(oldest) = handshakes.iter().min_by_key(|c| c.connected)
     {

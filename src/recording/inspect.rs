@@ -240,8 +240,11 @@ impl Inventory {
             );
         }
         out += &format!("integrity   {}\n", self.integrity_line());
-        for c in &self.corrupt {
+        for c in self.corrupt.iter().take(20) {
             out += &format!("  corrupt   {}\n", c.describe());
+        }
+        if self.corrupt.len() > 20 {
+            out += &format!("  corrupt   and {} more chunks\n", self.corrupt.len() - 20);
         }
         if self.corrupt.is_empty() && self.crc.data == Crc::Differs {
             out += "  corrupt   the data section differs from its CRC outside every chunk's records (a chunk's header or a message index)\n";

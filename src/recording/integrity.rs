@@ -43,8 +43,9 @@ pub struct Sections {
 pub struct CorruptChunk {
     /// Its place among the file's chunks, from 0.
     pub chunk: usize,
-    /// Where its record begins in the file, bytes.
-    pub offset: u64,
+    /// Where its record begins in the file, bytes, where the records'
+    /// lengths lead there.
+    pub offset: Option<u64>,
     /// The log times of its first and last message, as its header says.
     pub log_time_ns: (u64, u64),
     /// The channels its message indexes name (they lie outside the chunk).
@@ -59,11 +60,15 @@ pub struct CorruptChunk {
 impl CorruptChunk {
     /// `chunk 7 (byte 123456, stage 3): why`.
     pub fn describe(&self) -> String {
-        let stage = self.stage.map_or(String::new(), |s| format!(", stage {s}"));
-        format!(
-            "chunk {} (byte {}{stage}): {}",
-            self.chunk, self.offset, self.why
-        )
+        let at = [
+            self.offset.map(|b| format!("byte {b}")),
+            self.stage.map(|s| format!("stage {s}")),
+        ];
+        let at: Vec<String> = at.into_iter().flatten().collect();
+        match at.is_empty() {
+            true => format!("chunk {}: {}", self.chunk, self.why),
+            false => format!("chunk {} ({}): {}", self.chunk, at.join(", "), self.why),
+        }
     }
 }
 
@@ -85,15 +90,27 @@ pub fn sections(buf: &[u8]) -> Sections {
     let Some(summary_start) = u64_at(buf, footer + 9) else {
         return out;
     };
+    // A footer whose summary start does not lead to the data end: the
+    // footer's own bytes changed (they are under the summary's CRC), or
+    // the file was put together wrong.
+    let stored = u32_at(buf, footer + 25);
+    let lost = Sections {
+        data: Crc::Absent,
+        summary: if stored == 0 {
+            Crc::Absent
+        } else {
+            Crc::Differs
+        },
+    };
     let data_end = match summary_start {
         0 => footer - 13,
         s => match usize::try_from(s).ok().and_then(|s| s.checked_sub(13)) {
             Some(at) if at >= 8 && at + 13 <= footer => at,
-            _ => return out,
+            _ => return lost,
         },
     };
     if buf[data_end] != op::DATA_END || u64_at(buf, data_end + 1) != Some(4) {
-        return out;
+        return lost;
     }
     let check = |stored: u32, bytes: &[u8]| match stored {
         0 => Crc::Absent,
@@ -101,7 +118,7 @@ pub fn sections(buf: &[u8]) -> Sections {
         _ => Crc::Differs,
     };
     out.data = check(u32_at(buf, data_end + 9), &buf[..data_end]);
-    out.summary = check(u32_at(buf, footer + 25), &buf[data_end + 13..footer + 25]);
+    out.summary = check(stored, &buf[data_end + 13..footer + 25]);
     out
 }
 
@@ -139,7 +156,7 @@ pub fn place(corrupt: &mut [CorruptChunk], ends: &BTreeMap<u32, u64>, stage_chan
         match by_time[t] {
             Some(s) => last = Some(s),
             None => {
-                let s = last.map(|s| s + 1);
+                let s = last.and_then(|s| s.checked_add(1));
                 by_time.insert(*t, s);
                 last = s.or(last);
             }
@@ -163,7 +180,11 @@ pub fn place(corrupt: &mut [CorruptChunk], ends: &BTreeMap<u32, u64>, stage_chan
             *s = u32::try_from(n).ok();
         }
     }
-    let after_last = by_time.values().rev().find_map(|s| *s).map(|s| s + 1);
+    let after_last = by_time
+        .values()
+        .rev()
+        .find_map(|s| *s)
+        .and_then(|s| s.checked_add(1));
     for c in corrupt.iter_mut() {
         c.stage = match by_time.range(c.log_time_ns.1..).next() {
             Some((_, s)) => *s,
@@ -179,7 +200,7 @@ mod tests {
     fn chunk(end: u64, channels: &[u16]) -> CorruptChunk {
         CorruptChunk {
             chunk: 0,
-            offset: 0,
+            offset: None,
             log_time_ns: (end.saturating_sub(5), end),
             channels: channels.to_vec(),
             why: String::new(),
@@ -221,6 +242,30 @@ mod tests {
         place(&mut lost, &BTreeMap::new(), Some(9));
         let stages: Vec<_> = lost.iter().map(|c| c.stage).collect();
         assert_eq!(stages, [Some(1), Some(0), Some(0)]);
+    }
+
+    #[test]
+    fn a_footer_that_does_not_lead_to_the_data_end_is_a_summary_that_differs() {
+        // Magic, a data end (CRC 1), an empty summary, the footer, magic.
+        let mut buf = mcap::MAGIC.to_vec();
+        buf.push(op::DATA_END);
+        buf.extend(4u64.to_le_bytes());
+        buf.extend(1u32.to_le_bytes());
+        let footer = buf.len();
+        buf.push(op::FOOTER);
+        buf.extend(20u64.to_le_bytes());
+        buf.extend(0u64.to_le_bytes());
+        buf.extend(0u64.to_le_bytes());
+        buf.extend(7u32.to_le_bytes());
+        buf.extend(mcap::MAGIC);
+        assert_eq!(sections(&buf).summary, Crc::Differs, "the CRC is 7");
+        // Summary start flipped to point past the data end.
+        buf[footer + 9] = 20;
+        assert_eq!(sections(&buf).summary, Crc::Differs);
+        assert_eq!(sections(&buf).data, Crc::Absent);
+        // No CRC stored: nothing to say.
+        buf[footer + 25..footer + 29].fill(0);
+        assert_eq!(sections(&buf).summary, Crc::Absent);
     }
 
     #[test]

@@ -91,6 +91,9 @@ pub struct Recording {
     pub crc: Sections,
 }
 
+/// Corrupt chunks named in a message; the rest are counted.
+const SHOWN: usize = 3;
+
 /// Why a file cannot be replayed: it is not MCAP, or not ours.
 pub fn not_ours(profile: &str) -> String {
     if profile == PROFILE {
@@ -127,10 +130,11 @@ impl Recording {
     pub fn read_with(buf: &[u8], pixels: bool) -> Result<Recording, String> {
         // The image chunks are left unread only where the data section's
         // CRC vouches for them and the summary's for the index that finds
-        // them; otherwise every chunk is read, so a corrupt one is found
-        // and placed.
+        // them (so the chunks and offsets named are the file's own);
+        // otherwise every chunk is read, so a corrupt one is found and
+        // placed.
         let crc = super::integrity::sections(buf);
-        let lean = (!pixels && crc.data != Crc::Differs && crc.summary != Crc::Differs)
+        let lean = (!pixels && crc.data == Crc::Matches && crc.summary != Crc::Differs)
             .then(|| super::lean::without_chunks_of(buf, &topic::IMAGES))
             .flatten();
         let buf = lean.as_deref().unwrap_or(buf);
@@ -308,7 +312,16 @@ impl Recording {
     /// where the data section's or the summary's CRC differs with no chunk
     /// to blame, that.
     pub fn describe_corruption(&self) -> String {
-        let mut parts: Vec<String> = self.corrupt.iter().map(CorruptChunk::describe).collect();
+        // A few chunks by name: a file may hold thousands of them.
+        let mut parts: Vec<String> = self
+            .corrupt
+            .iter()
+            .take(SHOWN)
+            .map(CorruptChunk::describe)
+            .collect();
+        if self.corrupt.len() > SHOWN {
+            parts.push(format!("and {} more chunks", self.corrupt.len() - SHOWN));
+        }
         if self.corrupt.is_empty() && self.crc.data == Crc::Differs {
             parts.push(
                 "the data section differs from its CRC outside every chunk's records (the run's \

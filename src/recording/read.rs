@@ -124,7 +124,26 @@ impl<'a> Records<'a> {
             Ok(_) => unreachable!("a chunk's opcode parses as a chunk"),
             Err(e) => return Err(Stop::Damaged(format!("chunk {index}: {e}"))),
         };
+        let info = CorruptChunk {
+            chunk: index,
+            offset: self.offsets.get(index).copied(),
+            log_time_ns: (header.message_start_time, header.message_end_time),
+            channels: Vec::new(),
+            why: String::new(),
+            stage: None,
+        };
         let size = header.uncompressed_size;
+        let checked = header.uncompressed_crc != 0;
+        // A size no chunk may have, in a chunk with a CRC: the header's
+        // bytes changed (its length still frames it), so it is corrupt and
+        // skipped; without a CRC it is damage.
+        if checked && (size > CHUNK_LIMIT as u64 || size > self.left) {
+            self.corrupt.push(CorruptChunk {
+                why: format!("its header says it holds {size} bytes, more than a chunk may"),
+                ..info
+            });
+            return Ok(());
+        }
         if size > CHUNK_LIMIT as u64 {
             return Err(Stop::Damaged(format!(
                 "chunk {index} says it holds {size} bytes, more than the {CHUNK_LIMIT} a chunk may"
@@ -145,16 +164,9 @@ impl<'a> Records<'a> {
         reader.notify_read(n);
         self.chunk = Some(OpenChunk {
             reader,
-            checked: header.uncompressed_crc != 0,
+            checked,
             yielded: false,
-            info: CorruptChunk {
-                chunk: index,
-                offset: self.offsets.get(index).copied().unwrap_or(0),
-                log_time_ns: (header.message_start_time, header.message_end_time),
-                channels: Vec::new(),
-                why: String::new(),
-                stage: None,
-            },
+            info,
         });
         Ok(())
     }
@@ -199,11 +211,28 @@ impl<'a> Records<'a> {
             ..
         } = self.chunk.take().expect("a chunk being read");
         let e = error?;
-        if !checked || yielded {
+        // Only what fails while the chunk is decompressed and its CRC
+        // checked is corruption; a record that does not parse in a chunk
+        // whose CRC matched was written so, which is damage.
+        use mcap::McapError as E;
+        let in_check = matches!(
+            e,
+            E::BadChunkCrc { .. }
+                | E::DecompressionError(_)
+                | E::Io(_)
+                | E::UnexpectedEoc
+                | E::UnexpectedEof
+                | E::BadChunkLength { .. }
+                | E::UnsupportedCompression(_)
+                | E::EmptyDecompressorName
+                | E::ChunkBufferTooLarge(_)
+                | E::ChunkTooLarge(_)
+        );
+        if !checked || yielded || !in_check {
             return Some(Err(Stop::Damaged(format!("chunk {}: {e}", info.chunk))));
         }
         info.why = match e {
-            mcap::McapError::BadChunkCrc { saved, calculated } => {
+            E::BadChunkCrc { saved, calculated } => {
                 format!("its records' CRC is {calculated:#010x}, and it says {saved:#010x}")
             }
             e => format!("it does not decompress into the records its CRC covers ({e})"),
@@ -523,7 +552,7 @@ mod tests {
             assert_eq!(corrupt.len(), 1);
             let c = &corrupt[0];
             assert_eq!((c.chunk, c.log_time_ns, c.channels.len()), (1, (20, 20), 1));
-            assert_eq!(c.offset as usize, chunks_at(&clean)[1]);
+            assert_eq!(c.offset, Some(chunks_at(&clean)[1] as u64));
             assert!(
                 c.why.contains("CRC") || c.why.contains("decompress"),
                 "{}",

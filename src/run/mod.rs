@@ -367,6 +367,9 @@ fn keep_latest<T>(rows: &mut Vec<T>) {
 
 /// How the error of a run whose recording failed begins.
 pub const RECORDING_FAILED: &str = "the recording failed: ";
+/// How the error of a run whose recording failed only as it was closed
+/// (its summary) begins: every stage is in the file.
+pub const RECORDING_UNFINISHED: &str = "the recording could not be finished: ";
 
 /// The error of a run ended by SIGINT or SIGTERM.
 pub const INTERRUPTED: &str = "interrupted by a signal";
@@ -378,7 +381,7 @@ pub fn finish_recording(search: &mut Search) {
     {
         let mut progress = search.app.world_mut().resource_mut::<Progress>();
         if progress.error.is_none() {
-            progress.error = Some(format!("{RECORDING_FAILED}{e}"));
+            progress.error = Some(format!("{RECORDING_UNFINISHED}{e}"));
         }
     }
 }
