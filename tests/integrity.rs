@@ -9,6 +9,7 @@ use common::saccade;
 use rand::SeedableRng;
 use saccade::fuzz::mutate::{chunk_bits, chunk_data};
 use saccade::recording::load::Recording;
+use saccade::recording::records::topic::IMAGES;
 use std::path::{Path, PathBuf};
 
 fn temp(name: &str) -> PathBuf {
@@ -124,10 +125,21 @@ fn each_corrupt_chunk_is_placed_in_its_stage_and_skip_corrupt_replays_the_stages
         let stage = ends.iter().find(|(_, t)| *t >= end).map(|(s, _)| *s);
         let mut bytes = clean.clone();
         bytes[(from + to) / 2] ^= 0x04;
+        // Whether it held images alone, by the clean file's index.
+        let topics: Vec<&str> = summary.chunk_indexes[k]
+            .message_index_offsets
+            .keys()
+            .map(|id| summary.channels[id].topic.as_str())
+            .collect();
+        let images_only = topics.iter().all(|t| IMAGES.contains(t));
         for pixels in [false, true] {
             let r = Recording::read_with(&bytes, pixels).unwrap();
             let got: Vec<_> = r.corrupt.iter().map(|c| (c.chunk, c.stage)).collect();
             assert_eq!(got, [(k, stage)], "chunk {k}, pixels {pixels}");
+            assert_eq!(
+                r.corrupt[0].images_only, images_only,
+                "chunk {k}: {topics:?}"
+            );
         }
         if stage != Some(2) {
             continue;
@@ -138,33 +150,30 @@ fn each_corrupt_chunk_is_placed_in_its_stage_and_skip_corrupt_replays_the_stages
         let out = saccade(&["replay", file, "--from", "detect", "--quiet"]);
         assert_eq!(out.status.code(), Some(4), "{}", text(&out));
         assert!(text(&out).contains("stage 2") && text(&out).contains("--skip-corrupt"));
-        // With it, the two stages before replay and say what is skipped.
-        let out = saccade(&[
-            "replay",
-            file,
-            "--from",
-            "detect",
-            "--skip-corrupt",
-            "--json",
-        ]);
-        assert!(out.status.success(), "{}", text(&out));
-        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        assert_eq!(report["stages"], 2, "{report}");
-        assert!(
-            text(&out).contains("skipping stages 2 to"),
-            "{}",
-            text(&out)
-        );
+        // With it, the stages before replay and say what is skipped; from
+        // the recorded detections, a chunk of images alone skips nothing.
+        for from in ["acquire", "detect"] {
+            let out = saccade(&["replay", file, "--from", from, "--skip-corrupt", "--json"]);
+            assert!(out.status.success(), "{}", text(&out));
+            let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            if from == "detect" && images_only {
+                assert_eq!(report["stages"], ends.len(), "{report}");
+                assert!(
+                    text(&out).contains("reads none of its corrupt chunks"),
+                    "{}",
+                    text(&out)
+                );
+            } else {
+                assert_eq!(report["stages"], 2, "{from}: {report}");
+                assert!(
+                    text(&out).contains("skipping stages 2 to"),
+                    "{}",
+                    text(&out)
+                );
+            }
+        }
         // --verify verifies them, and still exits 4.
-        let out = saccade(&[
-            "replay",
-            file,
-            "--from",
-            "detect",
-            "--skip-corrupt",
-            "--verify",
-            "--quiet",
-        ]);
+        let out = saccade(&["replay", file, "--skip-corrupt", "--verify", "--quiet"]);
         assert_eq!(out.status.code(), Some(4), "{}", text(&out));
         assert!(
             text(&out).contains("the 2 stages before it verified"),

@@ -105,7 +105,8 @@ pub struct ReplayArgs {
     /// changed after they were written; exit 4 without this flag) up to
     /// its first corrupt stage, saying which stages are skipped: every
     /// stage is computed from the ones before it, so none after a lost one
-    /// can be replayed. With --verify it still exits 4, having verified
+    /// can be replayed. With --from detect, chunks of images alone are
+    /// gone past (that replay reads no image). With --verify it still exits 4, having verified
     /// the stages before the corruption.
     #[arg(long)]
     pub skip_corrupt: bool,
@@ -295,7 +296,9 @@ fn corrupt_stages(args: &ReplayArgs, recording: &Recording) -> Result<Option<Ski
         message,
     };
     let what = recording.describe_corruption();
-    let first = recording.first_corrupt_stage();
+    // From the recorded detections, a chunk of images alone is not read.
+    let images = args.from == ReplayFrom::Acquire;
+    let first = recording.first_corrupt_stage(images);
     if !args.skip_corrupt {
         let verb = if args.verify { "verified" } else { "replayed" };
         let hint = match first {
@@ -314,7 +317,14 @@ fn corrupt_stages(args: &ReplayArgs, recording: &Recording) -> Result<Option<Ski
     }
     let Some(first) = first else {
         if !args.quiet {
-            eprintln!("note: the file is corrupt ({what}); replaying every stage");
+            let why = match !images && recording.corrupt.iter().any(|c| c.images_only) {
+                true => {
+                    ": a replay from the recorded detections reads none of its corrupt chunks, \
+                         which hold images alone"
+                }
+                false => "",
+            };
+            eprintln!("note: the file is corrupt ({what}); replaying every stage{why}");
         }
         return Ok(None);
     };

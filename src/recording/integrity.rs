@@ -55,6 +55,9 @@ pub struct CorruptChunk {
     /// The recorded stage whose records it held, where the recording says
     /// ([`place`]).
     pub stage: Option<u32>,
+    /// Its messages are of image channels alone, as its message indexes
+    /// say: a replay from recorded detections needs none of them.
+    pub images_only: bool,
 }
 
 impl CorruptChunk {
@@ -205,6 +208,7 @@ mod tests {
             channels: channels.to_vec(),
             why: String::new(),
             stage: None,
+            images_only: false,
         }
     }
 

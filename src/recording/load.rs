@@ -239,6 +239,14 @@ impl Recording {
             .find(|(_, t)| t.as_str() == topic::STAGE)
             .map(|(id, _)| *id);
         super::integrity::place(&mut corrupt, &ends, stage_channel);
+        let image = |id: &u16| {
+            topics
+                .get(id)
+                .is_some_and(|t| topic::IMAGES.contains(&t.as_str()))
+        };
+        for c in &mut corrupt {
+            c.images_only = !c.channels.is_empty() && c.channels.iter().all(image);
+        }
         let mut panoramas = BTreeMap::new();
         let wide = (run.rig.wide.width, run.rig.wide.height);
         for (at, head) in frame_heads {
@@ -303,9 +311,14 @@ impl Recording {
     }
 
     /// The first stage a corrupt chunk belongs to; none where no chunk is
-    /// corrupt or none can be placed.
-    pub fn first_corrupt_stage(&self) -> Option<u32> {
-        self.corrupt.iter().filter_map(|c| c.stage).min()
+    /// corrupt or none can be placed. Without `images`, chunks of images
+    /// alone do not count (a replay from recorded detections reads none).
+    pub fn first_corrupt_stage(&self, images: bool) -> Option<u32> {
+        self.corrupt
+            .iter()
+            .filter(|c| images || !c.images_only)
+            .filter_map(|c| c.stage)
+            .min()
     }
 
     /// The corruption in words: each corrupt chunk with its stage, or

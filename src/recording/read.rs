@@ -131,6 +131,7 @@ impl<'a> Records<'a> {
             channels: Vec::new(),
             why: String::new(),
             stage: None,
+            images_only: false,
         };
         let size = header.uncompressed_size;
         let checked = header.uncompressed_crc != 0;
