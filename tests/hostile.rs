@@ -8,7 +8,6 @@
 mod common;
 use common::{emulator_of, scratch, stop};
 use std::io::Write;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -40,19 +39,7 @@ fn capped(args: &[&str]) -> Outcome {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .env_remove("RUST_BACKTRACE");
-    // SAFETY: setrlimit is async-signal-safe and touches only this child.
-    unsafe {
-        cmd.pre_exec(|| {
-            let lim = libc::rlimit {
-                rlim_cur: MEMORY,
-                rlim_max: MEMORY,
-            };
-            if libc::setrlimit(libc::RLIMIT_AS, &lim) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
+    common::limit(&mut cmd, libc::RLIMIT_AS, MEMORY);
     let start = Instant::now();
     let mut child = cmd.spawn().expect("saccade starts");
     let (out, err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());

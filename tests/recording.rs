@@ -266,27 +266,12 @@ fn a_replay_from_detections_reads_the_decisions_and_leaves_the_image_chunks_out(
     assert!(!cut.complete && cut.complete_stages() <= whole.complete_stages());
 }
 
-/// `saccade` with `args`, its files limited to `bytes` (RLIMIT_FSIZE, as a
-/// disk that fills there: a write past it fails with EFBIG, SIGXFSZ
-/// ignored so the write returns the error).
+/// `saccade` with `args`, its files limited to `bytes`, as a disk that
+/// fills there.
 fn with_file_limit(args: &[&str], bytes: u64) -> std::process::Output {
-    use std::os::unix::process::CommandExt;
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_saccade"));
     cmd.args(args);
-    // SAFETY: between fork and exec, only async-signal-safe calls.
-    unsafe {
-        cmd.pre_exec(move || {
-            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
-            let limit = libc::rlimit {
-                rlim_cur: bytes,
-                rlim_max: bytes,
-            };
-            if libc::setrlimit(libc::RLIMIT_FSIZE, &limit) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
+    common::limit(&mut cmd, libc::RLIMIT_FSIZE, bytes);
     cmd.output().expect("the saccade binary runs")
 }
 

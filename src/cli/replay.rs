@@ -106,8 +106,8 @@ pub struct ReplayArgs {
     /// its first corrupt stage, saying which stages are skipped: every
     /// stage is computed from the ones before it, so none after a lost one
     /// can be replayed. With --from detect, chunks of images alone are
-    /// gone past (that replay reads no image). With --verify it still exits 4, having verified
-    /// the stages before the corruption.
+    /// gone past (that replay reads no image). With --verify it still
+    /// exits 4, having verified the stages before the corruption.
     #[arg(long)]
     pub skip_corrupt: bool,
     /// Print one JSON object instead of the summary.

@@ -335,9 +335,9 @@ pub(super) fn live_metadata(
     .collect()
 }
 
-/// Starts the live view's server on `addr` for `viewers` viewers, warning when it is reachable
-/// from the network; `metadata` (the run's method, seed and models) goes
-/// to each viewer in `serverInfo`.
+/// Starts the live view's server on `addr` for `viewers` viewers, warning
+/// when it is reachable from the network; `metadata` (the run's method,
+/// seed and models) goes to each viewer in `serverInfo`.
 pub(super) fn start_live(
     addr: std::net::SocketAddr,
     metadata: &[(String, String)],

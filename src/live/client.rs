@@ -164,9 +164,12 @@ impl Client {
         !self.admitted.load(Ordering::Relaxed) && !self.is_closed()
     }
 
-    /// Whether it is in its handshake past [`HANDSHAKE_DEADLINE`].
+    /// Whether it is in its handshake past [`HANDSHAKE_DEADLINE`], and not
+    /// cut yet.
     pub fn handshake_overdue(&self, now: Instant) -> bool {
-        self.in_handshake() && now.duration_since(self.connected) > HANDSHAKE_DEADLINE
+        self.in_handshake()
+            && !self.is_cut()
+            && now.duration_since(self.connected) > HANDSHAKE_DEADLINE
     }
 
     /// Cuts the connection: a read or write of its thread fails at once,

@@ -151,14 +151,10 @@ pub fn inspect(buf: &[u8]) -> Result<Inventory, String> {
 }
 
 impl Inventory {
-    /// Whether a checksum says the bytes changed after they were written:
-    /// a chunk's, or the data section's or the summary's where the read
-    /// did not stop at damage (which changes them too, and is reported as
-    /// itself, with where it is).
+    /// Whether a checksum says the bytes changed after they were written
+    /// ([`super::integrity::is_corrupt`]).
     pub fn is_corrupt(&self) -> bool {
-        !self.corrupt.is_empty()
-            || (!self.damaged
-                && (self.crc.data == Crc::Differs || self.crc.summary == Crc::Differs))
+        super::integrity::is_corrupt(&self.corrupt, self.crc, self.damaged)
     }
 
     /// What the checksums say, in one line for the report.
@@ -169,7 +165,7 @@ impl Inventory {
             Crc::Differs => format!("{what} DIFFERS"),
         };
         let chunks = match self.corrupt.len() {
-            0 => format!("{} chunks' CRCs match", self.chunks - self.corrupt.len()),
+            0 => format!("{} chunks' CRCs match", self.chunks),
             n => format!("{n} of {} chunks CORRUPT", self.chunks),
         };
         format!(

@@ -75,6 +75,14 @@ impl CorruptChunk {
     }
 }
 
+/// Whether a checksum says a file's bytes changed after they were
+/// written: a chunk's, or the data section's or the summary's where the
+/// read did not stop at damage (which changes them too, and is reported as
+/// itself, with where it is).
+pub fn is_corrupt(corrupt: &[CorruptChunk], crc: Sections, damaged: bool) -> bool {
+    !corrupt.is_empty() || (!damaged && (crc.data == Crc::Differs || crc.summary == Crc::Differs))
+}
+
 /// Checks the data-section and summary CRCs of `buf`, where it ends with
 /// a footer. The data section runs from the file's start to its data end
 /// record, which holds its CRC; the summary's CRC, in the footer, covers

@@ -2,7 +2,16 @@
 //! mcap crate reserves memory by it: a string length of 2³² in a 30-byte
 //! record must be damage, not a 4 GiB allocation.
 
-use mcap::records::op;
+use mcap::records::{Record, op};
+
+/// A record parsed, its lengths checked first.
+pub fn parse(opcode: u8, data: &[u8]) -> Result<Record<'static>, String> {
+    check_lengths(opcode, data).and_then(|()| {
+        mcap::parse_record(opcode, data)
+            .map(Record::into_owned)
+            .map_err(|e| e.to_string())
+    })
+}
 
 /// Checks every length-prefixed string, map and blob of a record lies
 /// inside the record, before the mcap crate reserves memory by it.

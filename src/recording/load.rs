@@ -302,12 +302,10 @@ impl Recording {
             .count() as u32
     }
 
-    /// Whether a checksum says the file changed after it was written (as
-    /// [`super::Inventory::is_corrupt`] says).
+    /// Whether a checksum says the file changed after it was written
+    /// ([`super::integrity::is_corrupt`]).
     pub fn is_corrupt(&self) -> bool {
-        !self.corrupt.is_empty()
-            || (!self.damaged
-                && (self.crc.data == Crc::Differs || self.crc.summary == Crc::Differs))
+        super::integrity::is_corrupt(&self.corrupt, self.crc, self.damaged)
     }
 
     /// The first stage a corrupt chunk belongs to; none where no chunk is

@@ -20,7 +20,7 @@
 //! error once what it holds has been used.
 
 use super::integrity::CorruptChunk;
-use super::lengths::check_lengths;
+use super::lengths::parse;
 use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
@@ -111,67 +111,6 @@ impl<'a> Records<'a> {
         }
     }
 
-    /// Starts reading the chunk whose record body is `data`: its own
-    /// reader, given the whole record, checks its CRC before it yields.
-    fn open_chunk(&mut self, data: &[u8]) -> Result<(), Stop> {
-        let index = self.chunks;
-        self.chunks += 1;
-        // Its compression's name is read by the length the record gives:
-        // checked first, as for every record.
-        check_lengths(op::CHUNK, data).map_err(|e| Stop::Damaged(format!("chunk {index}: {e}")))?;
-        let header = match mcap::parse_record(op::CHUNK, data) {
-            Ok(Record::Chunk { header, .. }) => header,
-            Ok(_) => unreachable!("a chunk's opcode parses as a chunk"),
-            Err(e) => return Err(Stop::Damaged(format!("chunk {index}: {e}"))),
-        };
-        let info = CorruptChunk {
-            chunk: index,
-            offset: self.offsets.get(index).copied(),
-            log_time_ns: (header.message_start_time, header.message_end_time),
-            channels: Vec::new(),
-            why: String::new(),
-            stage: None,
-            images_only: false,
-        };
-        let size = header.uncompressed_size;
-        let checked = header.uncompressed_crc != 0;
-        // A size no chunk may have, in a chunk with a CRC: the header's
-        // bytes changed (its length still frames it), so it is corrupt and
-        // skipped; without a CRC it is damage.
-        if checked && (size > CHUNK_LIMIT as u64 || size > self.left) {
-            self.corrupt.push(CorruptChunk {
-                why: format!("its header says it holds {size} bytes, more than a chunk may"),
-                ..info
-            });
-            return Ok(());
-        }
-        if size > CHUNK_LIMIT as u64 {
-            return Err(Stop::Damaged(format!(
-                "chunk {index} says it holds {size} bytes, more than the {CHUNK_LIMIT} a chunk may"
-            )));
-        }
-        spend(&mut self.left, self.limit, size)?;
-        let options = LinearReaderOptions::default()
-            .with_skip_start_magic(true)
-            .with_skip_end_magic(true)
-            .with_prevalidate_chunk_crcs(true)
-            .with_record_length_limit(CHUNK_LIMIT);
-        let mut reader = LinearReader::new_with_options(options);
-        let n = 9 + data.len();
-        let into = reader.insert(n);
-        into[0] = op::CHUNK;
-        into[1..9].copy_from_slice(&(data.len() as u64).to_le_bytes());
-        into[9..].copy_from_slice(data);
-        reader.notify_read(n);
-        self.chunk = Some(OpenChunk {
-            reader,
-            checked,
-            yielded: false,
-            info,
-        });
-        Ok(())
-    }
-
     /// The next record of the chunk being read, or none once it is done.
     /// A chunk with a CRC that fails before its first record (the CRC
     /// differs, or it does not decompress) is corrupt and skipped; past
@@ -196,12 +135,7 @@ impl<'a> Records<'a> {
                         data.len()
                     ))));
                 }
-                let parsed = check_lengths(opcode, data).and_then(|()| {
-                    mcap::parse_record(opcode, data)
-                        .map(Record::into_owned)
-                        .map_err(|e| e.to_string())
-                });
-                return Some(parsed.map_err(Stop::Damaged));
+                return Some(parse(opcode, data).map_err(Stop::Damaged));
             }
             Some(Err(e)) => Some(e),
         };
@@ -241,6 +175,78 @@ impl<'a> Records<'a> {
         self.corrupt.push(info);
         None
     }
+}
+
+/// What a chunk record opens as.
+enum Opened {
+    /// Its records, to be read.
+    Read(Box<OpenChunk>),
+    /// Nothing: it is corrupt, and skipped.
+    Corrupt(CorruptChunk),
+}
+
+/// Starts reading the chunk whose record body is `data`, the `index`th of
+/// the file, at `offset`: its own reader, given the whole record, checks
+/// its CRC before it yields. Its uncompressed size is taken from what is
+/// `left` of the allowance `limit`.
+fn open_chunk(
+    data: &[u8],
+    index: usize,
+    offset: Option<u64>,
+    left: &mut u64,
+    limit: u64,
+) -> Result<Opened, Stop> {
+    // Its compression's name is read by the length the record gives:
+    // checked first, as for every record.
+    let header = match parse(op::CHUNK, data) {
+        Ok(Record::Chunk { header, .. }) => header,
+        Ok(_) => unreachable!("a chunk's opcode parses as a chunk"),
+        Err(e) => return Err(Stop::Damaged(format!("chunk {index}: {e}"))),
+    };
+    let info = CorruptChunk {
+        chunk: index,
+        offset,
+        log_time_ns: (header.message_start_time, header.message_end_time),
+        channels: Vec::new(),
+        why: String::new(),
+        stage: None,
+        images_only: false,
+    };
+    let size = header.uncompressed_size;
+    let checked = header.uncompressed_crc != 0;
+    // A size no chunk may have, in a chunk with a CRC: the header's bytes
+    // changed (its length still frames it), so it is corrupt and skipped;
+    // without a CRC it is damage.
+    if checked && (size > CHUNK_LIMIT as u64 || size > *left) {
+        return Ok(Opened::Corrupt(CorruptChunk {
+            why: format!("its header says it holds {size} bytes, more than a chunk may"),
+            ..info
+        }));
+    }
+    if size > CHUNK_LIMIT as u64 {
+        return Err(Stop::Damaged(format!(
+            "chunk {index} says it holds {size} bytes, more than the {CHUNK_LIMIT} a chunk may"
+        )));
+    }
+    spend(left, limit, size)?;
+    let options = LinearReaderOptions::default()
+        .with_skip_start_magic(true)
+        .with_skip_end_magic(true)
+        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(CHUNK_LIMIT);
+    let mut reader = LinearReader::new_with_options(options);
+    let n = 9 + data.len();
+    let into = reader.insert(n);
+    into[0] = op::CHUNK;
+    into[1..9].copy_from_slice(&(data.len() as u64).to_le_bytes());
+    into[9..].copy_from_slice(data);
+    reader.notify_read(n);
+    Ok(Opened::Read(Box::new(OpenChunk {
+        reader,
+        checked,
+        yielded: false,
+        info,
+    })))
 }
 
 /// Takes `n` bytes of records from what is `left` of the allowance
@@ -288,20 +294,20 @@ impl Iterator for Records<'_> {
                     self.buf = &self.buf[n..];
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) if opcode == op::CHUNK => {
-                    let data = data.to_vec();
-                    if let Err(e) = self.open_chunk(&data) {
-                        break Err(e);
+                    let index = self.chunks;
+                    self.chunks += 1;
+                    let offset = self.offsets.get(index).copied();
+                    match open_chunk(data, index, offset, &mut self.left, self.limit) {
+                        Ok(Opened::Read(open)) => self.chunk = Some(*open),
+                        Ok(Opened::Corrupt(lost)) => self.corrupt.push(lost),
+                        Err(e) => break Err(e),
                     }
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) => {
                     if let Err(e) = spend(&mut self.left, self.limit, data.len() as u64) {
                         break Err(e);
                     }
-                    let parsed = check_lengths(opcode, data).and_then(|()| {
-                        mcap::parse_record(opcode, data)
-                            .map(Record::into_owned)
-                            .map_err(|e| e.to_string())
-                    });
+                    let parsed = parse(opcode, data).map_err(Stop::Damaged);
                     // A lost chunk's message indexes follow it: they say
                     // which channels it held.
                     if let (Ok(Record::MessageIndex(index)), Some(last)) =
@@ -310,7 +316,7 @@ impl Iterator for Records<'_> {
                     {
                         last.channels.push(index.channel_id);
                     }
-                    break parsed.map_err(Stop::Damaged);
+                    break parsed;
                 }
                 Err(mcap::McapError::UnexpectedEof) => {
                     break Err(Stop::Cut("the file ends inside a record".into()));

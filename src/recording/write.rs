@@ -146,10 +146,7 @@ impl Recorder {
                 .map_err(|e| with_cause(&e));
             self.fail_on(done);
         }
-        match self.error.lock().expect("recorder lock").clone() {
-            Some(e) => Err(format!("cannot write {}: {e}", self.path.display())),
-            None => Ok(()),
-        }
+        self.failed().map_or(Ok(()), Err)
     }
 
     fn fail_on<T>(&self, r: Result<T, String>) -> Option<T> {

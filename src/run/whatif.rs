@@ -148,7 +148,7 @@ pub fn what_if(
             };
             let recorder =
                 super::recorder_for(out, &setup, ImageMode::None).map_err(WhatIfError::Output)?;
-            written = Some(recorder.error.clone());
+            written = recorder.error.clone();
             setup.recorder = Some(recorder);
             let (report, _) = run_search(setup, |_| {})?;
             (report.error, Some(report.ap))
@@ -164,7 +164,7 @@ pub fn what_if(
                 labels: run.labels,
             };
             let recorder = Recorder::create(out, &description).map_err(WhatIfError::Output)?;
-            written = Some(recorder.error.clone());
+            written = recorder.error.clone();
             let options = ReplayOptions {
                 verify: false,
                 ..options.clone()
@@ -174,7 +174,7 @@ pub fn what_if(
         }
     };
     // A write error (a full disk) is the output's, not the recording's.
-    if let Some(e) = written.and_then(|w| w.lock().expect("recorder lock").clone()) {
+    if let Some(e) = written.lock().expect("recorder lock").clone() {
         return Err(WhatIfError::Output(e));
     }
     let bytes =

@@ -7,6 +7,30 @@ use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 
+/// Limits `resource` (`libc::RLIMIT_AS`, `RLIMIT_FSIZE`, …) of the child
+/// `cmd` starts to `bytes`; a file-size limit makes a write past it fail
+/// with EFBIG (SIGXFSZ is ignored), as a disk that fills there.
+pub fn limit(cmd: &mut Command, resource: libc::__rlimit_resource_t, bytes: u64) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: between fork and exec, only async-signal-safe calls, which
+    // touch only this child.
+    unsafe {
+        cmd.pre_exec(move || {
+            if resource == libc::RLIMIT_FSIZE {
+                libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            }
+            let lim = libc::rlimit {
+                rlim_cur: bytes,
+                rlim_max: bytes,
+            };
+            if libc::setrlimit(resource, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
 /// Runs the `saccade` binary with `args`.
 pub fn saccade(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_saccade"))
