@@ -61,7 +61,8 @@ fn main() {
     let scene = generate(Preset::PaperOutdoor, 0, &Knobs::default()).expect("preset");
     let setup = RunSetup::on(Arc::new(default_renderer(scene)), SearchConfig::default());
     let path = std::env::temp_dir().join(format!("saccade-bench-{}.mcap", std::process::id()));
-    let recorder = recorder_for(&path, &setup, ImageMode::All).expect("creates");
+    let recorder =
+        recorder_for(&path, &setup, ImageMode::All, Default::default()).expect("creates");
     let setup = RunSetup {
         recorder: Some(recorder),
         ..setup
@@ -189,7 +190,7 @@ fn lean_recording(path: &std::path::Path) -> Vec<u8> {
 fn recording(path: &std::path::Path, config: SearchConfig, images: ImageMode) -> Vec<u8> {
     let scene = generate(Preset::PaperOutdoor, 0, &Knobs::default()).expect("preset");
     let setup = RunSetup::on(Arc::new(default_renderer(scene)), config);
-    let recorder = recorder_for(path, &setup, images).expect("creates");
+    let recorder = recorder_for(path, &setup, images, Default::default()).expect("creates");
     let setup = RunSetup {
         recorder: Some(recorder),
         ..setup

@@ -29,7 +29,9 @@ impl FileKind {
     /// The largest file of this kind that is read, bytes.
     pub const fn cap(self) -> u64 {
         match self {
-            FileKind::Recording => 4 << 30,
+            // A whole recording has no cap: a set is read a segment at a time,
+            // and each record within its own cap (src/recording/read.rs).
+            FileKind::Recording => u64::MAX,
             FileKind::Scene => 64 << 20,
             FileKind::Rig | FileKind::Priors => 1 << 20,
             FileKind::Model => 1 << 30,
@@ -91,7 +93,7 @@ pub fn read(path: &Path, kind: FileKind) -> Result<Vec<u8>, String> {
         )
     })?;
     // The file may grow while it is read: never read past the cap.
-    file.take(cap + 1)
+    file.take(cap.saturating_add(1))
         .read_to_end(&mut buf)
         .map_err(|e| format!("cannot read it: {e}"))?;
     if buf.len() as u64 > cap {

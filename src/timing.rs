@@ -251,7 +251,17 @@ impl<C: WideCamera> WideCamera for TimedWide<C> {
 /// moving, the camera waited for (its next frame period, or a frame later
 /// than its trigger), the exposures. The host's share is in the stage rows
 /// (`StageRow::host`).
-#[derive(bevy_ecs::prelude::Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(
+    bevy_ecs::prelude::Resource,
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+)]
 pub struct GazeTime {
     pub mirror_ns: u64,
     pub camera_wait_ns: u64,

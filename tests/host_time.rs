@@ -68,8 +68,15 @@ fn run_with(ms: u64, config: SearchConfig, record: Option<&Path>) -> RunReport {
         ..RunSetup::simulated(scene, config)
     };
     if let Some(path) = record {
-        setup.recorder =
-            Some(recorder_for(path, &setup, saccade::recording::ImageMode::All).unwrap());
+        setup.recorder = Some(
+            recorder_for(
+                path,
+                &setup,
+                saccade::recording::ImageMode::All,
+                Default::default(),
+            )
+            .unwrap(),
+        );
     }
     let (report, _) = run_search(setup, |_| {}).unwrap();
     assert!(report.error.is_none(), "{:?}", report.error);

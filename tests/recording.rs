@@ -294,7 +294,7 @@ fn a_continuous_run_whose_disk_fills_ends_naming_the_file_and_its_stages_replay(
     );
     assert!(lines[0].contains("File too large"), "{err}");
     assert!(
-        lines[0].contains("the file replays every stage before it"),
+        lines[0].contains("the recording replays every stage before it"),
         "{err}"
     );
     // The file is cut where the disk filled, and every stage before that

@@ -35,7 +35,7 @@ fn search(preset: Preset, scene_seed: u64, budget: u32, seed: u64) -> RunSetup {
 
 /// Records a run in process; returns the file's bytes.
 fn record(path: &Path, setup: RunSetup, images: ImageMode) -> Vec<u8> {
-    let recorder = recorder_for(path, &setup, images).unwrap();
+    let recorder = recorder_for(path, &setup, images, Default::default()).unwrap();
     let (report, _) = run_search(
         RunSetup {
             recorder: Some(recorder),

@@ -8,7 +8,7 @@ use crate::time::RigTime;
 use glam::DVec2;
 
 /// Probability mass on a square grid over the field.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CoverageMap {
     pub origin: DVec2,
     pub cell: f64,
@@ -178,7 +178,7 @@ fn window(i: usize, radius: usize, n: usize) -> (usize, usize) {
 /// density `F(S_r, T) / |S_r|` binned into squares; `seen` (the same grid)
 /// is per square the factor by which gazes lowered it (1 = never seen).
 /// The posterior is their product.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Posterior {
     pub prior: CoverageMap,
     pub seen: CoverageMap,

@@ -247,7 +247,7 @@ pub struct Observation {
 pub struct Detections(pub Vec<Detection>);
 
 /// A segmented region `S_r`.
-#[derive(Component, Clone, Debug, PartialEq)]
+#[derive(Component, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Region {
     pub index: u32,
     pub label: Label,
@@ -280,7 +280,7 @@ pub struct ObjectRegion {
 }
 
 /// A target the search has found.
-#[derive(Component, Clone, Debug, PartialEq)]
+#[derive(Component, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Target {
     pub id: u32,
     /// Refined gaze box at `last_seen`.
@@ -329,7 +329,7 @@ impl Target {
 }
 
 /// Which device an entity stands for.
-#[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Component, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Device {
     Mirror,
     SearchCamera,
@@ -337,7 +337,7 @@ pub enum Device {
 }
 
 /// A device's last known state.
-#[derive(Component, Clone, Debug, PartialEq)]
+#[derive(Component, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DeviceState {
     pub health: DeviceHealth,
     /// The mirror's angle, or the camera's last frame number.
@@ -419,7 +419,7 @@ pub struct Proposal {
     pub components: Vec<ProposalComponent>,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProposalComponent {
     pub gaze: Gaze,
     pub weight: f64,

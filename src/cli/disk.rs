@@ -31,9 +31,10 @@ impl RateNote {
             return;
         }
         self.said = true;
-        let Ok(bytes) = std::fs::metadata(&self.path).map(|m| m.len()) else {
+        let bytes = crate::recording::segments::set_bytes(&self.path);
+        if bytes == 0 {
             return;
-        };
+        }
         let free = free_bytes(&self.path);
         eprintln!("{}", describe(&self.path, bytes as f64 / rig_time_s, free));
     }
@@ -55,6 +56,39 @@ pub fn describe(path: &Path, bytes_per_s: f64, free: Option<u64>) -> String {
         ),
         _ => rate,
     }
+}
+
+/// What a continuous recording says as it begins: what it keeps, how it
+/// is split, and the disk's free space (its rate follows once measured,
+/// [`RateNote`]).
+pub fn at_start(
+    path: &Path,
+    images: crate::recording::ImageMode,
+    limits: &crate::recording::segments::SegmentLimits,
+) -> String {
+    let images = match images {
+        crate::recording::ImageMode::All => "every search frame",
+        crate::recording::ImageMode::Hits => "the search frames with a detection",
+        crate::recording::ImageMode::None => "no search frame",
+    };
+    let size = match limits.bytes {
+        0 => "no size limit".to_string(),
+        b => format!("{:.0} MB", b as f64 / 1e6),
+    };
+    let time = match limits.rig.0 {
+        0 => "no time limit".to_string(),
+        ns => format!("{:.0} s of rig time", ns as f64 * 1e-9),
+    };
+    let free = free_bytes(path).map_or(String::new(), |f| {
+        format!("; the disk has {:.1} GB free", f as f64 / 1e9)
+    });
+    format!(
+        "note: recording {} with {images} (--record-images), in segments of {size} or {time} \
+         (--max-segment-size, --max-segment-duration){free}; the rate follows after {:.0} s of \
+         rig time",
+        path.display(),
+        MEASURED_AFTER_S
+    )
 }
 
 /// The bytes free to this user on the file system that holds `path`.

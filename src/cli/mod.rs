@@ -9,14 +9,17 @@ use clap::{Parser, Subcommand};
 
 pub mod args;
 pub mod calibrate;
+pub mod corrupt;
 pub mod devices;
 pub mod disk;
 pub mod emulate;
 pub mod inspect;
 pub mod replay;
+pub mod replay_args;
 pub mod rig;
 pub mod run;
 pub mod scene;
+pub mod set;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -70,7 +73,7 @@ pub fn run_with(cli: Cli, plugins: SearchPlugins) -> Result<()> {
         Command::Scene(args) => scene::scene_command(args),
         Command::Run(args) => run::run_command(args, plugins),
         Command::Inspect(args) => inspect::inspect_command(args),
-        Command::Replay(args) => replay::replay_command(args, plugins),
+        Command::Replay(args) => set::replay_command(args, plugins),
         Command::Bench(args) => crate::bench::bench_command(args, plugins),
         Command::Emulate(cmd) => emulate::emulate_command(cmd),
         Command::Devices => devices::devices_command(),

@@ -1,124 +1,32 @@
 //! `saccade replay`: re-runs a recording, checks it with `--verify`, and
 //! dumps one stage's world with `--until STAGE --dump`.
 
+use super::corrupt::{corrupt_outcome, corrupt_stages};
+use super::replay_args::Pace;
+pub use super::replay_args::ReplayArgs;
 use crate::error::{Error, Result};
+use crate::recording::keyframe::Keyframe;
 use crate::recording::load::Recording;
 use crate::recording::records::{Stamped, TargetRecord};
 use crate::run::replay::{ReplayFrom, ReplayOptions, ReplayReport, replay};
-use clap::Args;
 use saccade_components::search::{Particle, Target};
-use std::path::PathBuf;
 use std::sync::Arc;
 
-#[derive(Args, Debug)]
-pub struct ReplayArgs {
-    /// A recording made by `saccade run --record`.
-    pub file: PathBuf,
-    /// Where the replay computes again: `acquire` runs the detector and the
-    /// segmenter on the recorded frames (re-rendered from the recorded
-    /// scene where the file kept no pixels); `detect` stands the recorded
-    /// detections and segmentations in for them, so everything above them
-    /// (Refine, Reweight, Sample, Steer, the mirror commands) runs again
-    /// with no model, no inference engine and no scene, fast and on any
-    /// machine.
-    #[arg(long, value_enum, default_value_t = ReplayFrom::Acquire)]
-    pub from: ReplayFrom,
-    /// Compare every decision with the recording, bit for bit. Exit codes:
-    /// 0 every stage matches; 1 a search decision differs while what it
-    /// was made from did not (a divergence: the search's code or
-    /// configuration changed), or the replay asked the recording for what
-    /// it does not hold; 2 the file cannot be read or used; 3 the
-    /// recomputed detector or segmenter outputs differ from the recorded
-    /// ones (drift: another processor, engine or thread count), with how
-    /// far they moved and the first search decision that changed because
-    /// of it; 4 the file's checksums say part of it changed after it was
-    /// written (corrupt: no stage of it is called verified or drift).
-    #[arg(long)]
-    pub verify: bool,
-    /// With --verify, treat the models' outputs as decisions: the first
-    /// bit of a detection that differs is a divergence (exit 1), not drift.
-    /// A replay --from detect is always exact.
-    #[arg(long, requires = "verify")]
-    pub exact: bool,
-    /// Begin at this recorded stage: the stages before it are reached from
-    /// the recorded detections and segmentations in milliseconds (no model
-    /// run, no frame rendered), and only the stages from it on are printed
-    /// and replayed as --from says.
-    #[arg(long, value_name = "STAGE")]
-    pub start: Option<u32>,
-    /// Stop after this stage.
-    #[arg(long, value_name = "STAGE")]
-    pub until: Option<u32>,
-    /// Print the world's particles and targets where the replay stops.
-    #[arg(long)]
-    pub dump: bool,
-    /// Ignore the scene the recording holds: no scoring, no re-rendering of
-    /// frames the recording did not keep.
-    #[arg(long)]
-    pub without_scene: bool,
-    /// The detector to replay with, instead of the recorded one. A replay
-    /// loads no model file a recording names: a run recorded with
-    /// `onnx:model=FILE` replays only with `--detector onnx:model=PATH`.
-    #[arg(long, value_name = "NAME[:ARGS]")]
-    pub detector: Option<String>,
-    /// The segmenter to replay with, instead of the recorded one (as
-    /// `--detector`).
-    #[arg(long, value_name = "NAME[:ARGS]")]
-    pub segmenter: Option<String>,
-    /// Where ONNX Runtime is, for a run recorded with an ONNX model.
-    #[arg(long, value_name = "PATH")]
-    pub onnxruntime: Option<PathBuf>,
-    /// A what-if: re-run the search with this search parameter changed
-    /// (a field of the recorded configuration: `stage_size=30`,
-    /// `method=rpm`, `r=40`, `sigma_t=0.05`, `min_score=0.3`,
-    /// `priors.road=0.5`, …; repeat for more) and print, stage by stage, how
-    /// it differs from the recording. Frames the recording lacks are
-    /// rendered from its scene; without one the what-if stops at the first
-    /// and says so.
-    #[arg(long = "set", value_name = "KEY=VALUE", conflicts_with_all = ["verify", "start", "dump"])]
-    pub sets: Vec<String>,
-    /// With --set: write the what-if as a recording of its own.
-    #[arg(long, value_name = "OUT.mcap", requires = "sets")]
-    pub record: Option<PathBuf>,
-    /// Serve the replay live to Foxglove (ws://ADDR), on the same channels
-    /// as the recording, at the pace --pace says; ADDR as for `run --live`
-    /// (default 127.0.0.1:8765).
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, conflicts_with = "sets",
-          default_missing_value = crate::live::DEFAULT_ADDR, value_parser = crate::live::parse_addr)]
-    pub live: Option<std::net::SocketAddr>,
-    /// Which search frames the live view gets: hits, every:N, all or none.
-    #[arg(long, default_value = "hits", value_parser = crate::live::LiveImages::parse,
-          requires = "live", value_name = "MODE")]
-    pub live_images: crate::live::LiveImages,
-    /// How many viewers the live view serves at once (1 to 64); more are
-    /// turned away until one leaves. Connections still in their handshake
-    /// do not take a viewer's place.
-    #[arg(long, default_value_t = crate::live::MAX_CLIENTS, value_parser = crate::live::parse_viewers,
-          requires = "live", value_name = "N")]
-    pub live_viewers: usize,
-    /// How fast a served replay goes against rig time: 1x (as the rig
-    /// ran; the default with --live), Nx (N times as fast, e.g. 0.25x or
-    /// 4x) or max (as fast as it computes).
-    #[arg(long, value_parser = parse_pace, requires = "live", value_name = "PACE")]
-    pub pace: Option<Pace>,
-    /// Replay a corrupt recording (one whose checksums say its bytes
-    /// changed after they were written; exit 4 without this flag) up to
-    /// its first corrupt stage, saying which stages are skipped: every
-    /// stage is computed from the ones before it, so none after a lost one
-    /// can be replayed. With --from detect, chunks of images alone are
-    /// gone past (that replay reads no image). With --verify it still
-    /// exits 4, having verified the stages before the corruption.
-    #[arg(long)]
-    pub skip_corrupt: bool,
-    /// Print one JSON object instead of the summary.
-    #[arg(long)]
-    pub json: bool,
-    /// No progress lines on stderr.
-    #[arg(long)]
-    pub quiet: bool,
+/// Where a segment stands in the set being replayed: its place, and the
+/// state the replay of the segment before it ended in, which its keyframe
+/// must be.
+pub struct InSet {
+    pub index: u32,
+    pub previous: Option<crate::recording::keyframe::Keyframe>,
 }
 
-pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins) -> Result<()> {
+/// Replays one file as `args` say; in a set, checks its place first and
+/// gives the state its replay ended in.
+pub fn replay_file(
+    args: &ReplayArgs,
+    plugins: crate::schedule::SearchPlugins,
+    set: Option<InSet>,
+) -> Result<Option<crate::recording::keyframe::Keyframe>> {
     let fail = |message: String| Error::Recording {
         path: args.file.clone(),
         message,
@@ -127,6 +35,19 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
     let pixels = args.from != ReplayFrom::Detect;
     let recording = Arc::new(Recording::read_with(&bytes, pixels).map_err(fail)?);
     drop(bytes);
+    let in_set = set.is_some();
+    if let Some(place) = set {
+        check_place(args, &recording, place)?;
+        if recording.complete_stages() == 0 {
+            // Cut before its first stage was written (a crash as it began).
+            eprintln!(
+                "note: {} holds no complete stage{}; the set goes on past it",
+                args.file.display(),
+                recording.cut_note()
+            );
+            return Ok(None);
+        }
+    }
     if !args.quiet && !recording.complete {
         eprintln!(
             "note: the file is incomplete ({}); replaying the {} complete stages it holds",
@@ -137,7 +58,7 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
             recording.complete_stages()
         );
     }
-    let skipped = corrupt_stages(&args, &recording)?;
+    let skipped = corrupt_stages(args, &recording)?;
     let options = ReplayOptions {
         from: args.from,
         verify: args.verify,
@@ -155,7 +76,15 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
         live: Default::default(),
     };
     if !args.sets.is_empty() {
-        return what_if_command(&args, recording, &options);
+        if recording.first_stage() > 0 {
+            return Err(Error::Usage(format!(
+                "{}: a what-if runs the search again from stage 0, and this segment starts at \
+                 stage {}: name the set's first file (the one without a number)",
+                args.file.display(),
+                recording.first_stage()
+            )));
+        }
+        return what_if_command(args, recording, &options).map(|_| None);
     }
     let mut options = options;
     if let Some(addr) = args.live {
@@ -236,160 +165,56 @@ pub fn replay_command(args: ReplayArgs, plugins: crate::schedule::SearchPlugins)
             report.stages
         )));
     }
-    Ok(())
+    Ok(in_set.then(|| end_state(&mut search)))
 }
 
-/// How a replay of a corrupt file (`--skip-corrupt`) ends: exit 4, saying
-/// what matched and what differed, and that neither tells anything of
-/// the models or the search. `placed`: the corruption lies in stages,
-/// and the replay stopped before the first of them.
-fn corrupt_outcome(
-    path: &std::path::Path,
-    report: &crate::run::replay::ReplayReport,
-    corruption: &str,
-    placed: bool,
-) -> Error {
-    let n = report.verified_stages;
-    let stages = if n == 1 { "stage" } else { "stages" };
-    let mut message = match placed {
-        true => format!(
-            "corrupt: {corruption}; the {n} {stages} before it verified, and no stage from it on \
-             is verified"
-        ),
-        false => {
-            format!("corrupt: {corruption}; {n} {stages} matched, and the file is not verified")
-        }
+/// Refuses a segment out of its place: another index than its place in
+/// the set, or (with `--verify`) a keyframe other than the state the
+/// segment before it ended in.
+pub fn check_place(args: &ReplayArgs, recording: &Recording, place: InSet) -> Result<()> {
+    let index = recording.segment.as_ref().map_or(0, |s| s.index);
+    if index != place.index {
+        return Err(Error::Recording {
+            path: args.file.clone(),
+            message: format!(
+                "it is segment {index} of its set, where segment {} was expected: a segment is \
+                 missing or renamed",
+                place.index
+            ),
+        });
+    }
+    let segment = recording.segment.as_ref();
+    let kept = segment.and_then(|s| s.keyframe.as_deref());
+    let (Some(ended), Some(segment), Some(kept), true) =
+        (&place.previous, segment, kept, args.verify)
+    else {
+        return Ok(());
     };
-    let differed = report
-        .difference
-        .as_ref()
-        .map(ToString::to_string)
-        .or_else(|| report.diverged.as_ref().map(ToString::to_string))
-        .or_else(|| report.drift.as_ref().map(|d| d.describe()));
-    if let Some(d) = differed {
-        message += &format!(
-            "; the replay differed from it ({d}), which the changed bytes may explain: it is \
-             neither drift nor a divergence"
-        );
-    }
-    Error::Corrupt {
-        path: path.to_path_buf(),
-        message,
-    }
-}
-
-/// Where a corrupt recording's replay stops: before `before + 1`, the
-/// first corrupt stage.
-struct Skipped {
-    before: u32,
-}
-
-/// Refuses a corrupt recording unless `--skip-corrupt`, and then says
-/// which stages the replay skips; none where the file is not corrupt or
-/// no corrupt chunk can be placed in a stage.
-fn corrupt_stages(args: &ReplayArgs, recording: &Recording) -> Result<Option<Skipped>> {
-    if !recording.is_corrupt() {
-        return Ok(None);
-    }
-    let corrupt = |message: String| Error::Corrupt {
-        path: args.file.clone(),
-        message,
-    };
-    let what = recording.describe_corruption();
-    // From the recorded detections, a chunk of images alone is not read.
-    let images = args.from == ReplayFrom::Acquire;
-    let first = recording.first_corrupt_stage(images);
-    if !args.skip_corrupt {
-        let verb = if args.verify { "verified" } else { "replayed" };
-        let hint = match first {
-            Some(0) => "no stage comes before it".to_string(),
-            Some(1) => "--skip-corrupt replays stage 0, the one before it".to_string(),
-            Some(s) => format!("--skip-corrupt replays the {s} stages before it"),
-            None if args.verify => {
-                "--skip-corrupt replays it all the same, and still exits 4".to_string()
-            }
-            None => "--skip-corrupt replays it all the same".to_string(),
-        };
-        return Err(corrupt(format!(
-            "corrupt: {what}: its bytes changed after they were written, so it is not {verb} \
-             (copy it again from where it was recorded; {hint})"
-        )));
-    }
-    let Some(first) = first else {
-        if !args.quiet {
-            let why = match !images && recording.corrupt.iter().any(|c| c.images_only) {
-                true => {
-                    ": a replay from the recorded detections reads none of its corrupt chunks, \
-                         which hold images alone"
-                }
-                false => "",
-            };
-            eprintln!("note: the file is corrupt ({what}); replaying every stage{why}");
-        }
-        return Ok(None);
-    };
-    if let Some(start) = args.start.filter(|&s| s >= first) {
-        return Err(corrupt(format!(
-            "corrupt: {what}: --start {start} is at or past the first corrupt stage, {first}, \
-             and every stage is computed from the ones before it"
-        )));
-    }
-    if first == 0 {
-        return Err(corrupt(format!(
-            "corrupt: {what}: stage 0 is corrupt, and every stage is computed from it: \
-             nothing can be replayed"
-        )));
-    }
-    if !args.quiet {
-        let last = recording
-            .stages
-            .keys()
-            .copied()
-            .chain(recording.corrupt.iter().filter_map(|c| c.stage))
-            .max()
-            .unwrap_or(first);
-        eprintln!(
-            "note: the file is corrupt ({what}); replaying stages 0 to {}, skipping stages \
-             {first} to {last} (each stage is computed from the ones before it)",
-            first - 1
-        );
-    }
-    Ok(Some(Skipped { before: first - 1 }))
-}
-
-/// How fast a served replay goes (`--pace`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Pace {
-    /// This many rig seconds a wall second.
-    Times(f64),
-    /// As fast as it computes.
-    Max,
-}
-
-impl Pace {
-    /// Waits until `rig_s` of rig time is due, counted from `begun`.
-    fn wait(self, begun: std::time::Instant, rig_s: f64) {
-        if let Pace::Times(k) = self {
-            let due = std::time::Duration::from_secs_f64((rig_s / k).clamp(0.0, 1e6));
-            if let Some(left) = due.checked_sub(begun.elapsed()) {
-                std::thread::sleep(left);
-            }
-        }
+    let recorded = serde_json::to_value(kept).expect("a keyframe serialises");
+    let replayed = serde_json::to_value(ended).expect("a keyframe serialises");
+    match crate::recording::verify::first_difference(&recorded, &replayed, String::new()) {
+        None => Ok(()),
+        Some((field, a, b)) => Err(Error::Replay {
+            path: args.file.clone(),
+            message: format!(
+                "verification failed at its keyframe (stage {}): it is not the state the replay \
+                 of the segment before it ended in: field `{field}`: recorded {}, replayed {}",
+                segment.first_stage,
+                saccade_components::limits::echo(&a),
+                saccade_components::limits::echo(&b)
+            ),
+        }),
     }
 }
 
-/// Reads `--pace`: `max`, or `Nx` with 0.01 ≤ N ≤ 1000.
-fn parse_pace(s: &str) -> std::result::Result<Pace, String> {
-    if s == "max" {
-        return Ok(Pace::Max);
-    }
-    s.strip_suffix('x')
-        .and_then(|n| n.parse::<f64>().ok())
-        .filter(|n| (0.01..=1000.0).contains(n))
-        .map(Pace::Times)
-        .ok_or_else(|| {
-            format!("--pace {s:?}: give 1x, Nx (N from 0.01 to 1000, e.g. 0.25x or 4x) or max")
-        })
+/// The state a replay ended in, as the next segment's keyframe holds it.
+pub fn end_state(search: &mut crate::run::Search) -> Keyframe {
+    let world = search.app.world_mut();
+    let now = world.resource::<saccade_components::RigClock>().now();
+    let ready = world
+        .get_resource::<crate::source::rig::Rig>()
+        .map_or(now, |rig| rig.camera.ready_at());
+    Keyframe::take(world, ready)
 }
 
 /// Starts the live view of a replay, its `serverInfo` naming the file's
@@ -467,11 +292,18 @@ fn print_summary(r: &ReplayReport) {
         "replayed    {} of {} recorded stages, {} gazes, {} output targets",
         r.stages, r.recorded_stages, r.gazes, r.targets_output
     );
-    if r.start > 0 {
+    if r.first_stage > 0 {
         println!(
-            "started     at stage {}: stages 0 to {} from the recorded detections and \
+            "segment     starts at stage {} from its keyframe",
+            r.first_stage
+        );
+    }
+    if r.start > r.first_stage {
+        println!(
+            "started     at stage {}: stages {} to {} from the recorded detections and \
              segmentations",
             r.start,
+            r.first_stage,
             r.start - 1
         );
     }

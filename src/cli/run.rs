@@ -60,9 +60,20 @@ pub struct RunArgs {
     /// Record the run to an MCAP file (viewable in Foxglove).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
-    /// Which search frames the recording keeps.
-    #[arg(long, value_enum, default_value_t = ImageMode::All, requires = "record")]
-    pub record_images: ImageMode,
+    /// Which search frames the recording keeps [default: all; with
+    /// --continuous, none, so that a day fits a disk: docs/recording.md].
+    #[arg(long, value_enum, requires = "record")]
+    pub record_images: Option<ImageMode>,
+    /// Close the recording's file at this size and go on in the next
+    /// segment, numbered beside it (e.g. 512MiB, 2GB; 0: no limit).
+    #[arg(long, value_name = "SIZE", default_value = "512MiB",
+          value_parser = crate::recording::segments::parse_size, requires = "record")]
+    pub max_segment_size: u64,
+    /// Close the recording's file after this much rig time and go on in
+    /// the next segment (seconds; 0: no limit).
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::recording::segments::DEFAULT_SEGMENT_S,
+          requires = "record")]
+    pub max_segment_duration: u64,
     /// Serve the run live to Foxglove (Open connection → Foxglove
     /// WebSocket, ws://ADDR) on the same channels as --record, at rig time.
     /// ADDR defaults to 127.0.0.1:8765; naming another interface (e.g.
@@ -240,13 +251,26 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
         )?);
     }
     if let Some(path) = &args.record {
+        let images = args.record_images.unwrap_or(match args.continuous {
+            true => ImageMode::None,
+            false => ImageMode::All,
+        });
+        let limits = crate::recording::segments::SegmentLimits {
+            bytes: args.max_segment_size,
+            rig: saccade_components::RigDuration(
+                args.max_segment_duration.saturating_mul(1_000_000_000),
+            ),
+        };
         let recorder =
-            crate::run::recorder_for(path, &setup, args.record_images).map_err(|message| {
+            crate::run::recorder_for(path, &setup, images, limits).map_err(|message| {
                 Error::Write {
                     path: path.clone(),
                     message,
                 }
             })?;
+        if args.continuous && !args.quiet {
+            eprintln!("{}", super::disk::at_start(path, images, &limits));
+        }
         setup.recorder = Some(recorder);
     }
     // A recorded run finishes its file on a signal, a served one closes
@@ -279,7 +303,7 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
         Some(err) if let Some(why) = err.strip_prefix(crate::run::RECORDING_FAILED) => {
             return Err(Error::Usage(format!(
                 "{why}; the run stopped after the stage it could not write (stage {}), and the \
-                 file replays every stage before it",
+                 recording replays every stage before it (each segment written whole)",
                 report.stages.saturating_sub(1)
             )));
         }

@@ -13,6 +13,7 @@
 //! is `cargo run --release --example fuzz -- --minutes 30`
 //! (`docs/hardening.md`).
 
+pub mod keyframe;
 pub mod mutate;
 pub mod targets;
 
@@ -30,7 +31,7 @@ pub struct Target {
 }
 
 /// Every target, in the order a campaign runs them.
-pub const TARGETS: [Target; 9] = [
+pub const TARGETS: [Target; 10] = [
     Target {
         name: "mcap",
         run: targets::mcap_file,
@@ -66,6 +67,10 @@ pub const TARGETS: [Target; 9] = [
     Target {
         name: "mcap-crc",
         run: targets::mcap_crc,
+    },
+    Target {
+        name: "keyframe",
+        run: keyframe::keyframe,
     },
 ];
 
@@ -106,7 +111,8 @@ type InFlight = Arc<Mutex<Option<(String, u64, Instant)>>>;
 
 /// Runs `campaign`, calling `progress` after each target.
 pub fn run(campaign: &Campaign, mut progress: impl FnMut(&Tally)) -> Result<Vec<Tally>, String> {
-    let corpus = targets::Corpus::build()?;
+    let mut corpus = targets::Corpus::build()?;
+    (corpus.segment, corpus.keyframe) = keyframe::corpus()?;
     let in_flight: InFlight = Arc::default();
     let _watchdog = watchdog(in_flight.clone(), campaign.hang_after);
     let message: Arc<Mutex<Option<String>>> = Arc::default();

@@ -32,6 +32,10 @@ pub struct Corpus {
     metadata: BTreeMap<String, BTreeMap<String, String>>,
     pub scenes: Vec<String>,
     pub rig: String,
+    /// A later segment of such a run, and its keyframe as JSON
+    /// ([`super::keyframe::corpus`] makes them).
+    pub segment: Vec<u8>,
+    pub keyframe: serde_json::Value,
 }
 
 /// The small rig: a 64×64 search camera with a frame's span near the
@@ -52,25 +56,32 @@ pub fn small_rig() -> (WideCalibration, SearchOptics) {
     (wide, optics)
 }
 
+/// The corpus's run: the indoor scene cut to ±6° on the small rig, 24
+/// gazes in two stages.
+pub fn corpus_run() -> Result<crate::run::RunSetup, String> {
+    let mut scene = generate(Preset::PaperIndoor, 3, &Knobs::default())?;
+    scene.field.h = [-6.0, 6.0];
+    scene.field.v = [-6.0, 6.0];
+    let (wide, optics) = small_rig();
+    let renderer = std::sync::Arc::new(SceneRenderer::new(scene, wide, optics));
+    let config = SearchConfig {
+        budget: 24,
+        first_stage: 16,
+        stage_size: 8,
+        ..Default::default()
+    };
+    Ok(crate::run::RunSetup::on(renderer, config))
+}
+
 impl Corpus {
     pub fn build() -> Result<Corpus, String> {
-        let mut scene = generate(Preset::PaperIndoor, 3, &Knobs::default())?;
-        scene.field.h = [-6.0, 6.0];
-        scene.field.v = [-6.0, 6.0];
-        let (wide, optics) = small_rig();
-        let renderer = std::sync::Arc::new(SceneRenderer::new(scene, wide, optics));
-        let config = SearchConfig {
-            budget: 24,
-            first_stage: 16,
-            stage_size: 8,
-            ..Default::default()
-        };
         let path = std::env::temp_dir().join(format!("saccade-fuzz-{}.mcap", std::process::id()));
-        let mut setup = crate::run::RunSetup::on(renderer, config);
+        let mut setup = corpus_run()?;
         setup.recorder = Some(crate::run::recorder_for(
             &path,
             &setup,
             crate::recording::ImageMode::All,
+            Default::default(),
         )?);
         crate::run::run_search(setup, |_| {})?;
         let recording = std::fs::read(&path).map_err(|e| e.to_string())?;
@@ -89,6 +100,8 @@ impl Corpus {
             metadata,
             scenes,
             rig,
+            segment: Vec::new(),
+            keyframe: serde_json::Value::Null,
         })
     }
 
@@ -119,7 +132,7 @@ impl Corpus {
 
 /// A replay as `saccade replay --verify --without-scene` runs it, from the
 /// frames and from the recorded detections.
-fn replay_fully(bytes: &[u8]) {
+pub fn replay_fully(bytes: &[u8]) {
     let Ok(recording) = Recording::read(bytes) else {
         return;
     };

@@ -164,10 +164,18 @@ impl Inventory {
             Crc::Absent => format!("no {what}"),
             Crc::Differs => format!("{what} DIFFERS"),
         };
-        let chunks = match self.corrupt.len() {
+        let lost = self
+            .corrupt
+            .iter()
+            .filter(|c| c.attachment.is_none())
+            .count();
+        let mut chunks = match lost {
             0 => format!("{} chunks' CRCs match", self.chunks),
             n => format!("{n} of {} chunks CORRUPT", self.chunks),
         };
+        for c in self.corrupt.iter().filter_map(|c| c.attachment.as_ref()) {
+            chunks.push_str(&format!("; attachment `{c}` CORRUPT"));
+        }
         format!(
             "{chunks}; {}; {}",
             sections("data-section CRC", self.crc.data),

@@ -58,6 +58,9 @@ pub struct CorruptChunk {
     /// Its messages are of image channels alone, as its message indexes
     /// say: a replay from recorded detections needs none of them.
     pub images_only: bool,
+    /// Not a chunk but the attachment of this name (a segment's keyframe),
+    /// before chunk `chunk`.
+    pub attachment: Option<String>,
 }
 
 impl CorruptChunk {
@@ -68,9 +71,13 @@ impl CorruptChunk {
             self.stage.map(|s| format!("stage {s}")),
         ];
         let at: Vec<String> = at.into_iter().flatten().collect();
+        let what = match &self.attachment {
+            Some(name) => format!("attachment `{name}`"),
+            None => format!("chunk {}", self.chunk),
+        };
         match at.is_empty() {
-            true => format!("chunk {}: {}", self.chunk, self.why),
-            false => format!("chunk {} ({}): {}", self.chunk, at.join(", "), self.why),
+            true => format!("{what}: {}", self.why),
+            false => format!("{what} ({}): {}", at.join(", "), self.why),
         }
     }
 }
@@ -204,6 +211,32 @@ pub fn place(corrupt: &mut [CorruptChunk], ends: &BTreeMap<u32, u64>, stage_chan
     }
 }
 
+/// An attachment record whose stored CRC (when not zero) differs from its
+/// bytes, as the corrupt entry that stands for it; none where it matches or
+/// its lengths do not hold (which parsing then reports as damage).
+pub fn attachment_crc_differs(body: &[u8], chunks: usize) -> Option<CorruptChunk> {
+    super::lengths::check_lengths(mcap::records::op::ATTACHMENT, body).ok()?;
+    let (fields, stored) = body.split_at(body.len().checked_sub(4)?);
+    let stored = u32::from_le_bytes(stored.try_into().ok()?);
+    let computed = crc32fast::hash(fields);
+    if stored == 0 || stored == computed {
+        return None;
+    }
+    // Log and create times (16 bytes), then the name.
+    let len = u32::from_le_bytes(body.get(16..20)?.try_into().ok()?) as usize;
+    let name = String::from_utf8_lossy(body.get(20..20 + len)?).into_owned();
+    Some(CorruptChunk {
+        chunk: chunks,
+        offset: None,
+        log_time_ns: (0, 0),
+        channels: Vec::new(),
+        why: format!("its CRC is {computed:#010x}, and the file says {stored:#010x}"),
+        stage: None,
+        images_only: false,
+        attachment: Some(saccade_components::limits::echo(&name)),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -217,6 +250,7 @@ mod tests {
             why: String::new(),
             stage: None,
             images_only: false,
+            attachment: None,
         }
     }
 

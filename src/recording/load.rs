@@ -8,7 +8,8 @@
 use super::integrity::{CorruptChunk, Crc, Sections};
 use super::read::Records;
 use super::records::{FrameRecord, MirrorRecord, SegmentationRecord, Stamped, topic};
-use super::{MODELS_METADATA, PROFILE, RUN_METADATA, RigDescription, label_set_named};
+use super::{MODELS_METADATA, PROFILE, RUN_METADATA, RigDescription, SEGMENT_METADATA};
+use super::{keyframe, label_set_named};
 use crate::models::vision::palette::LabelSet;
 use foxglove::Decode;
 use foxglove::messages::RawImage;
@@ -89,6 +90,22 @@ pub struct Recording {
     pub corrupt: Vec<CorruptChunk>,
     /// What the data and summary sections' CRCs say.
     pub crc: Sections,
+    /// Where it is a segment after a set's first: its place and the state
+    /// its first stage starts from.
+    pub segment: Option<SegmentMeta>,
+}
+
+/// A segment's place in its set (its `saccade.segment` metadata) and its
+/// keyframe.
+#[derive(Clone, Debug)]
+pub struct SegmentMeta {
+    pub index: u32,
+    pub first_stage: u32,
+    /// The rig time its first stage began at, ns.
+    pub began_ns: u64,
+    /// None where its keyframe attachment is corrupt (its CRC differs):
+    /// the segment is then refused as corrupt from its first stage.
+    pub keyframe: Option<std::sync::Arc<super::keyframe::Keyframe>>,
 }
 
 /// Corrupt chunks named in a message; the rest are counted.
@@ -153,6 +170,7 @@ impl Recording {
         let mut search_pixels = BTreeMap::new();
         let mut segmentations = BTreeMap::new();
         let mut models = None;
+        let (mut place, mut kept) = (None, None);
         let (mut stopped, mut footer) = (None, false);
         for record in reader.by_ref() {
             let record = match record {
@@ -170,6 +188,10 @@ impl Recording {
                 Record::Metadata(m) if m.name == RUN_METADATA => meta = Some(m.metadata),
                 Record::Metadata(m) if m.name == MODELS_METADATA => {
                     models = Some(models_meta(&m.metadata)?)
+                }
+                Record::Metadata(m) if m.name == SEGMENT_METADATA => place = Some(m.metadata),
+                Record::Attachment { header, data, .. } if header.name == keyframe::KEYFRAME => {
+                    kept = Some(keyframe::Keyframe::decode(&data)?);
                 }
                 Record::Footer(_) => footer = true,
                 Record::Message { header, data } => {
@@ -234,11 +256,19 @@ impl Recording {
         };
         let run = run_meta(&meta)?;
         let mut corrupt = std::mem::take(&mut reader.corrupt);
+        let lost_keyframe = corrupt
+            .iter()
+            .any(|c| c.attachment.as_deref() == Some(keyframe::KEYFRAME));
+        let segment = segment_meta(place, kept, lost_keyframe)?;
         let stage_channel = topics
             .iter()
             .find(|(_, t)| t.as_str() == topic::STAGE)
             .map(|(id, _)| *id);
         super::integrity::place(&mut corrupt, &ends, stage_channel);
+        for c in corrupt.iter_mut().filter(|c| c.attachment.is_some()) {
+            // What a segment starts from: its first stage and all after.
+            c.stage = Some(segment.as_ref().map_or(0, |s| s.first_stage));
+        }
         let image = |id: &u16| {
             topics
                 .get(id)
@@ -292,14 +322,30 @@ impl Recording {
             stopped: stopped.map(|s| s.message().to_owned()),
             corrupt,
             crc,
+            segment,
         })
     }
 
-    /// How many stages, from 0 without a gap, hold all their decisions.
+    /// The stage it starts at: 0, or a segment's first.
+    pub fn first_stage(&self) -> u32 {
+        self.segment.as_ref().map_or(0, |s| s.first_stage)
+    }
+
+    /// How many stages, from its first without a gap, hold all their
+    /// decisions.
     pub fn complete_stages(&self) -> u32 {
-        (0..)
+        (self.first_stage()..)
             .take_while(|s| self.stages.get(s).is_some_and(RecordedStage::complete))
             .count() as u32
+    }
+
+    /// The stages it holds complete, in words: `stages 0 to 9`.
+    pub fn describe_stages(&self) -> String {
+        let first = self.first_stage();
+        match self.complete_stages() {
+            0 => "no complete stage".into(),
+            n => format!("stages {first} to {}", first + n - 1),
+        }
     }
 
     /// Whether a checksum says the file changed after it was written
@@ -376,6 +422,58 @@ pub fn rgb8_len(head: &FrameRecord) -> Option<usize> {
     (w > 0 && h > 0)
         .then(|| w.checked_mul(h)?.checked_mul(3))
         .flatten()
+}
+
+/// A segment's place and keyframe, which come together or not at all.
+fn segment_meta(
+    place: Option<BTreeMap<String, String>>,
+    kept: Option<keyframe::Keyframe>,
+    lost: bool,
+) -> Result<Option<SegmentMeta>, String> {
+    let (place, keyframe) = match (place, kept) {
+        (None, None) => return Ok(None),
+        (Some(p), Some(k)) => (p, Some(k)),
+        (Some(p), None) if lost => (p, None),
+        (Some(_), None) => {
+            return Err(format!(
+                "its `{SEGMENT_METADATA}` metadata says it is a segment, and it has no `{}` \
+                 attachment to start from",
+                keyframe::KEYFRAME
+            ));
+        }
+        (None, Some(_)) => {
+            return Err(format!(
+                "it has a `{}` attachment and no `{SEGMENT_METADATA}` metadata",
+                keyframe::KEYFRAME
+            ));
+        }
+    };
+    let number = |k: &str| -> Result<u64, String> {
+        let v = place
+            .get(k)
+            .ok_or_else(|| format!("its `{SEGMENT_METADATA}` metadata has no `{k}`"))?;
+        v.parse().map_err(|_| {
+            format!(
+                "its `{SEGMENT_METADATA}` metadata has {k} `{}`, not a number",
+                saccade_components::limits::echo(v)
+            )
+        })
+    };
+    let index = u32::try_from(number("index")?).map_err(|_| "its segment index is too large")?;
+    let first_stage =
+        u32::try_from(number("first_stage")?).map_err(|_| "its first stage is too large")?;
+    if let Some(k) = keyframe.as_ref().filter(|k| k.stage != first_stage) {
+        return Err(format!(
+            "its segment starts at stage {first_stage}, and its keyframe at stage {}",
+            k.stage
+        ));
+    }
+    Ok(Some(SegmentMeta {
+        index,
+        first_stage,
+        began_ns: number("began_ns")?,
+        keyframe: keyframe.map(std::sync::Arc::new),
+    }))
 }
 
 fn models_meta(m: &BTreeMap<String, String>) -> Result<ModelsMeta, String> {

@@ -142,9 +142,8 @@ pub fn replay_modes(recording: &Recording, frames_kept: usize) -> ReplayModes {
         true => Mode {
             supported: true,
             why: format!(
-                "at any of stages 0 to {}, the stages before it reached from the recorded \
-                 detections",
-                stages.saturating_sub(1)
+                "at any of {}, the stages before it reached from the recorded detections",
+                recording.describe_stages()
             ),
         },
         false => Mode {

@@ -211,6 +211,7 @@ fn open_chunk(
         why: String::new(),
         stage: None,
         images_only: false,
+        attachment: None,
     };
     let size = header.uncompressed_size;
     let checked = header.uncompressed_crc != 0;
@@ -306,6 +307,15 @@ impl Iterator for Records<'_> {
                 Ok(LinearReadEvent::Record { opcode, data }) => {
                     if let Err(e) = spend(&mut self.left, self.limit, data.len() as u64) {
                         break Err(e);
+                    }
+                    // An attachment whose CRC differs (a segment's keyframe)
+                    // is corrupt, as a chunk is: skipped, and the read goes on.
+                    if opcode == op::ATTACHMENT
+                        && let Some(lost) =
+                            super::integrity::attachment_crc_differs(data, self.chunks)
+                    {
+                        self.corrupt.push(lost);
+                        continue;
                     }
                     let parsed = parse(opcode, data).map_err(Stop::Damaged);
                     // A lost chunk's message indexes follow it: they say

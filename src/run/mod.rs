@@ -254,6 +254,7 @@ impl Search {
         // be remembered for good (a continuous run grew 160 MB an hour).
         // Nothing reads them; decisions do not change.
         world.clear_trackers();
+        next_segment(world);
         if world.resource::<SearchConfig>().is_continuous() {
             keep_latest(&mut world.resource_mut::<StageLog>().rows);
             keep_latest(&mut world.resource_mut::<crate::timing::SetClock>().updates);
@@ -284,6 +285,24 @@ impl Search {
         ps.sort_by_key(|p| p.index);
         ps
     }
+}
+
+/// Between two stages: where the recording's segment is full and the run
+/// goes on, closes it and begins the next with the state the next stage
+/// starts from ([`crate::recording::segments`]).
+fn next_segment(world: &mut World) {
+    let now = world.resource::<saccade_components::RigClock>().now();
+    let due = world
+        .get_resource::<Recorder>()
+        .is_some_and(|r| r.segment_due(now));
+    if !due || world.resource::<Progress>().done {
+        return;
+    }
+    let ready = world
+        .get_resource::<crate::source::rig::Rig>()
+        .map_or(now, |rig| rig.camera.ready_at());
+    let keyframe = crate::recording::keyframe::Keyframe::take(world, ready);
+    world.resource::<Recorder>().begin_segment(keyframe);
 }
 
 /// Runs a search to its end, calling `on_stage` after each stage.
@@ -395,7 +414,12 @@ pub fn stop_live(search: &mut Search) -> Option<crate::live::LiveStats> {
 
 /// A recorder writing to `path` the run `setup` describes: the recorder
 /// is given the description, and knows nothing of how a run is set up.
-pub fn recorder_for(path: &Path, setup: &RunSetup, images: ImageMode) -> Result<Recorder, String> {
+pub fn recorder_for(
+    path: &Path,
+    setup: &RunSetup,
+    images: ImageMode,
+    limits: crate::recording::segments::SegmentLimits,
+) -> Result<Recorder, String> {
     let rig = crate::source::sim::describe_rig(
         &setup.renderer,
         setup.mirror.as_deref(),
@@ -413,7 +437,7 @@ pub fn recorder_for(path: &Path, setup: &RunSetup, images: ImageMode) -> Result<
         rig: &rig,
         labels: setup.labels,
     };
-    Recorder::create(path, &run)
+    Recorder::create_with(path, &run, limits)
 }
 
 /// The label set a scene's ground belongs to.

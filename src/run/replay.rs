@@ -118,6 +118,9 @@ pub struct ReplayReport {
     pub from: ReplayFrom,
     /// The stage the replay began at (`--start`).
     pub start: u32,
+    /// The recording's first stage: 0, or a segment's first (which it
+    /// starts from its keyframe).
+    pub first_stage: u32,
     pub method: String,
     pub detector: String,
     pub seed: u64,
@@ -179,7 +182,7 @@ pub fn replay(
     } else {
         recording.scene()?.map(Arc::new)
     };
-    let start_stage = options.start.unwrap_or(0);
+    let start_stage = options.start.unwrap_or(recording.first_stage());
     check_start(&recording, options)?;
     let start = std::time::Instant::now();
     let checks_drift = options.from == ReplayFrom::Acquire && options.verify && !options.exact;
@@ -235,7 +238,7 @@ pub fn replay(
 /// The models built by name, standing in from stage `start` on with `feed`
 /// and the recorded outputs before it.
 fn resim(recording: &Arc<Recording>, start: u32, feed: Feed) -> Models {
-    if start == 0 && matches!(feed, Feed::Live) {
+    if start == recording.first_stage() && matches!(feed, Feed::Live) {
         return Models::Named;
     }
     let recording = recording.clone();
@@ -258,17 +261,17 @@ fn check_start(recording: &Recording, options: &ReplayOptions) -> Result<(), Str
     let Some(start) = options.start else {
         return Ok(());
     };
-    let held = recording.complete_stages();
-    if start >= held {
+    let first = recording.first_stage();
+    if start < first || start >= first + recording.complete_stages() {
         return Err(format!(
-            "--start {start}: the recording holds stages 0 to {}",
-            held.saturating_sub(1)
+            "--start {start}: the recording holds {}",
+            recording.describe_stages()
         ));
     }
     if options.until.is_some_and(|u| u < start) {
         return Err(format!("--until comes before --start {start}"));
     }
-    if start > 0 && options.from == ReplayFrom::Acquire {
+    if start > first && options.from == ReplayFrom::Acquire {
         // The stages before the start are reached from the recorded outputs.
         crate::recording::modes::supports_from_detect(recording)
             .map_err(|e| format!("--start needs what --from detect does: {e}"))?;
@@ -354,7 +357,7 @@ fn replay_pass(
     let run = recording.run.clone();
     let pixels_from = match options.from {
         ReplayFrom::Detect => u32::MAX,
-        ReplayFrom::Acquire => options.start.unwrap_or(0),
+        ReplayFrom::Acquire => options.start.unwrap_or(recording.first_stage()),
     };
     let state = ReplayState::new(recording.clone(), scene.clone(), pixels_from);
     let (detector, segmenter) = match models {
@@ -394,6 +397,9 @@ fn replay_pass(
     if let Some(host) = recorded_host {
         search.app.insert_resource(host);
     }
+    if let Some(keyframe) = recording.segment.as_ref().and_then(|s| s.keyframe.as_ref()) {
+        keyframe.restore(search.app.world_mut())?;
+    }
     crate::run::drive(&mut search, None, &mut on_stage);
     let compute = start.elapsed().as_secs_f64();
     let live = crate::run::stop_live(&mut search);
@@ -407,7 +413,8 @@ fn replay_pass(
         .as_secs_f64();
     let report = ReplayReport {
         from: options.from,
-        start: options.start.unwrap_or(0),
+        start: options.start.unwrap_or(recording.first_stage()),
+        first_stage: recording.first_stage(),
         method: run.config.method.name().into(),
         detector: run.detector,
         seed: run.config.seed,

@@ -146,8 +146,8 @@ pub fn what_if(
                 ))),
                 ..RunSetup::on(renderer, config)
             };
-            let recorder =
-                super::recorder_for(out, &setup, ImageMode::None).map_err(WhatIfError::Output)?;
+            let recorder = super::recorder_for(out, &setup, ImageMode::None, Default::default())
+                .map_err(WhatIfError::Output)?;
             written = recorder.error.clone();
             setup.recorder = Some(recorder);
             let (report, _) = run_search(setup, |_| {})?;

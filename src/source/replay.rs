@@ -17,7 +17,7 @@ use crate::sim::SceneRenderer;
 use crate::timing::HostTimes;
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
-use saccade_components::search::{Progress, StageLog, Target};
+use saccade_components::search::{Device, Progress, StageLog, Target};
 use saccade_components::{
     CameraTiming, DeviceError, DeviceHealth, Frame, Gaze, Mirror, MirrorModel, MirrorMove,
     RigDuration, RigTime, SearchCamera, WideCamera,
@@ -178,6 +178,9 @@ pub struct ReplayCamera {
     timing: CameraTiming,
     size: (u32, u32),
     last_trigger: Option<RigTime>,
+    /// When it is ready before its first trigger (a segment's camera, as
+    /// its keyframe says).
+    ready: RigTime,
     health: DeviceHealth,
 }
 
@@ -192,7 +195,7 @@ impl SearchCamera for ReplayCamera {
 
     fn ready_at(&self) -> RigTime {
         self.last_trigger
-            .map_or(RigTime::ZERO, |t| t + self.timing.frame_period())
+            .map_or(self.ready, |t| t + self.timing.frame_period())
     }
 
     fn capture(&mut self, trigger: RigTime, pointing: &MirrorMove) -> Result<Frame, DeviceError> {
@@ -358,25 +361,37 @@ impl Plugin for ReplaySourcePlugin {
     fn build(&self, app: &mut App) {
         let rig = &self.state.recording.run.rig;
         let state = &self.state;
+        // A segment's devices start where the run's were before its first
+        // stage.
+        let keyframe = state
+            .recording
+            .segment
+            .as_ref()
+            .and_then(|s| s.keyframe.as_deref());
+        let kept = |d: Device| keyframe.and_then(|k| k.device(d));
+        let health = |d: Device| kept(d).map(|s| s.health).unwrap_or_default();
         let mirror = ReplayMirror {
             state: state.clone(),
             model: rig.mirror.clone(),
             next: 0,
-            position: Gaze::ZERO,
-            health: DeviceHealth::default(),
+            position: kept(Device::Mirror)
+                .and_then(|s| s.position)
+                .unwrap_or(Gaze::ZERO),
+            health: health(Device::Mirror),
         };
         let camera = ReplayCamera {
             state: state.clone(),
             timing: rig.search_timing,
             size: (rig.optics.width, rig.optics.height),
             last_trigger: None,
-            health: DeviceHealth::default(),
+            ready: keyframe.map_or(RigTime::ZERO, |k| k.camera_ready),
+            health: health(Device::SearchCamera),
         };
         let wide = ReplayWide {
             state: state.clone(),
             timing: rig.wide_timing,
             size: (rig.wide.width, rig.wide.height),
-            health: DeviceHealth::default(),
+            health: health(Device::WideCamera),
         };
         app.add_plugins(RigPlugin {
             devices: Mutex::new(Some(RigDevices {
@@ -490,7 +505,7 @@ fn check_stage(
     if progress.done && next_recorded && replay.verify {
         outcome.difference = Some(format!(
             "stage {stage}: the replay's run ended here; the recording goes on to stage {}",
-            rec.complete_stages().saturating_sub(1)
+            (rec.first_stage() + rec.complete_stages()).saturating_sub(1)
         ));
     } else if !progress.done && !next_recorded {
         outcome.ended = Some(format!(
