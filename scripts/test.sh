@@ -116,6 +116,29 @@ else
   echo "test result: FAILED. 0 passed; 1 failed (module layout)" | tee -a "$log"
   status=1
 fi
+# Every "DESIGN §N" in the code names a section of docs/design.md.
+if python3 scripts/check_design.py >/dev/null; then
+  echo "test result: ok. 1 passed; 0 failed (design references)" | tee -a "$log"
+else
+  python3 scripts/check_design.py >/dev/null || true
+  echo "test result: FAILED. 0 passed; 1 failed (design references)" | tee -a "$log"
+  status=1
+fi
+# The lints, as checks: code rustfmt would change, or a clippy warning,
+# fails the run.
+if cargo fmt --all --check >/dev/null; then
+  echo "test result: ok. 1 passed; 0 failed (cargo fmt --check)" | tee -a "$log"
+else
+  cargo fmt --all --check --quiet 2>&1 | head -20 >&2 || true
+  echo "test result: FAILED. 0 passed; 1 failed (cargo fmt --check)" | tee -a "$log"
+  status=1
+fi
+if cargo clippy --release --workspace --all-targets $features --quiet -- -D warnings; then
+  echo "test result: ok. 1 passed; 0 failed (cargo clippy -D warnings)" | tee -a "$log"
+else
+  echo "test result: FAILED. 0 passed; 1 failed (cargo clippy -D warnings)" | tee -a "$log"
+  status=1
+fi
 # The MCAP conformance files on disk are byte for byte the upstream ones.
 if python3 scripts/build_conformance.py --check >/dev/null; then
   echo "test result: ok. 1 passed; 0 failed (conformance files)" | tee -a "$log"
