@@ -108,10 +108,13 @@ else
   echo "test result: FAILED. 0 passed; 1 failed (live test viewer against foxglove-sdk's server)" | tee -a "$log"
   status=1
 fi
-# The layout's rules: no import cycle between modules, no file over 600 lines.
-if python3 scripts/check_modules.py >/dev/null; then
+# The layout's rules: no import cycle at any level of the module tree (the
+# checker first checked on trees that hold each kind), no file over 600
+# lines.
+if python3 scripts/check_modules.py --self-test >/dev/null && python3 scripts/check_modules.py >/dev/null; then
   echo "test result: ok. 1 passed; 0 failed (module layout)" | tee -a "$log"
 else
+  python3 scripts/check_modules.py --self-test | grep -v ": ok" >&2 || true
   python3 scripts/check_modules.py | grep -E "CYCLE|TOO LONG" >&2 || true
   echo "test result: FAILED. 0 passed; 1 failed (module layout)" | tee -a "$log"
   status=1

@@ -12,21 +12,21 @@
 //! stop, so one run of the largest budget gives every smaller one).
 
 pub mod host;
+pub mod jobs;
 pub mod plot;
 pub mod report;
 pub mod run;
 pub mod speed;
 
+pub use jobs::{HIGH_PROB, Job, Outcome, Results};
 pub use report::write_outputs;
 pub use run::{BenchContext, recall_at_budget, recall_at_rig_time, run_outdoor};
 
 use crate::error::{Error, Result};
 use crate::models::DEFAULT_DETECTOR;
-use crate::run::RunReport;
 use crate::sim::Knobs;
 use clap::Args;
 use saccade_components::search::Method;
-use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -86,38 +86,6 @@ pub struct BenchArgs {
 fn parse_host_time(s: &str) -> std::result::Result<saccade_components::HostTimeMode, String> {
     saccade_components::HostTimeMode::from_name(s)
         .ok_or_else(|| format!("unknown host-time mode `{s}`; choose model, measured or none"))
-}
-
-/// The paper's Table I shares of high-probability regions.
-pub const HIGH_PROB: [f64; 5] = [0.27, 0.35, 0.41, 0.49, 0.63];
-
-/// One run to make.
-#[derive(Clone, Debug, Serialize)]
-pub struct Job {
-    pub experiment: &'static str,
-    pub method: String,
-    pub detector: String,
-    pub scene_seed: u64,
-    pub budget: u32,
-    pub high_prob: Option<f64>,
-    pub host_time: saccade_components::HostTimeMode,
-}
-
-/// A finished run.
-#[derive(Clone, Debug, Serialize)]
-pub struct Outcome {
-    pub job: Job,
-    pub report: Option<RunReport>,
-    pub error: Option<String>,
-}
-
-/// Everything the suite measured.
-#[derive(Clone, Debug, Serialize)]
-pub struct Results {
-    pub seeds: u64,
-    pub budgets: Vec<u32>,
-    pub rig_times_s: Vec<f64>,
-    pub runs: Vec<Outcome>,
 }
 
 /// The experiments' jobs.
@@ -314,7 +282,7 @@ pub fn bench_command(args: BenchArgs, plugins: crate::schedule::SearchPlugins) -
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::{RunSetup, run_search};
+    use crate::run::{RunReport, RunSetup, run_search};
     use crate::sim::{Preset, generate};
     use saccade_components::search::SearchConfig;
     use saccade_components::search::StageRow;

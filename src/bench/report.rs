@@ -1,8 +1,8 @@
 //! The paper suite's outputs: `results.json`, one CSV file per experiment,
 //! the charts and `report.md` with every table.
 
+use super::jobs::{HIGH_PROB, Job, Outcome, Results};
 use super::run::{recall_at_budget, recall_at_rig_time};
-use super::{HIGH_PROB, Job, Outcome, Results};
 use crate::run::RunReport;
 use saccade_components::search::Method;
 use std::fmt::Write as _;

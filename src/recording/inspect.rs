@@ -185,7 +185,8 @@ impl Inventory {
 
     /// Whether a saccade run wrote this file.
     pub fn is_saccade_recording(&self) -> bool {
-        self.profile == super::PROFILE && self.metadata.contains_key(super::RUN_METADATA)
+        self.profile == super::names::PROFILE
+            && self.metadata.contains_key(super::names::RUN_METADATA)
     }
 
     /// The human-readable report.

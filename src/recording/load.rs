@@ -6,15 +6,16 @@
 //! on the command line.
 
 use super::integrity::{CorruptChunk, Crc, Sections};
+use super::keyframe;
+use super::names::{MODELS_METADATA, PROFILE, RUN_METADATA, SEGMENT_METADATA, label_set_named};
 use super::read::Records;
 use super::records::{FrameRecord, MirrorRecord, SegmentationRecord, Stamped, topic};
-use super::{MODELS_METADATA, PROFILE, RUN_METADATA, RigDescription, SEGMENT_METADATA};
-use super::{keyframe, label_set_named};
 use crate::models::vision::palette::LabelSet;
 use foxglove::Decode;
 use foxglove::messages::RawImage;
 use mcap::records::Record;
 use saccade_components::Frame;
+use saccade_components::rig::RigDescription;
 use saccade_components::search::SearchConfig;
 use serde::de::DeserializeOwned;
 use std::collections::BTreeMap;

@@ -8,9 +8,9 @@
 use super::channels::Chan;
 use super::keyframe::{KEYFRAME, KEYFRAME_MEDIA, Keyframe};
 use super::messages::{Msg, StageMessages};
+use super::names::{MODELS_METADATA, PROFILE, RUN_METADATA, SEGMENT_METADATA, label_set_name};
 use super::records::ImageMode;
 use super::segments::SegmentLimits;
-use super::{MODELS_METADATA, PROFILE, RUN_METADATA, SEGMENT_METADATA};
 use crate::timing::HostTimes;
 use bevy_ecs::prelude::*;
 use mcap::records::MessageHeader;
@@ -32,7 +32,7 @@ pub struct RunDescription<'a> {
     pub scene_toml: Option<String>,
     pub images: ImageMode,
     /// The rig's optics, calibration, mirror model and camera timing.
-    pub rig: &'a super::RigDescription,
+    pub rig: &'a saccade_components::rig::RigDescription,
     /// The label set the detector and segmenter work with.
     pub labels: crate::models::vision::palette::LabelSet,
 }
@@ -347,7 +347,7 @@ fn run_metadata(run: &RunDescription) -> BTreeMap<String, String> {
         "rig".into(),
         serde_json::to_string(run.rig).expect("a rig serialises"),
     );
-    m.insert("labels".into(), super::label_set_name(run.labels).into());
+    m.insert("labels".into(), label_set_name(run.labels).into());
     if let Some(scene) = &run.scene_toml {
         m.insert("scene".into(), scene.clone());
     }

@@ -2,7 +2,7 @@
 //! against ground truth, rig and compute time with where the host's time
 //! went, the devices' health, and every stage's row.
 
-use super::Search;
+use super::search::Search;
 use crate::eval::{self, Output};
 use crate::sim::SceneRenderer;
 use crate::timing::{HostTimes, SetClock, SetTimes};

@@ -1,8 +1,8 @@
 //! A model in ONNX Runtime (`backend=ort`): the IR version checked before
 //! the runtime sees the file, one inter-op thread, deterministic compute.
 
-use super::{Backend, Elem, Session, TensorInfo};
-use crate::models::onnx::outputs::{Outputs, Values};
+use super::session::{Backend, Elem, Session, TensorInfo};
+use super::session::{Outputs, Values};
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{Session as OrtRun, SessionOutputs};
 use ort::value::{Tensor, TensorElementType, ValueType};

@@ -10,8 +10,8 @@
 //! milliseconds) and kept, the latest [`PLANS_KEPT`], so a search's few
 //! batch sizes and its one panorama size are each optimised once.
 
-use super::{Backend, Elem, Layout, Session, TensorInfo};
-use crate::models::onnx::outputs::{Outputs, Values};
+use super::session::{Backend, Elem, Layout, Session, TensorInfo};
+use super::session::{Outputs, Values};
 use std::sync::Arc;
 use tract_linalg::multithread::Executor;
 use tract_onnx::pb;

@@ -14,23 +14,14 @@ pub mod panorama;
 pub mod segmenter;
 pub mod session;
 pub mod spec;
+pub mod threads;
 
 pub use decode::Layout;
 pub use detector::OnnxDetector;
 pub use panorama::{LearnedSegmenter, PanoramaSpec};
 pub use segmenter::{OnnxSegmenter, SegmenterSpec};
 pub use spec::OnnxSpec;
-
-/// What `threads=` takes, for messages.
-pub const THREADS: &str = "a thread count from 1 to 64";
-
-/// A `threads=N` argument: 1 to
-/// [`THREADS_MAX`](saccade_components::limits::THREADS_MAX).
-pub fn parse_threads(v: &str) -> Option<usize> {
-    v.parse()
-        .ok()
-        .filter(|n| (1..=saccade_components::limits::THREADS_MAX).contains(n))
-}
+pub use threads::{THREADS, parse_threads};
 
 #[cfg(test)]
 mod tests {

@@ -9,54 +9,7 @@
 
 use super::decode::{self, Candidate, GaussianOutputs, Layout};
 
-/// The values of one output tensor.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Values {
-    F32(Vec<f32>),
-    I64(Vec<i64>),
-}
-
-/// A model's outputs by name, in the model's order.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Outputs(pub Vec<(String, Vec<i64>, Values)>);
-
-impl Outputs {
-    pub fn push(&mut self, name: &str, shape: Vec<i64>, values: Values) {
-        self.0.push((name.to_owned(), shape, values));
-    }
-
-    /// The first output's name (the one output of the YOLO layouts).
-    fn first(&self) -> Result<&str, String> {
-        self.0
-            .first()
-            .map(|(n, _, _)| n.as_str())
-            .ok_or_else(|| "the model gave no output".to_string())
-    }
-
-    fn get(&self, name: &str) -> Result<(&[i64], &Values), String> {
-        self.0
-            .iter()
-            .find(|(n, _, _)| n == name)
-            .map(|(_, s, v)| (s.as_slice(), v))
-            .ok_or_else(|| format!("the model gave no output `{name}`"))
-    }
-
-    /// A float32 output's shape and values.
-    pub fn f32(&self, name: &str) -> Result<(&[i64], &[f32]), String> {
-        match self.get(name)? {
-            (s, Values::F32(v)) => Ok((s, v)),
-            _ => Err(format!("output `{name}` is not float32")),
-        }
-    }
-
-    /// An int64 output's shape and values.
-    pub fn i64(&self, name: &str) -> Result<(&[i64], &[i64]), String> {
-        match self.get(name)? {
-            (s, Values::I64(v)) => Ok((s, v)),
-            _ => Err(format!("output `{name}` is not int64")),
-        }
-    }
-}
+pub use crate::models::engine::{Outputs, Values};
 
 /// A `gaussian` model's outputs on a batch of `n`.
 pub fn gaussian_outputs(outputs: &Outputs, n: usize) -> Result<GaussianOutputs, String> {

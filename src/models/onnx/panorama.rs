@@ -82,7 +82,8 @@ impl PanoramaSpec {
                 "score" => spec.min_score = unit("a score in [0, 1]")?,
                 "iou" => spec.nms_iou = unit("an IoU in [0, 1]")?,
                 "threads" => {
-                    spec.threads = super::parse_threads(v).ok_or_else(|| bad(super::THREADS))?
+                    spec.threads = super::threads::parse_threads(v)
+                        .ok_or_else(|| bad(super::threads::THREADS))?
                 }
                 _ => return Err(format!("learned segmenter: bad argument `{pair}`; {usage}")),
             }

@@ -69,7 +69,7 @@ impl SegmenterSpec {
                     channels = Some(named);
                 }
                 ("threads", v) => {
-                    threads = super::parse_threads(v).ok_or_else(bad)?;
+                    threads = super::threads::parse_threads(v).ok_or_else(bad)?;
                 }
                 ("backend", v) => backend = Backend::named(v).ok_or_else(bad)?,
                 _ => return Err(bad()),

@@ -99,7 +99,8 @@ impl OnnxSpec {
                 "score" => self.min_score = unit("a score in [0, 1]")?,
                 "iou" => self.nms_iou = unit("an IoU in [0, 1]")?,
                 "threads" => {
-                    self.threads = super::parse_threads(v).ok_or_else(|| bad(super::THREADS))?
+                    self.threads = super::threads::parse_threads(v)
+                        .ok_or_else(|| bad(super::threads::THREADS))?
                 }
                 "mirror" => {
                     self.mirror = match v {

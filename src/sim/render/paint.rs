@@ -4,7 +4,7 @@
 //! pixel sub-samples.
 
 use super::super::world::hash3;
-use super::View;
+use super::view::View;
 use glam::DVec2;
 use saccade_components::scene::PreparedShape as Prepared;
 use saccade_components::{DistractorKind, GazeBox, OccluderKind};

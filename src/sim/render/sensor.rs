@@ -1,7 +1,40 @@
 //! What the optics and the sensor do to a rendered frame: a binomial blur,
 //! read and shot noise from a seeded table, quantisation to 8 bits.
 
-use super::SensorModel;
+use serde::{Deserialize, Serialize};
+
+/// A camera's optics and sensor: blur and noise.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorModel {
+    /// Passes of a 3×3 binomial blur (σ ≈ 0.7 px each).
+    pub blur_passes: u32,
+    /// Read noise, DN.
+    pub read_noise: f32,
+    /// Shot noise: variance grows by this many DN² per DN of signal.
+    pub shot_gain: f32,
+}
+
+impl SensorModel {
+    /// The search camera: short exposures, so noisier.
+    pub const SEARCH: SensorModel = SensorModel {
+        blur_passes: 1,
+        read_noise: 3.0,
+        shot_gain: 0.10,
+    };
+    pub const WIDE: SensorModel = SensorModel {
+        blur_passes: 1,
+        read_noise: 2.0,
+        shot_gain: 0.05,
+    };
+    /// No blur, no noise: for tests and ground-truth overlays.
+    pub const IDEAL: SensorModel = SensorModel {
+        blur_passes: 0,
+        read_noise: 0.0,
+        shot_gain: 0.0,
+    };
+}
+
 use crate::sim::world::hash3;
 
 /// Normal deviates in the noise table; rows read contiguous runs of it.

@@ -13,6 +13,7 @@ pub mod host;
 pub mod map;
 pub mod refine;
 pub mod reweight;
+pub mod rng;
 pub mod sample;
 pub mod segment;
 pub mod steer;
@@ -22,13 +23,12 @@ pub use host::{charge_detection, charge_planning, log_charge};
 pub use map::map_panorama;
 pub use refine::refine_stage;
 pub use reweight::{forget_targets, reweight_stage};
+pub use rng::stage_rng;
 pub use sample::sample_stage;
 pub use segment::segment_panorama;
 pub use steer::steer_stage;
 
 use bevy_ecs::prelude::*;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 /// The named, chained system sets of one stage.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -56,13 +56,4 @@ impl StageSet {
         StageSet::Reweight,
         StageSet::Record,
     ];
-}
-
-/// A generator for one purpose of one stage.
-pub fn stage_rng(seed: u64, stage: u32, purpose: u64) -> ChaCha8Rng {
-    let mix = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add((stage as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F))
-        .wrapping_add(purpose.wrapping_mul(0x1656_67B1_9E37_79F9));
-    ChaCha8Rng::seed_from_u64(mix)
 }

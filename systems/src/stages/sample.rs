@@ -3,7 +3,7 @@
 //! proposal `q`) and draw the rest from the method's exploration source,
 //! planned for coverage of the posterior where the method does.
 
-use super::stage_rng;
+use super::rng::stage_rng;
 use crate::coverage::plan_coverage;
 use crate::posterior::{COVERAGE_CANDIDATES, DETECTION_PROBABILITY, EDGE_DEG, planning_map};
 use crate::ppm::round_allocations;
