@@ -70,7 +70,7 @@ pub fn calibrate_command(args: CalibrateArgs) -> Result<()> {
     let renderer = if devices.search_camera.is_none() || devices.wide_camera.is_none() {
         let scene = args.source.load()?;
         let wide = WideCalibration::default();
-        crate::sim::check_world(&scene.field, &wide, &rig.search_optics)
+        saccade_components::rig::check_world(&scene.field, &wide, &rig.search_optics)
             .map_err(|e| Error::Usage(format!("the scene on this rig: {e}")))?;
         Some(std::sync::Arc::new(SceneRenderer::new(
             scene,

@@ -217,7 +217,7 @@ pub fn run_command(args: RunArgs, plugins: crate::schedule::SearchPlugins) -> Re
             .map_or("the rig".into(), |p| format!("rig file {}", p.display()));
         return Err(Error::Usage(format!("{file}: {}", problems.join("; "))));
     }
-    crate::sim::check_world(&scene.field, &rig.wide_calibration, &rig.search_optics)
+    saccade_components::rig::check_world(&scene.field, &rig.wide_calibration, &rig.search_optics)
         .map_err(|e| Error::Usage(format!("the scene on this rig: {e}")))?;
     let renderer = std::sync::Arc::new(crate::sim::SceneRenderer::new(
         scene,

@@ -79,7 +79,7 @@ pub fn scene_command(args: SceneArgs) -> Result<()> {
     if args.wide.is_none() && args.search.is_none() && !args.stats {
         return Ok(());
     }
-    crate::sim::check_world(
+    saccade_components::rig::check_world(
         &scene.field,
         &WideCalibration::default(),
         &SearchOptics::default(),

@@ -135,7 +135,7 @@ impl RigFile {
         let optics = self.search_optics.validate();
         let limits = self.mirror.limits.validate();
         if wide.is_ok() && optics.is_ok() && limits.is_ok() {
-            check(crate::sim::check_world(
+            check(saccade_components::rig::check_world(
                 &self.mirror.limits,
                 &self.wide_calibration,
                 &self.search_optics,

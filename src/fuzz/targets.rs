@@ -229,7 +229,9 @@ pub fn scene_file(rng: &mut ChaCha8Rng, c: &Corpus, input: &mut Vec<u8>) {
         let _ = crate::sim::truth_at(&scene, t);
     }
     let (wide, optics) = small_rig();
-    if crate::sim::check_world(&scene.field, &wide, &optics).is_ok() && rng.random_bool(0.1) {
+    if saccade_components::rig::check_world(&scene.field, &wide, &optics).is_ok()
+        && rng.random_bool(0.1)
+    {
         let r = SceneRenderer::new(scene, wide, optics);
         let g = Gaze::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0));
         let t = RigTime::from_secs_f64(0.5);

@@ -410,7 +410,7 @@ impl Recording {
         let scene = crate::sim::scene_file::parse_scene(text)
             .map_err(|e| format!("its recorded scene does not load: {e}"))?;
         let rig = &self.run.rig;
-        crate::sim::check_world(&scene.field, &rig.wide, &rig.optics)
+        saccade_components::rig::check_world(&scene.field, &rig.wide, &rig.optics)
             .map_err(|e| format!("its recorded scene and rig: {e}"))?;
         Ok(Some(scene))
     }

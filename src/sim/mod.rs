@@ -14,5 +14,4 @@ pub mod world;
 pub use devices::{SimFaults, SimMirror, SimSearchCamera, SimWideCamera};
 pub use generate::{Knobs, Preset, generate};
 pub use render::{SceneRenderer, SensorModel};
-pub use saccade_components::rig::{check_world, world_extent};
 pub use truth::{TargetTruth, truth_at, visible_box, visible_fraction};
