@@ -88,6 +88,19 @@ pub fn replay_set(
     Ok(())
 }
 
+/// One segment as `inspect` of a set reports it.
+#[derive(serde::Serialize)]
+struct SegmentRow {
+    file: String,
+    index: u32,
+    bytes: u64,
+    state: &'static str,
+    stages: String,
+    first_stage: u32,
+    complete_stages: u32,
+    log_time_s: [f64; 2],
+}
+
 /// What `inspect` says of each segment of a set, and of the set.
 pub fn inspect_set(path: &Path, files: &[PathBuf], json: bool) -> Result<()> {
     let mut rows = Vec::new();
@@ -145,16 +158,16 @@ pub fn inspect_set(path: &Path, files: &[PathBuf], json: bool) -> Result<()> {
         stages += recording.complete_stages() as u64;
         next_stage = first + recording.complete_stages();
         let (from, to) = inv.log_time_ns.unwrap_or((0, 0));
-        rows.push(serde_json::json!({
-            "file": file.display().to_string(),
-            "index": place,
-            "bytes": inv.bytes,
-            "state": state,
-            "stages": recording.describe_stages(),
-            "first_stage": recording.first_stage(),
-            "complete_stages": recording.complete_stages(),
-            "log_time_s": [from as f64 * 1e-9, to as f64 * 1e-9],
-        }));
+        rows.push(SegmentRow {
+            file: file.display().to_string(),
+            index: place,
+            bytes: inv.bytes,
+            state,
+            stages: recording.describe_stages(),
+            first_stage: recording.first_stage(),
+            complete_stages: recording.complete_stages(),
+            log_time_s: [from as f64 * 1e-9, to as f64 * 1e-9],
+        });
     }
     if json {
         let v = serde_json::json!({
@@ -173,13 +186,7 @@ pub fn inspect_set(path: &Path, files: &[PathBuf], json: bool) -> Result<()> {
         for r in &rows {
             println!(
                 "  {:>4}  {}: {} bytes, {}, {}, rig time {:.3} s – {:.3} s",
-                r["index"],
-                r["file"].as_str().unwrap_or_default(),
-                r["bytes"],
-                r["state"].as_str().unwrap_or_default(),
-                r["stages"].as_str().unwrap_or_default(),
-                r["log_time_s"][0].as_f64().unwrap_or(0.0),
-                r["log_time_s"][1].as_f64().unwrap_or(0.0),
+                r.index, r.file, r.bytes, r.state, r.stages, r.log_time_s[0], r.log_time_s[1],
             );
         }
         println!(

@@ -141,9 +141,8 @@ fn number_of(path: &Path) -> Option<u32> {
 /// The bytes the set's files hold so far.
 pub fn set_bytes(first: &Path) -> u64 {
     (0..)
-        .map(|i| std::fs::metadata(segment_path(first, i)).map(|m| m.len()))
-        .take_while(Result::is_ok)
-        .map(|m| m.unwrap_or(0))
+        .map_while(|i| std::fs::metadata(segment_path(first, i)).ok())
+        .map(|m| m.len())
         .sum()
 }
 
